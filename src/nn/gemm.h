@@ -1,0 +1,44 @@
+#pragma once
+// GEMM: the one route every matrix product takes.
+//
+// Row-major C (M x N) = alpha * op(A) * op(B) + beta * C, op = transpose when the flag
+// is set; lda/ldb/ldc are row strides. The fast path is OpenBLAS (its OpenMP build, which
+// shares our libgomp runtime and turns itself single-threaded inside our parallel
+// regions). bench/bench_gemm compares it with Eigen's GEMM and the machine's peak. The
+// plain triple loop beside it is the reference the tests hold it to.
+#include <cstdint>
+#include <string>
+
+namespace diva::nn {
+
+void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
+          const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,
+          int64_t ldc);
+void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, double alpha,
+          const double* A, int64_t lda, const double* B, int64_t ldb, double beta, double* C,
+          int64_t ldc);
+
+// Reference triple loop (double accumulation), same contract.
+template <class T>
+void gemm_reference(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, T alpha,
+                    const T* A, int64_t lda, const T* B, int64_t ldb, T beta, T* C, int64_t ldc) {
+  for (int64_t i = 0; i < M; ++i)
+    for (int64_t j = 0; j < N; ++j) {
+      double acc = 0;
+      for (int64_t k = 0; k < K; ++k) {
+        const T a = trans_a ? A[k * lda + i] : A[i * lda + k];
+        const T b = trans_b ? B[j * ldb + k] : B[k * ldb + j];
+        acc += double(a) * double(b);
+      }
+      C[i * ldc + j] = T(alpha * acc + (beta == T(0) ? 0.0 : double(beta) * double(C[i * ldc + j])));
+    }
+}
+
+// Threads used by our OpenMP loops and by the BLAS. 0 or less: leave as is.
+void set_num_threads(int n);
+int num_threads();
+// "OpenBLAS 0.3.21 ... core SkylakeX, 2 threads" and a warning when the environment
+// forces slower kernels than the CPU supports.
+std::string blas_info();
+
+}  // namespace diva::nn

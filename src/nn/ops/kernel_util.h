@@ -1,0 +1,38 @@
+#pragma once
+// Internal helpers shared by the op families: broadcast strides, threading thresholds.
+#include <cstdint>
+
+#include "nn/tensor.h"
+
+namespace diva::nn::ops::detail {
+
+// Element counts above which a loop is split over OpenMP threads. Below it the fork
+// costs more than the work.
+constexpr int64_t kParallelElems = 1 << 15;
+
+// Strides (in elements) of a contiguous tensor of shape `in` read as if broadcast to
+// `out` (right-aligned; 0 along broadcast dims). `strides` has out.size() entries.
+inline void broadcast_strides(const Shape& in, const Shape& out, int64_t* strides) {
+  const int r = out.size(), ri = in.size();
+  int64_t st = 1;
+  for (int k = r - 1; k >= 0; --k) {
+    const int ki = k - (r - ri);
+    if (ki < 0) {
+      strides[k] = 0;
+      continue;
+    }
+    strides[k] = in[ki] == 1 && out[k] != 1 ? 0 : st;
+    st *= in[ki];
+  }
+}
+
+// Contiguous row-major strides of a shape.
+inline void contiguous_strides(const Shape& s, int64_t* strides) {
+  int64_t st = 1;
+  for (int k = s.size() - 1; k >= 0; --k) {
+    strides[k] = st;
+    st *= s[k];
+  }
+}
+
+}  // namespace diva::nn::ops::detail

@@ -1,0 +1,186 @@
+// Matrix products on top of nn/gemm.h. Forward and backward are GEMMs; a 2-D right
+// operand folds the batch into M so the whole batch is one large product.
+#include "nn/ops/matmul.h"
+
+#include "nn/gemm.h"
+#include "nn/ops/elementwise.h"
+#include "nn/tape.h"
+
+namespace diva::nn::ops {
+
+namespace {
+
+// C[b] (M x N) = op(A[b]) op(B[b]) (+ C[b] when accumulate). A batch stride of 0 shares
+// the operand. Small products run in parallel over the batch (the BLAS goes
+// single-threaded inside the region); large ones let the BLAS thread each product.
+template <class T>
+void batched_gemm(bool ta, bool tb, int64_t batch, int64_t M, int64_t N, int64_t K, const T* A,
+                  int64_t sA, const T* B, int64_t sB, T* C, int64_t sC, bool accumulate) {
+  const int64_t lda = ta ? M : K, ldb = tb ? K : N;
+  const T beta = accumulate ? T(1) : T(0);
+  if (batch == 1) {
+    gemm(ta, tb, M, N, K, T(1), A, lda, B, ldb, beta, C, N);
+    return;
+  }
+  const bool small = M * N * K < (int64_t(1) << 18);
+  if (small && sC != 0) {
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < batch; ++i)
+      gemm(ta, tb, M, N, K, T(1), A + i * sA, lda, B + i * sB, ldb, beta, C + i * sC, N);
+  } else {
+    // Sequential when C is shared (sC == 0: accumulation) or products are large.
+    for (int64_t i = 0; i < batch; ++i)
+      gemm(ta, tb, M, N, K, T(1), A + i * sA, lda, B + i * sB, ldb,
+           (accumulate || (sC == 0 && i > 0)) ? T(1) : T(0), C + i * sC, N);
+  }
+}
+
+struct MMDims {
+  int64_t batch = 1, M = 0, N = 0, K = 0;
+  bool b_shared = false;  // b is 2-D, used by every batch entry
+  Shape out;
+};
+
+MMDims matmul_dims(const Tensor& a, const Tensor& b, bool ta, bool tb) {
+  DIVA_CHECK(a.dim() >= 2 && b.dim() >= 2, "matmul: operands need 2+ dims, got ", a.shape(),
+             " and ", b.shape());
+  check_same_dtype("matmul", a, b);
+  MMDims d;
+  const Shape& as = a.shape();
+  const Shape& bs = b.shape();
+  const int ra = as.size(), rb = bs.size();
+  d.M = ta ? as[ra - 1] : as[ra - 2];
+  d.K = ta ? as[ra - 2] : as[ra - 1];
+  const int64_t kb = tb ? bs[rb - 1] : bs[rb - 2];
+  d.N = tb ? bs[rb - 2] : bs[rb - 1];
+  DIVA_CHECK(d.K == kb, "matmul: inner dims differ: ", as, (ta ? "^T" : ""), " @ ", bs,
+             (tb ? "^T" : ""));
+  d.b_shared = rb == 2;
+  DIVA_CHECK(d.b_shared || ra == rb, "matmul: batch dims of ", as, " and ", bs, " differ");
+  for (int k = 0; k < ra - 2; ++k) {
+    DIVA_CHECK(d.b_shared || as[k] == bs[k], "matmul: batch dims of ", as, " and ", bs, " differ");
+    d.batch *= as[k];
+    d.out.push_back(as[k]);
+  }
+  d.out.push_back(d.M);
+  d.out.push_back(d.N);
+  return d;
+}
+
+}  // namespace
+
+Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
+  const MMDims d = matmul_dims(a, b, ta, tb);
+  Tensor out = Tensor::empty(d.out, a.dtype());
+  dispatch(a.dtype(), [&](auto z) {
+    using T = decltype(z);
+    const T* A = a.data<T>();
+    const T* B = b.data<T>();
+    T* C = out.data<T>();
+    if (d.b_shared && !ta) {  // fold the batch into M: one big product
+      batched_gemm<T>(false, tb, 1, d.batch * d.M, d.N, d.K, A, 0, B, 0, C, 0, false);
+    } else {
+      batched_gemm<T>(ta, tb, d.batch, d.M, d.N, d.K, A, d.M * d.K, B,
+                      d.b_shared ? 0 : d.K * d.N, C, d.M * d.N, false);
+    }
+  });
+  Tape& tape = Tape::current();
+  if (tape.wants({&a, &b})) {
+    tape.record("matmul", {&a, &b}, out, [a, b, ta, tb, d](BackwardCtx& c) {
+      const Tensor& g = c.grad_out();  // (batch, M, N)
+      dispatch(g.dtype(), [&](auto z) {
+        using T = decltype(z);
+        const T* G = g.data<T>();
+        const T* A = a.data<T>();
+        const T* B = b.data<T>();
+        const int64_t MK = d.M * d.K, KN = d.K * d.N, MN = d.M * d.N;
+        const int64_t sB = d.b_shared ? 0 : KN;
+        if (c.needs(0)) {
+          Tensor ga = Tensor::empty(a.shape(), a.dtype());
+          T* GA = ga.data<T>();
+          if (!ta) {  // dA (M,K) = G op(B)^T
+            if (d.b_shared) batched_gemm<T>(false, !tb, 1, d.batch * d.M, d.K, d.N, G, 0, B, 0, GA, 0, false);
+            else batched_gemm<T>(false, !tb, d.batch, d.M, d.K, d.N, G, MN, B, sB, GA, MK, false);
+          } else {  // A is (K,M): dA = op(B) G^T
+            batched_gemm<T>(tb, true, d.batch, d.K, d.M, d.N, B, sB, G, MN, GA, MK, false);
+          }
+          c.add(0, ga);
+        }
+        if (c.needs(1)) {
+          Tensor gb = Tensor::empty(b.shape(), b.dtype());
+          T* GB = gb.data<T>();
+          if (d.b_shared && !ta) {
+            // One product over the folded batch: dB = op(A)^T G  or  (G^T A) when tb.
+            if (!tb) batched_gemm<T>(true, false, 1, d.K, d.N, d.batch * d.M, A, 0, G, 0, GB, 0, false);
+            else batched_gemm<T>(true, false, 1, d.N, d.K, d.batch * d.M, G, 0, A, 0, GB, 0, false);
+          } else {
+            const int64_t sGB = d.b_shared ? 0 : KN;
+            if (!tb) batched_gemm<T>(!ta, false, d.batch, d.K, d.N, d.M, A, MK, G, MN, GB, sGB, false);
+            else batched_gemm<T>(true, ta, d.batch, d.N, d.K, d.M, G, MN, A, MK, GB, sGB, false);
+          }
+          c.add(1, gb);
+        }
+      });
+    });
+  }
+  return out;
+}
+
+// x: (..., in); weight: (out, in); bias: (out). out: (..., out).
+Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {
+  DIVA_CHECK(w.dim() == 2, "linear: weight must be (out, in), got ", w.shape());
+  DIVA_CHECK(x.dim() >= 1 && x.shape().at(-1) == w.shape()[1], "linear: input ", x.shape(),
+             " does not end in ", w.shape()[1], " (weight ", w.shape(), ")");
+  check_same_dtype("linear", x, w);
+  const int64_t in = w.shape()[1], outf = w.shape()[0], rows = x.numel() / std::max<int64_t>(in, 1);
+  if (bias.defined()) {
+    DIVA_CHECK(bias.dim() == 1 && bias.shape()[0] == outf, "linear: bias ", bias.shape(),
+               " for weight ", w.shape());
+    check_same_dtype("linear", x, bias);
+  }
+  Shape os = x.shape();
+  os[os.size() - 1] = outf;
+  Tensor out = Tensor::empty(os, x.dtype());
+  dispatch(x.dtype(), [&](auto z) {
+    using T = decltype(z);
+    T* Y = out.data<T>();
+    if (bias.defined()) {
+      const T* pb = bias.data<T>();
+#pragma omp parallel for schedule(static) if (rows * outf > (1 << 15))
+      for (int64_t r = 0; r < rows; ++r)
+        for (int64_t j = 0; j < outf; ++j) Y[r * outf + j] = pb[j];
+    }
+    gemm(false, true, rows, outf, in, T(1), x.data<T>(), in, w.data<T>(), in,
+         bias.defined() ? T(1) : T(0), Y, outf);
+  });
+  Tape& tape = Tape::current();
+  if (tape.wants({&x, &w, &bias})) {
+    tape.record("linear", {&x, &w, &bias}, out, [x, w, rows, in, outf](BackwardCtx& c) {
+      const Tensor& g = c.grad_out();
+      dispatch(g.dtype(), [&](auto z) {
+        using T = decltype(z);
+        const T* G = g.data<T>();
+        if (c.needs(0)) {  // dX (rows, in) = G (rows, out) W (out, in)
+          Tensor gx = Tensor::empty(x.shape(), x.dtype());
+          gemm(false, false, rows, in, outf, T(1), G, outf, w.data<T>(), in, T(0), gx.data<T>(), in);
+          c.add(0, gx);
+        }
+        if (c.needs(1)) {  // dW (out, in) = G^T X
+          Tensor gw = Tensor::empty(w.shape(), w.dtype());
+          gemm(true, false, outf, in, rows, T(1), G, outf, x.data<T>(), in, T(0), gw.data<T>(), in);
+          c.add(1, gw);
+        }
+        if (c.needs(2)) {  // db = column sums of G
+          Tensor gb = Tensor::zeros(Shape{outf}, g.dtype());
+          T* pb = gb.data<T>();
+          for (int64_t r = 0; r < rows; ++r)
+            for (int64_t j = 0; j < outf; ++j) pb[j] += G[r * outf + j];
+          c.add(2, gb);
+        }
+      });
+    });
+  }
+  return out;
+}
+
+}  // namespace diva::nn::ops

@@ -1,0 +1,15 @@
+#pragma once
+// Matrix products: batched matmul with optional transposes, and Linear (x W^T + b).
+#include "nn/tensor.h"
+
+namespace diva::nn::ops {
+
+// a: (..., M, K) — or (..., K, M) with trans_a; b: (..., K, N) — or (..., N, K) with
+// trans_b — where b's batch dims equal a's, or b is 2-D and shared by the whole batch.
+// out: (..., M, N).
+Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a = false, bool trans_b = false);
+
+// x: (..., in); weight: (out, in) as PyTorch; bias: (out) or undefined. out: (..., out).
+Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor());
+
+}  // namespace diva::nn::ops

@@ -1,0 +1,149 @@
+// Float64 gradient checks (random projection vs central differences) for elementwise,
+// reduction, shape and matrix ops, with forward values checked on hand cases.
+#include <catch2/catch.hpp>
+
+#include "nn/nn.h"
+#include "support/gradcheck.h"
+
+using namespace diva::nn;
+using diva::test::rand64;
+using diva::test::uniform64;
+using V = std::vector<Tensor>;
+
+TEST_CASE("elementwise: forward values with broadcasting", "[ops]") {
+  Tensor a = Tensor::from_vector(std::vector<double>{1, 2, 3, 4, 5, 6}, {2, 3});
+  Tensor b = Tensor::from_vector(std::vector<double>{10, 20, 30}, {3});
+  Tensor c = Tensor::from_vector(std::vector<double>{100, 200}, {2, 1});
+  CHECK((a + b).to_vector() == std::vector<double>{11, 22, 33, 14, 25, 36});
+  CHECK((a * c).to_vector() == std::vector<double>{100, 200, 300, 800, 1000, 1200});
+  CHECK(ops::broadcast_shapes({2, 1, 3}, {4, 1}, "t") == Shape({2, 4, 3}));
+  CHECK_THROWS_AS(ops::broadcast_shapes({2, 3}, {4}, "t"), diva::Error);
+  CHECK(ops::sigmoid(Tensor::scalar(-1000.0, DType::F64)).item() == 0.0);
+  CHECK(ops::sigmoid(Tensor::scalar(1000.0, DType::F64)).item() == 1.0);
+}
+
+struct BinCase {
+  const char* name;
+  Shape a, b;
+};
+
+TEST_CASE("gradcheck: binary elementwise ops over broadcast shapes", "[ops][grad]") {
+  const BinCase cases[] = {{"same", {3, 4}, {3, 4}},       {"row", {2, 3, 4}, {4}},
+                           {"col", {2, 3, 4}, {3, 1}},     {"scalar", {5}, {}},
+                           {"both", {2, 1, 4}, {1, 3, 1}}, {"lead", {1, 4}, {3, 1, 4}}};
+  for (const BinCase& bc : cases) {
+    Tensor a = rand64(bc.a, 1), b = uniform64(bc.b, 2, 0.5, 2.0);
+    CHECK_GRAD(std::string("add ") + bc.name, [](const V& x) { return x[0] + x[1]; }, V{a, b});
+    CHECK_GRAD(std::string("sub ") + bc.name, [](const V& x) { return x[0] - x[1]; }, V{a, b});
+    CHECK_GRAD(std::string("mul ") + bc.name, [](const V& x) { return x[0] * x[1]; }, V{a, b});
+    CHECK_GRAD(std::string("div ") + bc.name, [](const V& x) { return x[0] / x[1]; }, V{a, b});
+  }
+}
+
+TEST_CASE("gradcheck: unary elementwise ops", "[ops][grad]") {
+  Tensor x = rand64({3, 5}, 3);
+  Tensor pos = uniform64({3, 5}, 4, 0.2, 3.0);
+  // Away from the kinks at 0: |x| >= 0.1.
+  Tensor nz = uniform64({3, 5}, 5, 0.1, 2.0);
+  {
+    NoGrad ng;
+    for (int64_t i = 0; i < nz.numel(); i += 2) nz.set(i, -nz.get(i));
+  }
+  CHECK_GRAD("exp", [](const V& v) { return ops::exp(v[0]); }, V{x});
+  CHECK_GRAD("log", [](const V& v) { return ops::log(v[0]); }, V{pos});
+  CHECK_GRAD("sqrt", [](const V& v) { return ops::sqrt(v[0]); }, V{pos});
+  CHECK_GRAD("square", [](const V& v) { return ops::square(v[0]); }, V{x});
+  CHECK_GRAD("tanh", [](const V& v) { return ops::tanh(v[0]); }, V{x});
+  CHECK_GRAD("sigmoid", [](const V& v) { return ops::sigmoid(v[0]); }, V{x});
+  CHECK_GRAD("gelu", [](const V& v) { return ops::gelu(v[0]); }, V{x});
+  CHECK_GRAD("relu", [](const V& v) { return ops::relu(v[0]); }, V{nz});
+  CHECK_GRAD("abs", [](const V& v) { return ops::abs(v[0]); }, V{nz});
+  CHECK_GRAD("clamp", [](const V& v) { return ops::clamp(v[0], -0.05, 1.5); }, V{nz});
+  CHECK_GRAD("neg", [](const V& v) { return -v[0]; }, V{x});
+  CHECK_GRAD("scalar ops", [](const V& v) { return (v[0] * 3.0 + 1.0) / 2.0 - 0.5; }, V{x});
+}
+
+TEST_CASE("gradcheck: reductions", "[ops][grad]") {
+  Tensor x = rand64({2, 3, 4}, 6);
+  CHECK_GRAD("sum all", [](const V& v) { return ops::sum(v[0]); }, V{x});
+  CHECK_GRAD("mean all", [](const V& v) { return ops::mean(v[0]); }, V{x});
+  CHECK_GRAD("sum dim 1", [](const V& v) { return ops::sum(v[0], {1}); }, V{x});
+  CHECK_GRAD("sum dims 0,2 keep", [](const V& v) { return ops::sum(v[0], {0, 2}, true); }, V{x});
+  CHECK_GRAD("mean dim -1", [](const V& v) { return ops::mean(v[0], {-1}); }, V{x});
+  CHECK_GRAD("broadcast_to", [](const V& v) { return ops::broadcast_to(v[0], {2, 3, 4}); },
+             V{rand64({3, 1}, 7)});
+  Tensor y = Tensor::from_vector(std::vector<double>{1, 2, 3, 4, 5, 6}, {2, 3});
+  CHECK(ops::sum(y, {0}).to_vector() == std::vector<double>{5, 7, 9});
+  CHECK(ops::mean(y, {1}).to_vector() == std::vector<double>{2, 5});
+  CHECK(ops::sum(y).item() == 21);
+}
+
+TEST_CASE("gradcheck: shape ops", "[ops][grad]") {
+  Tensor x = rand64({2, 3, 4}, 8);
+  CHECK_GRAD("reshape", [](const V& v) { return ops::reshape(v[0], {4, -1}) * 2.0; }, V{x});
+  CHECK_GRAD("permute", [](const V& v) { return ops::permute(v[0], {2, 0, 1}); }, V{x});
+  CHECK_GRAD("transpose", [](const V& v) { return ops::transpose(v[0], 0, 2); }, V{x});
+  CHECK_GRAD("slice", [](const V& v) { return ops::slice(v[0], 1, 1, 3); }, V{x});
+  CHECK_GRAD("slice neg", [](const V& v) { return ops::slice(v[0], -1, -3, -1); }, V{x});
+  CHECK_GRAD("concat", [](const V& v) { return ops::concat({v[0], v[1], v[0]}, 1); },
+             V{x, rand64({2, 2, 4}, 9)});
+  CHECK_GRAD("index_select repeats", [](const V& v) { return ops::index_select(v[0], 2, {3, 0, 3, 1}); }, V{x});
+  CHECK_GRAD("unsqueeze/squeeze", [](const V& v) { return ops::squeeze(ops::unsqueeze(v[0], 1), 1); }, V{x});
+  CHECK_GRAD("flatten", [](const V& v) { return ops::flatten(v[0], 1, 2); }, V{x});
+  Tensor p = Tensor::from_vector(std::vector<double>{1, 2, 3, 4, 5, 6}, {2, 3});
+  CHECK(ops::transpose(p, 0, 1).to_vector() == std::vector<double>{1, 4, 2, 5, 3, 6});
+  CHECK(ops::slice(p, 1, 1, 3).to_vector() == std::vector<double>{2, 3, 5, 6});
+  CHECK(ops::concat({p, p}, 0).shape() == Shape({4, 3}));
+  CHECK(ops::index_select(p, 0, {1, 1}).to_vector() == std::vector<double>{4, 5, 6, 4, 5, 6});
+  CHECK_THROWS_AS(ops::slice(p, 1, 2, 5), diva::Error);
+  CHECK_THROWS_AS(ops::index_select(p, 0, {2}), diva::Error);
+  CHECK_THROWS_AS(ops::concat({p, Tensor::zeros({2, 2}, DType::F64)}, 0), diva::Error);
+  CHECK_THROWS_AS(ops::permute(p, {0, 0}), diva::Error);
+}
+
+TEST_CASE("gradcheck: matmul with transposes and batching", "[ops][grad]") {
+  for (bool ta : {false, true})
+    for (bool tb : {false, true}) {
+      const std::string tag = std::string(ta ? "T" : "N") + (tb ? "T" : "N");
+      Tensor a = rand64(ta ? Shape{2, 4, 3} : Shape{2, 3, 4}, 10);
+      Tensor b = rand64(tb ? Shape{2, 5, 4} : Shape{2, 4, 5}, 11);
+      Tensor b2 = rand64(tb ? Shape{5, 4} : Shape{4, 5}, 12);
+      CHECK_GRAD("bmm " + tag, [=](const V& v) { return ops::matmul(v[0], v[1], ta, tb); }, V{a, b});
+      CHECK_GRAD("matmul shared b " + tag, [=](const V& v) { return ops::matmul(v[0], v[1], ta, tb); },
+                 V{a, b2});
+    }
+  CHECK_GRAD("matmul 2d", [](const V& v) { return ops::matmul(v[0], v[1]); },
+             V{rand64({3, 4}, 13), rand64({4, 2}, 14)});
+  CHECK_GRAD("matmul 4d", [](const V& v) { return ops::matmul(v[0], v[1], false, true); },
+             V{rand64({2, 2, 3, 4}, 15), rand64({2, 2, 5, 4}, 16)});
+  CHECK_GRAD("linear", [](const V& v) { return ops::linear(v[0], v[1], v[2]); },
+             V{rand64({2, 3, 4}, 17), rand64({5, 4}, 18), rand64({5}, 19)});
+  CHECK_GRAD("linear no bias", [](const V& v) { return ops::linear(v[0], v[1]); },
+             V{rand64({3, 4}, 20), rand64({2, 4}, 21)});
+  CHECK_THROWS_AS(ops::matmul(Tensor::zeros({2, 3}), Tensor::zeros({4, 2})), diva::Error);
+  CHECK_THROWS_AS(ops::linear(Tensor::zeros({2, 3}), Tensor::zeros({4, 2})), diva::Error);
+}
+
+TEST_CASE("gemm: BLAS matches the reference loop on odd shapes, both dtypes", "[gemm]") {
+  Rng rng(5);
+  const int64_t shapes[][3] = {{1, 1, 1}, {7, 13, 5}, {33, 17, 65}, {129, 3, 257}, {64, 64, 64}};
+  for (auto& s : shapes)
+    for (bool ta : {false, true})
+      for (bool tb : {false, true}) {
+        const int64_t M = s[0], N = s[1], K = s[2];
+        Tensor A = randn({M * K}, rng), B = randn({K * N}, rng), C = randn({M * N}, rng);
+        Tensor C2 = C.clone();
+        gemm(ta, tb, M, N, K, 0.5f, A.data<float>(), ta ? M : K, B.data<float>(), tb ? K : N, 2.0f,
+             C.data<float>(), N);
+        gemm_reference<float>(ta, tb, M, N, K, 0.5f, A.data<float>(), ta ? M : K, B.data<float>(),
+                              tb ? K : N, 2.0f, C2.data<float>(), N);
+        for (int64_t i = 0; i < M * N; ++i) REQUIRE(C.get(i) == Approx(C2.get(i)).epsilon(1e-4).margin(1e-4));
+        Tensor Ad = A.to(DType::F64), Bd = B.to(DType::F64), Cd = Tensor::zeros({M * N}, DType::F64);
+        Tensor Cd2 = Cd.clone();
+        gemm(ta, tb, M, N, K, 1.0, Ad.data<double>(), ta ? M : K, Bd.data<double>(), tb ? K : N, 0.0,
+             Cd.data<double>(), N);
+        gemm_reference<double>(ta, tb, M, N, K, 1.0, Ad.data<double>(), ta ? M : K, Bd.data<double>(),
+                               tb ? K : N, 0.0, Cd2.data<double>(), N);
+        for (int64_t i = 0; i < M * N; ++i) REQUIRE(Cd.get(i) == Approx(Cd2.get(i)).epsilon(1e-12).margin(1e-12));
+      }
+}

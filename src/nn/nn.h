@@ -6,6 +6,7 @@
 #include "nn/ops/matmul.h"
 #include "nn/ops/reduce.h"
 #include "nn/ops/shape.h"
+#include "nn/ops/softmax.h"
 #include "nn/rng.h"
 #include "nn/tape.h"
 #include "nn/tensor.h"

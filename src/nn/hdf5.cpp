@@ -151,6 +151,14 @@ bool File::exists(const std::string& name) const {
   }
 }
 
+void File::create_group(const std::string& name) {
+  if (exists(name)) return;
+  Handle lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
+  H5Pset_create_intermediate_group(lcpl, 1);
+  Handle g(H5Gcreate2(id_, norm_path(name).c_str(), lcpl, H5P_DEFAULT, H5P_DEFAULT), H5Gclose);
+  DIVA_CHECK(g >= 0, path_, ": cannot create group ", name);
+}
+
 bool File::is_dataset(const std::string& name) const {
   if (!exists(name)) return false;
   H5O_info_t info;

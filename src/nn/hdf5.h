@@ -29,7 +29,8 @@ class File {
   void close();  // flushes; further use throws
 
   const std::string& path() const { return path_; }
-  bool exists(const std::string& name) const;  // any link along the path missing -> false
+  bool exists(const std::string& name) const;
+  void create_group(const std::string& name);  // with intermediate groups; existing is fine  // any link along the path missing -> false
   bool is_dataset(const std::string& name) const;
   std::vector<std::string> children(const std::string& group = "/") const;
   // Every dataset below `group`, as paths relative to it, sorted.

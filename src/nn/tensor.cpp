@@ -249,6 +249,16 @@ void Tensor::copy_from(const Tensor& src) {
   });
 }
 
+void Tensor::convert_(DType d) {
+  DIVA_CHECK(defined(), "convert_: undefined tensor");
+  if (d == dtype()) return;
+  Tensor c = to(d);
+  impl_->storage = c.impl_->storage;
+  impl_->offset = 0;
+  impl_->dtype = d;
+  if (impl_->grad.defined()) impl_->grad.convert_(d);
+}
+
 void Tensor::fill(double v) {
   dispatch(dtype(), [&](auto z) {
     using T = decltype(z);

@@ -119,6 +119,9 @@ class Tensor {
   // Copies src's values into this tensor in place (same shape; dtypes may differ).
   void copy_from(const Tensor& src);
   void fill(double v);
+  // Converts this value to dtype d in place: every handle to it sees the new dtype
+  // (modules use it so members and the parameter registry stay one object).
+  void convert_(DType d);
 
   // View sharing storage with a new shape (same numel). Not recorded: use ops::reshape
   // inside differentiable code.

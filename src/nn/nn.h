@@ -4,6 +4,7 @@
 #include "nn/gemm.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/matmul.h"
+#include "nn/ops/norm.h"
 #include "nn/ops/reduce.h"
 #include "nn/ops/shape.h"
 #include "nn/ops/softmax.h"

@@ -1,0 +1,102 @@
+// Attention is composed from primitives (linear, permute, batched matmul, masked softmax),
+// so its backward is the primitives' backward: no new derivative to get wrong.
+#include "nn/transformer.h"
+
+#include <cmath>
+#include <limits>
+
+#include "nn/ops/dropout.h"
+#include "nn/ops/elementwise.h"
+#include "nn/ops/matmul.h"
+#include "nn/ops/shape.h"
+#include "nn/ops/softmax.h"
+
+namespace diva::nn {
+
+MultiheadAttention::MultiheadAttention(const AttentionOptions& o, Rng& rng)
+    : Module("MultiheadAttention"), options(o) {
+  DIVA_CHECK(o.dim > 0 && o.heads > 0 && o.dim % o.heads == 0, "MultiheadAttention: dim ", o.dim,
+             " must be a positive multiple of heads ", o.heads);
+  // PyTorch: xavier_uniform on the packed (3E, E) projection, zero biases.
+  in_proj_weight = register_parameter("in_proj_weight", init_xavier_uniform({3 * o.dim, o.dim}, o.dim, 3 * o.dim, rng));
+  in_proj_bias = register_parameter("in_proj_bias", Tensor::zeros({3 * o.dim}));
+  out_proj = register_module("out_proj", std::make_shared<Linear>(LinearOptions{o.dim, o.dim, true}, rng));
+  out_proj->bias.fill(0.0);
+}
+
+// x: (B, T, E) -> (B, T, E). Heads H, head width D = E / H.
+Tensor MultiheadAttention::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
+  const int64_t E = options.dim, H = options.heads, D = E / H;
+  DIVA_CHECK(x.dim() == 3 && x.size(2) == E, "MultiheadAttention(dim=", E, "): input ", x.shape(),
+             " is not (B, T, ", E, ")");
+  const int64_t B = x.size(0), T = x.size(1);
+  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);               // (B, T, 3E)
+  qkv = ops::permute(ops::reshape(qkv, {B, T, 3, H, D}), {2, 0, 3, 1, 4});  // (3, B, H, T, D)
+  Tensor q = ops::reshape(ops::slice(qkv, 0, 0, 1), {B, H, T, D});
+  Tensor k = ops::reshape(ops::slice(qkv, 0, 1, 2), {B, H, T, D});
+  Tensor v = ops::reshape(ops::slice(qkv, 0, 2, 3), {B, H, T, D});
+  q = ops::mul_scalar(q, 1.0 / std::sqrt(double(D)));  // PyTorch scales q, not the scores
+  Tensor scores = ops::matmul(q, k, false, true);       // (B, H, T, T)
+  Tensor attn;
+  if (key_mask.defined()) {
+    DIVA_CHECK(key_mask.dim() == 2 && key_mask.size(0) == B && key_mask.size(1) == T,
+               "MultiheadAttention: key_mask ", key_mask.shape(), " is not (B, T) = (", B, ", ", T, ")");
+    Tensor add = Tensor::zeros({B, 1, 1, T}, x.dtype());
+    for (int64_t i = 0; i < B * T; ++i)
+      if (key_mask.get(i) != 0.0) add.set(i, -std::numeric_limits<double>::infinity());
+    attn = ops::masked_softmax(scores, add);
+  } else {
+    attn = ops::softmax(scores);
+  }
+  if (is_training() && options.dropout > 0) {
+    DIVA_CHECK(rng != nullptr, "MultiheadAttention: attention dropout in training needs an Rng");
+    attn = ops::dropout(attn, options.dropout, true, *rng);
+  }
+  Tensor ctx = ops::matmul(attn, v);                                          // (B, H, T, D)
+  ctx = ops::reshape(ops::permute(ctx, {0, 2, 1, 3}), {B, T, E});             // (B, T, E)
+  return out_proj->forward(ctx);
+}
+
+TransformerEncoderLayer::TransformerEncoderLayer(const EncoderLayerOptions& o, Rng& rng)
+    : Module("TransformerEncoderLayer"), options(o) {
+  self_attn = register_module("self_attn", std::make_shared<MultiheadAttention>(
+                                               AttentionOptions{o.dim, o.heads, o.dropout}, rng));
+  linear1 = register_module("linear1", std::make_shared<Linear>(LinearOptions{o.dim, o.ff, true}, rng));
+  dropout = register_module("dropout", std::make_shared<Dropout>(o.dropout));
+  linear2 = register_module("linear2", std::make_shared<Linear>(LinearOptions{o.ff, o.dim, true}, rng));
+  norm1 = register_module("norm1", std::make_shared<LayerNorm>(LayerNormOptions{o.dim, o.eps}));
+  norm2 = register_module("norm2", std::make_shared<LayerNorm>(LayerNormOptions{o.dim, o.eps}));
+  dropout1 = register_module("dropout1", std::make_shared<Dropout>(o.dropout));
+  dropout2 = register_module("dropout2", std::make_shared<Dropout>(o.dropout));
+}
+
+// x: (B, T, E) -> (B, T, E).
+Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
+  auto sa = [&](const Tensor& h) { return dropout1->forward(self_attn->forward(h, key_mask, rng), rng); };
+  auto ff = [&](const Tensor& h) {
+    return dropout2->forward(linear2->forward(dropout->forward(ops::relu(linear1->forward(h)), rng)), rng);
+  };
+  if (options.norm_first) {
+    Tensor h = ops::add(x, sa(norm1->forward(x)));
+    return ops::add(h, ff(norm2->forward(h)));
+  }
+  Tensor h = norm1->forward(ops::add(x, sa(x)));
+  return norm2->forward(ops::add(h, ff(h)));
+}
+
+TransformerEncoder::TransformerEncoder(const EncoderOptions& o, Rng& rng)
+    : Module("TransformerEncoder"), options(o) {
+  DIVA_CHECK(o.layers > 0, "TransformerEncoder: at least one layer");
+  list_ = register_module("layers", std::make_shared<Layers>());
+  for (int64_t i = 0; i < o.layers; ++i)
+    layers.push_back(list_->register_module(std::to_string(i), std::make_shared<TransformerEncoderLayer>(o.layer, rng)));
+  if (o.final_norm) norm = register_module("norm", std::make_shared<LayerNorm>(LayerNormOptions{o.layer.dim, o.layer.eps}));
+}
+
+Tensor TransformerEncoder::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
+  Tensor h = x;
+  for (const auto& l : layers) h = l->forward(h, key_mask, rng);
+  return norm ? norm->forward(h) : h;
+}
+
+}  // namespace diva::nn

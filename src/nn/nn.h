@@ -2,9 +2,12 @@
 // Umbrella header of the autograd layer.
 #include "nn/error.h"
 #include "nn/gemm.h"
+#include "nn/ops/conv.h"
+#include "nn/ops/dropout.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/matmul.h"
 #include "nn/ops/norm.h"
+#include "nn/ops/positional.h"
 #include "nn/ops/reduce.h"
 #include "nn/ops/shape.h"
 #include "nn/ops/softmax.h"

@@ -14,6 +14,7 @@
 #include "nn/ops/norm.h"
 #include "nn/ops/positional.h"
 #include "nn/ops/reduce.h"
+#include "nn/ops/rotation.h"
 #include "nn/ops/shape.h"
 #include "nn/ops/softmax.h"
 #include "nn/optim.h"

@@ -62,7 +62,11 @@ GradCheckResult gradcheck(const std::string& name, const Fn& f, const std::vecto
     if (!x.defined() || !x.requires_grad()) continue;
     Tensor g = x.grad();
     double* px = x.data<double>();
-    for (int64_t i = 0; i < x.numel(); ++i) {
+    const int64_t n = x.numel();
+    const int64_t stride = opt.max_checks_per_input > 0 && n > opt.max_checks_per_input
+                               ? (n + opt.max_checks_per_input - 1) / opt.max_checks_per_input
+                               : 1;
+    for (int64_t i = (k * 7919) % stride; i < n; i += stride) {
       const double orig = px[i];
       double lp, lm;
       {

@@ -17,6 +17,9 @@ struct GradCheckOptions {
   double atol = 1e-6;  // |analytic - numeric| <= atol + rtol * |numeric|
   double rtol = 1e-5;
   uint64_t seed = 1234;  // of the projection tensor R
+  // Large inputs (network parameters): check this many elements per input, spread
+  // evenly; -1 checks every element.
+  int64_t max_checks_per_input = -1;
 };
 
 struct GradCheckResult {

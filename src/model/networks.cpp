@@ -1,0 +1,241 @@
+#include "model/networks.h"
+
+#include <cmath>
+
+#include "nn/ops/elementwise.h"
+#include "nn/ops/matmul.h"
+#include "nn/ops/reduce.h"
+#include "nn/ops/shape.h"
+
+namespace diva::model {
+
+using nn::Rng;
+using nn::Tensor;
+namespace ops = nn::ops;
+
+nn::EncoderOptions NetOptions::encoder() const {
+  nn::EncoderOptions e;
+  e.layer = {dim, heads, ff, dropout, 1e-5, norm_first};
+  e.layers = layers;
+  e.final_norm = norm_first;  // a pre-norm stack ends in a LayerNorm
+  return e;
+}
+
+namespace {
+void check_btc(const Tensor& t, int64_t T, int64_t C, const char* who, const char* what) {
+  DIVA_CHECK(t.defined() && t.dim() == 3 && t.size(1) == T && t.size(2) == C, who, ": ", what, " ",
+             t.defined() ? t.shape().str() : std::string("undefined"), " is not (B, ", T, ", ", C, ")");
+}
+}  // namespace
+
+ConvDecoder::ConvDecoder(int64_t in, int64_t hidden, int64_t out, int64_t kernel, Rng& rng)
+    : Module("ConvDecoder") {
+  DIVA_CHECK(kernel % 2 == 1, "ConvDecoder: kernel ", kernel, " must be odd to keep T");
+  conv1 = register_module("conv1", std::make_shared<nn::Conv1d>(nn::Conv1dOptions{in, hidden, kernel, kernel / 2, true}, rng));
+  bn = register_module("bn", std::make_shared<nn::BatchNorm1d>(nn::BatchNorm1dOptions{hidden}));
+  conv2 = register_module("conv2", std::make_shared<nn::Conv1d>(nn::Conv1dOptions{hidden, out, 1, 0, true}, rng));
+}
+
+// h: (B, T, d) -> (B, T, out)
+Tensor ConvDecoder::forward(const Tensor& h) {
+  Tensor c = ops::transpose(h, 1, 2);  // (B, d, T)
+  c = conv2->forward(ops::tanh(bn->forward(conv1->forward(c))));
+  return ops::transpose(c, 1, 2);
+}
+
+UCModel::UCModel(const NetOptions& o, Rng& rng) : Module("UCModel") {
+  embed = register_module("embed", std::make_shared<nn::Linear>(nn::LinearOptions{kInputDim, o.dim, true}, rng));
+  pos = register_module("pos", std::make_shared<nn::PositionalEncoding>(o.dim, o.frames));
+  encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
+  upper_dec = register_module("upper_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kUpperDim, o.dec_kernel, rng));
+  contact_dec = register_module("contact_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kContactDim, o.dec_kernel, rng));
+}
+
+UCModel::Out UCModel::forward(const Tensor& x, Rng* rng) {
+  check_btc(x, pos->max_len, kInputDim, "UCModel", "input");
+  Tensor h = encoder->forward(pos->forward(embed->forward(x)), Tensor(), rng);
+  return {upper_dec->forward(h), ops::sigmoid(contact_dec->forward(h))};
+}
+
+LModel::LModel(const NetOptions& o, Rng& rng) : Module("LModel"), options(o) {
+  auto lin = [&](const char* name, int64_t in, int64_t out) {
+    return register_module(name, std::make_shared<nn::Linear>(nn::LinearOptions{in, out, true}, rng));
+  };
+  enc_lower = lin("enc_lower", kLowerDim, o.dim);
+  enc_cond = lin("enc_cond", kCondDim, o.dim);
+  mu_query = register_parameter("mu_query", nn::randn({1, 1, o.dim}, rng));
+  logvar_query = register_parameter("logvar_query", nn::randn({1, 1, o.dim}, rng));
+  encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
+  enc_mu = lin("enc_mu", o.dim, o.latent);
+  enc_logvar = lin("enc_logvar", o.dim, o.latent);
+  dec_cond = lin("dec_cond", kCondDim, o.dim);
+  dec_z = lin("dec_z", o.latent, o.dim);
+  decoder = register_module("decoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
+  dec_out = lin("dec_out", o.dim, kLowerDim);
+  pos = register_module("pos", std::make_shared<nn::PositionalEncoding>(o.dim, o.frames));
+}
+
+void LModel::encode(const Tensor& lower, const Tensor& cond, Rng* rng, Tensor& mu, Tensor& logvar) {
+  const int64_t T = options.frames, d = options.dim;
+  check_btc(lower, T, kLowerDim, "LModel::encode", "lower body");
+  check_btc(cond, T, kCondDim, "LModel::encode", "condition");
+  const int64_t B = lower.size(0);
+  Tensor q_mu = ops::broadcast_to(mu_query, {B, 1, d});
+  Tensor q_lv = ops::broadcast_to(logvar_query, {B, 1, d});
+  Tensor tokens = ops::concat({q_mu, q_lv, pos->forward(enc_lower->forward(lower)),
+                               pos->forward(enc_cond->forward(cond))}, 1);  // (B, 2 + 2T, d)
+  Tensor h = encoder->forward(tokens, Tensor(), rng);
+  mu = enc_mu->forward(ops::reshape(ops::slice(h, 1, 0, 1), {B, d}));
+  logvar = enc_logvar->forward(ops::reshape(ops::slice(h, 1, 1, 2), {B, d}));
+}
+
+Tensor LModel::decode(const Tensor& z, const Tensor& cond, Rng* rng) {
+  const int64_t T = options.frames, d = options.dim;
+  check_btc(cond, T, kCondDim, "LModel::decode", "condition");
+  const int64_t B = cond.size(0);
+  DIVA_CHECK(z.dim() == 2 && z.size(0) == B && z.size(1) == options.latent, "LModel::decode: z ", z.shape(),
+             " is not (", B, ", ", options.latent, ")");
+  Tensor queries = pos->forward(Tensor::zeros({B, T, d}, cond.dtype()));
+  Tensor zt = ops::reshape(dec_z->forward(z), {B, 1, d});
+  Tensor tokens = ops::concat({queries, pos->forward(dec_cond->forward(cond)), zt}, 1);  // (B, 2T + 1, d)
+  Tensor h = decoder->forward(tokens, Tensor(), rng);
+  return dec_out->forward(ops::slice(h, 1, 0, T));
+}
+
+Tensor PModelOut::pose() const { return ops::concat({upper, lower, contact}, 2); }
+
+PModel::PModel(const NetOptions& o, Rng& rng) : Module("PModel") {
+  uc = register_module("uc", std::make_shared<UCModel>(o, rng));
+  l = register_module("l", std::make_shared<LModel>(o, rng));
+}
+
+PModelOut PModel::forward(const PModelInputs& in, Rng* rng) {
+  const int64_t T = l->options.frames;
+  check_btc(in.prev_lower, T, kLowerDim, "PModel", "previous lower body");
+  PModelOut out;
+  UCModel::Out uc_out = uc->forward(in.x, rng);
+  out.upper = uc_out.upper;
+  out.contact = uc_out.contact;
+  const bool training = is_training() && in.gt_lower.defined();
+
+  // Condition C = {upper, previous lower, contact} (§3.5).
+  Tensor c_upper = out.upper;
+  if (training && in.upper_source == ConditionSource::GroundTruth) {
+    check_btc(in.gt_upper, T, kUpperDim, "PModel", "ground-truth upper body");
+    c_upper = in.gt_upper;
+  }
+  Tensor c_contact = out.contact;
+  if (training && in.contact_source == ConditionSource::GroundTruth) {
+    check_btc(in.gt_contact, T, kContactDim, "PModel", "ground-truth contacts");
+    c_contact = in.gt_contact;
+    if (in.noise.flip.defined()) {
+      // Flip 0/1 labels where flip = 1: c + f - 2 c f (§3.5: 10 % flipped).
+      const Tensor& f = in.noise.flip;
+      c_contact = ops::sub(ops::add(c_contact, f), ops::mul_scalar(ops::mul(c_contact, f), 2.0));
+    }
+  }
+  if (!in.use_contacts) c_contact = ops::mul_scalar(c_contact, 0.0);
+  Tensor c_prev = in.prev_lower;
+  if (training && in.noise.prev_keep.defined()) {
+    // 90 % dropout on the previous lower body (§3.5), inverted-dropout scaling as nn.Dropout.
+    c_prev = ops::mul_scalar(ops::mul(c_prev, in.noise.prev_keep), 1.0 / (1.0 - in.noise.prev_drop));
+  }
+  Tensor cond = ops::concat({c_upper, c_prev, c_contact}, 2);
+
+  Tensor z;
+  if (training) {
+    check_btc(in.gt_lower, T, kLowerDim, "PModel", "ground-truth lower body");
+    l->encode(in.gt_lower, cond, rng, out.mu, out.logvar);
+    DIVA_CHECK(in.noise.eps.defined(), "PModel: training needs the reparameterisation noise eps");
+    z = ops::add(out.mu, ops::mul(ops::exp(ops::mul_scalar(out.logvar, 0.5)), in.noise.eps));
+  } else if (in.zero_z || !in.noise.eps.defined()) {
+    z = Tensor::zeros({in.x.size(0), l->options.latent}, in.x.dtype());
+  } else {
+    z = in.noise.eps;
+  }
+  out.lower = l->decode(z, cond, rng);
+  return out;
+}
+
+BModel::BModel(const NetOptions& o, Rng& rng) : Module("BModel") {
+  embed_x = register_module("embed_x", std::make_shared<nn::Linear>(nn::LinearOptions{kInputDim, o.dim, true}, rng));
+  embed_proj = register_module("embed_proj", std::make_shared<nn::Linear>(nn::LinearOptions{kCondDim, o.dim, true}, rng));
+  embed_traj = register_module("embed_traj", std::make_shared<nn::Linear>(nn::LinearOptions{kCondDim, o.dim, true}, rng));
+  pos = register_module("pos", std::make_shared<nn::PositionalEncoding>(o.dim, o.frames));
+  encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
+  full_dec = register_module("full_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kFullDim, o.dec_kernel, rng));
+  contact_dec = register_module("contact_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kContactDim, o.dec_kernel, rng));
+}
+
+BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor& p_traj, Rng* rng) {
+  const int64_t T = pos->max_len;
+  check_btc(x, T, kInputDim, "BModel", "input");
+  check_btc(p_proj, T, kCondDim, "BModel", "R_proj pose");
+  check_btc(p_traj, T, kCondDim, "BModel", "R_traj pose");
+  Tensor tokens = ops::concat({pos->forward(embed_x->forward(x)), pos->forward(embed_proj->forward(p_proj)),
+                               pos->forward(embed_traj->forward(p_traj))}, 1);  // (B, 3T, d)
+  Tensor h = ops::slice(encoder->forward(tokens, Tensor(), rng), 1, 0, T);    // (B, T, d)
+  return {full_dec->forward(h), ops::sigmoid(contact_dec->forward(h))};
+}
+
+// pose: (B, T, 209), R: (B, 3, 3) -> (B, T, 209)
+Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
+  DIVA_CHECK(pose.dim() == 3 && pose.size(2) == kCondDim, "rotate_pose: pose ", pose.shape(), " is not (B, T, 209)");
+  const int64_t B = pose.size(0), T = pose.size(1);
+  DIVA_CHECK(R.dim() == 3 && R.size(0) == B && R.size(1) == 3 && R.size(2) == 3, "rotate_pose: R ", R.shape(),
+             " is not (", B, ", 3, 3)");
+  // 23 segments x (p, c0, c1) = 69 three-vectors per frame, each v -> R v (rows: v^T R^T).
+  Tensor vecs = ops::reshape(ops::slice(pose, 2, 0, kFullDim), {B, T * 69, 3});
+  Tensor rotated = ops::reshape(ops::matmul(vecs, R, false, true), {B, T, kFullDim});
+  return ops::concat({rotated, ops::slice(pose, 2, kFullDim, kCondDim)}, 2);
+}
+
+FModel::FModel(const NetOptions& o, Rng& rng) : Module("FModel"), options(o) {
+  proj = register_module("proj", std::make_shared<PModel>(o, rng));
+  traj = register_module("traj", std::make_shared<PModel>(o, rng));
+  blend = register_module("blend", std::make_shared<BModel>(o, rng));
+  input_mean = register_buffer("input_mean", Tensor::zeros({kInputDim}));
+  input_std = register_buffer("input_std", Tensor::ones({kInputDim}));
+}
+
+Tensor FModel::normalize(const Tensor& x) const {
+  return ops::div(ops::sub(x, input_mean), input_std);
+}
+
+void FModel::set_normalization(const Tensor& mean, const Tensor& std) {
+  DIVA_CHECK(mean.shape() == input_mean.shape() && std.shape() == input_std.shape(),
+             "FModel::set_normalization: expected (81) statistics, got ", mean.shape(), " and ", std.shape());
+  for (int64_t i = 0; i < std.numel(); ++i)
+    DIVA_CHECK(std::isfinite(std.get(i)) && std.get(i) > 0, "FModel::set_normalization: std[", i, "] = ",
+               std.get(i), " must be positive");
+  input_mean.copy_from(mean);
+  input_std.copy_from(std);
+}
+
+FModelOut FModel::forward(const FModelInputs& in, Rng* rng) {
+  FModelOut out;
+  PModelInputs pin = in.proj, tin = in.traj;
+  pin.x = normalize(in.proj.x);
+  tin.x = normalize(in.traj.x);
+  out.proj = proj->forward(pin, rng);
+  out.traj = traj->forward(tin, rng);
+  Tensor traj_in_proj = rotate_pose(out.traj.pose(), in.traj_to_proj);
+  BModel::Out b = blend->forward(pin.x, out.proj.pose(), traj_in_proj, rng);
+  out.full = b.full;
+  out.contact = b.contact;
+  return out;
+}
+
+CalibModel::CalibModel(int64_t hidden, Rng& rng) : Module("CalibModel") {
+  fc1 = register_module("fc1", std::make_shared<nn::Linear>(nn::LinearOptions{6 * 3 * 9, hidden, true}, rng));
+  fc2 = register_module("fc2", std::make_shared<nn::Linear>(nn::LinearOptions{hidden, 22 * 3, true}, rng));
+}
+
+Tensor CalibModel::forward(const Tensor& x) const {
+  const int64_t B = x.size(0);
+  DIVA_CHECK(x.numel() == B * 162, "CalibModel: input ", x.shape(), " is not (B, 6, 3, 9) or (B, 162)");
+  Tensor h = ops::relu(fc1->forward(ops::reshape(x, {B, 162})));
+  return ops::reshape(fc2->forward(h), {B, 22, 3});
+}
+
+}  // namespace diva::model

@@ -1,0 +1,308 @@
+// The DivaTrack networks and the loss of Eq. 1: shapes, parameter counts, the frame change,
+// differentiable FK against the Eigen FK, and float64 gradient checks of every network and
+// of the whole loss at a tiny size.
+#include <catch2/catch.hpp>
+
+#include "model/loss.h"
+#include "model/networks.h"
+#include "model/skeleton.h"
+#include "nn/nn.h"
+#include "support/gradcheck.h"
+
+using namespace diva;
+using namespace diva::model;
+using nn::Tensor;
+using V = std::vector<Tensor>;
+namespace ops = nn::ops;
+
+namespace {
+
+NetOptions tiny() {
+  NetOptions o;
+  o.frames = 5;
+  o.dim = 8;
+  o.heads = 2;
+  o.layers = 1;
+  o.ff = 12;
+  o.dropout = 0.0;
+  o.latent = 4;
+  o.dec_hidden = 4;
+  o.dec_kernel = 3;
+  return o;
+}
+
+Tensor rand(const nn::Shape& s, uint64_t seed, double scale = 1.0) {
+  nn::Rng r(seed);
+  return nn::randn(s, r, nn::DType::F64, scale);
+}
+
+Tensor bernoulli(const nn::Shape& s, uint64_t seed, double p) {
+  nn::Rng r(seed);
+  Tensor t = Tensor::zeros(s, nn::DType::F64);
+  for (int64_t i = 0; i < t.numel(); ++i) t.set(i, r.bernoulli(p) ? 1.0 : 0.0);
+  return t;
+}
+
+// Random rotations as (B, T, 23, 3, 3) and their 6D form inside a (B, T, 207) pose.
+Tensor random_full_pose(int64_t B, int64_t T, uint64_t seed) {
+  nn::Rng r(seed);
+  Tensor full = Tensor::zeros({B, T, kFullDim}, nn::DType::F64);
+  for (int64_t b = 0; b < B * T; ++b)
+    for (int j = 0; j < kNumSegments; ++j) {
+      Vec3 axis(r.normal(), r.normal(), r.normal());
+      Mat3 R = axis_angle(axis.normalized(), r.uniform(-3, 3));
+      double* p = full.data<double>() + b * kFullDim + j * 9;
+      for (int k = 0; k < 3; ++k) p[k] = r.normal() * 0.3;
+      matrix_to_6d(R, p + 3);
+    }
+  return full;
+}
+
+struct Batch {
+  FModelInputs in;
+  LossTargets t;
+};
+
+Batch make_batch(const NetOptions& o, int64_t B, uint64_t seed) {
+  const int64_t T = o.frames;
+  Batch b;
+  for (PModelInputs* p : {&b.in.proj, &b.in.traj}) {
+    p->x = rand({B, T, kInputDim}, seed++);
+    p->prev_lower = rand({B, T, kLowerDim}, seed++, 0.3);
+    p->gt_lower = rand({B, T, kLowerDim}, seed++, 0.3);
+    p->gt_upper = rand({B, T, kUpperDim}, seed++, 0.3);
+    p->gt_contact = bernoulli({B, T, 2}, seed++, 0.5);
+    p->noise.eps = rand({B, o.latent}, seed++);
+    p->noise.prev_keep = bernoulli({B, T, kLowerDim}, seed++, 0.3);
+    p->noise.prev_drop = 0.7;
+    p->noise.flip = bernoulli({B, T, 2}, seed++, 0.1);
+  }
+  b.in.traj.gt_contact = b.in.proj.gt_contact;
+  Tensor R = Tensor::zeros({B, 3, 3}, nn::DType::F64);
+  for (int64_t i = 0; i < B; ++i) {
+    const Mat3 Ry = rot_y(0.3 + double(i));
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) R.set(i * 9 + r * 3 + c, Ry(r, c));
+  }
+  b.in.traj_to_proj = R;
+  Tensor full = random_full_pose(B, T, seed++);
+  b.t.upper_proj = ops::slice(full, 2, 0, kUpperDim);
+  b.t.lower_proj = ops::slice(full, 2, kUpperDim, kFullDim);
+  b.t.upper_traj = rand({B, T, kUpperDim}, seed++, 0.3);
+  b.t.lower_traj = rand({B, T, kLowerDim}, seed++, 0.3);
+  b.t.contact = b.in.proj.gt_contact;
+  b.t.offsets = rand({B, kNumSegments, 3}, seed++, 0.2);
+  return b;
+}
+
+void params_into(nn::Module& m, V& inputs) {
+  for (auto& [n, p] : m.named_parameters()) inputs.push_back(p);
+}
+
+}  // namespace
+
+TEST_CASE("networks: output shapes at a tiny size, train and eval", "[networks]") {
+  const NetOptions o = tiny();
+  nn::Rng rng(1);
+  FModel f(o, rng);
+  f.to(nn::DType::F64);
+  Batch b = make_batch(o, 3, 10);
+  FModelOut out = f.forward(b.in, &rng);
+  CHECK(out.full.shape() == nn::Shape({3, 5, 207}));
+  CHECK(out.contact.shape() == nn::Shape({3, 5, 2}));
+  CHECK(out.proj.upper.shape() == nn::Shape({3, 5, 135}));
+  CHECK(out.traj.lower.shape() == nn::Shape({3, 5, 72}));
+  CHECK(out.proj.mu.shape() == nn::Shape({3, 4}));
+  for (int64_t i = 0; i < out.contact.numel(); ++i) {
+    CHECK(out.contact.get(i) > 0.0);
+    CHECK(out.contact.get(i) < 1.0);
+  }
+  f.eval();
+  nn::NoGrad ng;
+  FModelOut inf = f.forward(b.in, nullptr);
+  CHECK(!inf.proj.mu.defined());
+  CHECK(inf.full.shape() == nn::Shape({3, 5, 207}));
+  // Wrong input shapes name the network and the shape.
+  FModelInputs bad = b.in;
+  bad.proj.x = Tensor::zeros({3, 4, 81}, nn::DType::F64);
+  try {
+    f.forward(bad, nullptr);
+    FAIL("no error");
+  } catch (const Error& e) {
+    CHECK(std::string(e.what()).find("UCModel: input (3, 4, 81) is not (B, 5, 81)") != std::string::npos);
+  }
+}
+
+TEST_CASE("networks: paper configuration parameter counts per sub-network", "[networks]") {
+  nn::Rng rng(1);
+  FModel f(NetOptions{}, rng);
+  const std::string s = f.summary(3);
+  INFO(s);
+  std::printf("%s", s.c_str());
+  // Two identically-shaped P-Models with their own weights.
+  CHECK(f.proj->num_parameters() == f.traj->num_parameters());
+  CHECK(!f.proj->uc->embed->weight.same(f.traj->uc->embed->weight));
+  // Encoder layer at d=256, ff=1024: 4 d^2 + 4 d + 2 d ff + ff + d + 4 d = 789,760.
+  CHECK(f.proj->uc->encoder->layers[0]->num_parameters() == 789760);
+  CHECK(f.num_parameters() > 18'000'000);
+  CHECK(f.num_parameters() < 26'000'000);
+}
+
+TEST_CASE("rotate_pose rotates positions and 6D columns, not contacts", "[networks]") {
+  const int64_t B = 2, T = 3;
+  Tensor full = random_full_pose(B, T, 3);
+  Tensor pose = ops::concat({full, rand({B, T, 2}, 4)}, 2);
+  Tensor R = Tensor::zeros({B, 3, 3}, nn::DType::F64);
+  const Mat3 R0 = rot_y(0.7), R1 = rot_y(-2.0);
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) {
+      R.set(r * 3 + c, R0(r, c));
+      R.set(9 + r * 3 + c, R1(r, c));
+    }
+  Tensor out = rotate_pose(pose, R);
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t t = 0; t < T; ++t) {
+      const Mat3& Rb = b == 0 ? R0 : R1;
+      const double* src = pose.data<double>() + (b * T + t) * kCondDim;
+      const double* dst = out.data<double>() + (b * T + t) * kCondDim;
+      for (int j = 0; j < kNumSegments; ++j) {
+        const Vec3 p = Rb * Vec3(src[j * 9], src[j * 9 + 1], src[j * 9 + 2]);
+        Vec6 six;
+        for (int k = 0; k < 6; ++k) six[k] = src[j * 9 + 3 + k];
+        const Mat3 M = Rb * sixd_to_matrix(six);
+        const Vec6 want = matrix_to_6d(M);
+        for (int k = 0; k < 3; ++k) CHECK(dst[j * 9 + k] == Approx(p[k]).margin(1e-12));
+        for (int k = 0; k < 6; ++k) CHECK(dst[j * 9 + 3 + k] == Approx(want[k]).margin(1e-12));
+      }
+      CHECK(dst[207] == src[207]);
+      CHECK(dst[208] == src[208]);
+    }
+}
+
+TEST_CASE("fk_positions matches the skeleton's Eigen FK", "[networks][fk]") {
+  const int64_t B = 2, T = 2;
+  Tensor full = random_full_pose(B, T, 7);
+  Tensor offsets = rand({B, kNumSegments, 3}, 8, 0.2);
+  Tensor rot, root;
+  split_full_pose(full, rot, root);
+  Tensor pos = fk_positions(rot, root, offsets);
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t t = 0; t < T; ++t) {
+      Rotations G;
+      Offsets off;
+      for (int j = 0; j < kNumSegments; ++j) {
+        Vec6 six;
+        for (int k = 0; k < 6; ++k) six[k] = full.get((b * T + t) * kFullDim + j * 9 + 3 + k);
+        G[size_t(j)] = sixd_to_matrix(six);
+        for (int k = 0; k < 3; ++k) off(j, k) = offsets.get((b * kNumSegments + j) * 3 + k);
+      }
+      const Vec3 r0(full.get((b * T + t) * kFullDim), full.get((b * T + t) * kFullDim + 1),
+                    full.get((b * T + t) * kFullDim + 2));
+      const Positions want = positions_from_global(r0, G, off);
+      for (int j = 0; j < kNumSegments; ++j)
+        for (int k = 0; k < 3; ++k)
+          CHECK(pos.get(((b * T + t) * kNumSegments + j) * 3 + k) == Approx(want[size_t(j)][k]).margin(1e-12));
+    }
+}
+
+TEST_CASE("gradcheck: UC, L, B and calibration models at a tiny size", "[networks][grad]") {
+  const NetOptions o = tiny();
+  diva::test::GradCheckOptions gco;
+  gco.max_checks_per_input = 6;
+  nn::Rng rng(2);
+  {
+    UCModel m(o, rng);
+    m.to(nn::DType::F64);
+    V in{diva::test::rand64({2, 5, kInputDim}, 1)};
+    params_into(m, in);
+    CHECK_GRAD("UCModel", [&](const V& v) {
+      UCModel::Out r = m.forward(v[0], nullptr);
+      return ops::concat({r.upper, r.contact}, 2);
+    }, in, gco);
+  }
+  {
+    LModel m(o, rng);
+    m.to(nn::DType::F64);
+    V in{diva::test::rand64({2, 5, kLowerDim}, 2), diva::test::rand64({2, 5, kCondDim}, 3),
+         diva::test::rand64({2, 4}, 4)};
+    params_into(m, in);
+    CHECK_GRAD("LModel encode+decode", [&](const V& v) {
+      Tensor mu, lv;
+      m.encode(v[0], v[1], nullptr, mu, lv);
+      Tensor z = ops::add(mu, ops::mul(ops::exp(ops::mul_scalar(lv, 0.5)), v[2]));
+      return ops::concat({ops::reshape(m.decode(z, v[1], nullptr), {2, -1}), mu, lv}, 1);
+    }, in, gco);
+  }
+  {
+    BModel m(o, rng);
+    m.to(nn::DType::F64);
+    V in{diva::test::rand64({2, 5, kInputDim}, 5), diva::test::rand64({2, 5, kCondDim}, 6),
+         diva::test::rand64({2, 5, kCondDim}, 7)};
+    params_into(m, in);
+    CHECK_GRAD("BModel", [&](const V& v) {
+      BModel::Out r = m.forward(v[0], v[1], v[2], nullptr);
+      return ops::concat({r.full, r.contact}, 2);
+    }, in, gco);
+  }
+  {
+    CalibModel m(16, rng);
+    m.to(nn::DType::F64);
+    V in{diva::test::rand64({3, 6, 3, 9}, 8)};
+    params_into(m, in);
+    CHECK_GRAD("CalibModel", [&](const V& v) { return m.forward(v[0]); }, in, gco);
+  }
+}
+
+TEST_CASE("gradcheck: the whole Eq. 1 loss through the F-Model", "[networks][grad][loss]") {
+  NetOptions o = tiny();
+  o.dropout = 0.2;
+  nn::Rng rng(3);
+  FModel f(o, rng);
+  f.to(nn::DType::F64);
+  f.set_normalization(rand({kInputDim}, 30, 0.1), ops::add_scalar(ops::abs(rand({kInputDim}, 31)), 0.5));
+  Batch b = make_batch(o, 2, 40);
+  b.in.proj.x.set_requires_grad(true);
+  V in{b.in.proj.x};
+  params_into(f, in);
+  LossWeights w;
+  w.consist = 0.3;  // large enough that the FK term matters for the check
+  w.kl = 0.1;
+  diva::test::GradCheckOptions gco;
+  gco.max_checks_per_input = 3;
+  CHECK_GRAD("Eq. 1 loss", [&](const V& v) {
+    FModelInputs fi = b.in;
+    fi.proj.x = v[0];
+    nn::Rng noise(99);  // the same dropout masks on every evaluation
+    FModelOut out = f.forward(fi, &noise);
+    return fmodel_loss(out, b.t, w).total;
+  }, in, gco);
+}
+
+TEST_CASE("loss: every term of Eq. 1 is present, finite and weighted", "[loss]") {
+  const NetOptions o = tiny();
+  nn::Rng rng(4);
+  FModel f(o, rng);
+  f.to(nn::DType::F64);
+  Batch b = make_batch(o, 2, 50);
+  FModelOut out = f.forward(b.in, &rng);
+  LossWeights w;
+  LossTerms L = fmodel_loss(out, b.t, w);
+  const std::vector<std::string> names = {"upper_proj", "lower_proj", "upper_traj", "lower_traj", "full",
+                                          "vel_upper_proj", "vel_lower_proj", "vel_upper_traj", "vel_lower_traj",
+                                          "vel_full", "contact_proj", "contact_traj", "contact_blend", "consist",
+                                          "kl_proj", "kl_traj"};
+  REQUIRE(L.terms.size() == names.size());
+  double total = 0;
+  for (size_t i = 0; i < names.size(); ++i) {
+    CHECK(L.terms[i].first == names[i]);
+    const double v = L.terms[i].second.item();
+    CHECK(std::isfinite(v));
+    CHECK(v >= 0);
+    const std::string& n = names[i];
+    const double wt = n.rfind("vel_", 0) == 0 ? 0.1 : n.rfind("contact_", 0) == 0 ? 1e-3 : n == "consist" ? 1e-5
+                      : n.rfind("kl_", 0) == 0 ? 1e-3 : 1.0;
+    total += wt * v;
+  }
+  CHECK(L.total.item() == Approx(total).epsilon(1e-12));
+  CHECK_THROWS_AS(L.value("nope"), Error);
+}

@@ -1,0 +1,88 @@
+#pragma once
+// Training configuration: every key of configs/*.toml, with its default and meaning
+// (docs/CONFIG.md). The resolved config is written into every checkpoint as TOML text, so
+// a checkpoint alone rebuilds its model.
+#include <cstdint>
+#include <string>
+
+#include "model/loss.h"
+#include "model/networks.h"
+#include "nn/optim.h"
+#include "train/toml.h"
+
+namespace diva::train {
+
+struct DataConfig {
+  std::string dir;             // dataset folder with manifest.tsv; empty: generate one
+  std::string gen_dir = "runs/data";  // where generated data goes
+  uint64_t gen_seed = 1;
+  int gen_subjects = 12;
+  int gen_test_subjects = 2;
+  int gen_val_subjects = 2;
+  double gen_hours = 0.5;
+  double gen_clip_seconds = 60;
+  int stride = 1;              // raw frames between training windows
+  int64_t norm_windows = 20000;
+};
+
+struct CvaeConfig {
+  double prev_dropout = 0.9;   // §3.5
+  double contact_flip = 0.1;   // §3.5
+  model::ConditionSource upper_source = model::ConditionSource::Predicted;
+  model::ConditionSource contact_source = model::ConditionSource::GroundTruth;
+  bool use_contacts = true;
+  bool sample_z = false;       // inference: z ~ N(0, I) seeded (true) or z = 0 (false)
+};
+
+struct OptimConfig {
+  std::string optimizer = "adam";  // adam | adamw
+  double lr = 1e-4;                // §3.8
+  double weight_decay = 0;
+  double clip_grad = 1.0;          // max global gradient norm; 0 disables
+  nn::LrSchedule schedule;         // base_lr filled from lr
+};
+
+struct TrainLoopConfig {
+  int64_t steps = 60000;       // §3.8
+  int64_t batch = 256;         // §3.8
+  uint64_t seed = 1;
+  int threads = 0;             // 0: OMP_NUM_THREADS / all cores
+  int64_t log_every = 50;
+  int64_t val_every = 1000;
+  int64_t checkpoint_every = 1000;
+  std::string out_dir = "runs/train";
+};
+
+struct EvalConfig {
+  int val_clips = 8;            // clips of the validation split used while training
+  int64_t val_max_frames = 600; // frames per clip in the online protocol while training
+};
+
+struct CalibConfig {
+  int64_t hidden = 256;         // §3.3
+  int64_t steps = 2000;
+  int64_t batch = 64;
+  double lr = 1e-3;
+  int64_t samples_per_subject = 64;  // jittered calibration sessions per training subject
+};
+
+struct TrainConfig {
+  std::string name = "paper";
+  model::NetOptions net;
+  model::LossWeights loss;
+  CvaeConfig cvae;
+  OptimConfig optim;
+  TrainLoopConfig train;
+  DataConfig data;
+  EvalConfig eval;
+  CalibConfig calib;
+
+  // Reads every key (unknown keys and bad values are errors naming the key).
+  static TrainConfig from_toml(const Toml& t);
+  static TrainConfig load(const std::string& path);
+  // The resolved config as TOML (round-trips through from_toml).
+  std::string to_toml() const;
+  void validate() const;
+};
+
+}  // namespace diva::train

@@ -1,0 +1,98 @@
+// TOML reader and training config: values, defaults, round trip, and errors that name the
+// key, the file and the line.
+#include <catch2/catch.hpp>
+
+#include "train/config.h"
+
+using namespace diva;
+using namespace diva::train;
+
+namespace {
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+}  // namespace
+
+TEST_CASE("toml: tables, scalars, arrays, comments", "[config]") {
+  Toml t = Toml::parse(R"(
+name = "quick"   # trailing comment
+[model]
+dim = 64
+dropout = 0.1
+norm_first = true
+[data.sub]
+names = ["a", "b # not a comment"]
+big = 1_000
+)", "test.toml");
+  CHECK(t.get_string("name", "") == "quick");
+  CHECK(t.get_int("model.dim", 0) == 64);
+  CHECK(t.get_double("model.dropout", 0) == 0.1);
+  CHECK(t.get_double("model.dim", 0) == 64.0);
+  CHECK(t.get_bool("model.norm_first", false));
+  CHECK(t.get_strings("data.sub.names", {}) == std::vector<std::string>{"a", "b # not a comment"});
+  CHECK(t.get_int("data.sub.big", 0) == 1000);
+  CHECK(t.get_int("missing", 7) == 7);
+  t.check_all_used();
+}
+
+TEST_CASE("toml: malformed input names file and line", "[config]") {
+  CHECK(error_of([] { Toml::parse("a = 1\nb 2\n", "x.toml"); }).find("x.toml:2: expected 'key = value'") != std::string::npos);
+  CHECK(error_of([] { Toml::parse("[model\n", "x.toml"); }).find("x.toml:1: malformed table header") != std::string::npos);
+  CHECK(error_of([] { Toml::parse("a = \"open\n", "x.toml"); }).find("unterminated string") != std::string::npos);
+  CHECK(error_of([] { Toml::parse("a = 1\na = 2\n", "x.toml"); }).find("defined twice") != std::string::npos);
+  CHECK(error_of([] { Toml::parse("a = 1x\n", "x.toml"); }).find("cannot read value '1x'") != std::string::npos);
+  Toml t = Toml::parse("[train]\nsteps = \"ten\"\n", "x.toml");
+  CHECK(error_of([&] { t.get_int("train.steps", 0); }).find("x.toml:2: key 'train.steps' must be an integer, got string") !=
+        std::string::npos);
+}
+
+TEST_CASE("config: unknown keys and bad values are named", "[config]") {
+  const std::string unk = error_of([] { TrainConfig::from_toml(Toml::parse("[train]\nstpes = 5\n", "bad.toml")); });
+  CHECK(unk.find("bad.toml") != std::string::npos);
+  CHECK(unk.find("unknown key 'train.stpes' (line 2)") != std::string::npos);
+  const std::string val = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\ndim = 30\nheads = 8\n", "b.toml")); });
+  CHECK(val.find("model.dim") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[optim]\nschedule = \"linear\"\n", "b.toml")); })
+            .find("optim.schedule") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[cvae]\nupper_source = \"gt\"\n", "b.toml")); })
+            .find("cvae.upper_source") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[train]\nbatch = 0\n", "b.toml")); }).find("train.batch") !=
+        std::string::npos);
+}
+
+TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[config]") {
+  TrainConfig c = TrainConfig::from_toml(Toml::parse("", "empty"));
+  CHECK(c.net.dim == 256);
+  CHECK(c.net.heads == 8);
+  CHECK(c.net.layers == 3);
+  CHECK(c.net.frames == 29);
+  CHECK(c.loss.vel == 0.1);
+  CHECK(c.loss.consist == 1e-5);
+  CHECK(c.optim.lr == 1e-4);
+  CHECK(c.train.batch == 256);
+  CHECK(c.cvae.prev_dropout == 0.9);
+  Toml t = Toml::parse("name = \"x\"\n[model]\ndim = 32\nheads = 4\n[optim]\nschedule = \"cosine\"\nwarmup_steps = 10\n", "x");
+  TrainConfig a = TrainConfig::from_toml(t);
+  TrainConfig b = TrainConfig::from_toml(Toml::parse(a.to_toml(), "dump"));
+  CHECK(a.to_toml() == b.to_toml());
+  CHECK(b.net.dim == 32);
+  CHECK(b.optim.schedule.kind == nn::LrSchedule::Kind::Cosine);
+  CHECK(b.optim.schedule.total_steps == b.train.steps);
+  // Command-line overrides.
+  Toml o = Toml::parse(a.to_toml(), "dump");
+  o.set_from_string("train.steps=12");
+  CHECK(TrainConfig::from_toml(o).train.steps == 12);
+}
+
+TEST_CASE("config: the shipped configs load", "[config]") {
+  for (const char* f : {"paper.toml", "quick.toml", "ci.toml"}) {
+    INFO(f);
+    TrainConfig c = TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/" + f);
+    CHECK(c.train.steps > 0);
+  }
+}

@@ -1,10 +1,11 @@
-// Attention is composed from primitives (linear, permute, batched matmul, masked softmax),
-// so its backward is the primitives' backward: no new derivative to get wrong.
+// Multi-head attention = packed in-projection, the fused scaled dot-product attention of
+// ops/attention.h (tested against its composite of primitives), out-projection.
 #include "nn/transformer.h"
 
 #include <cmath>
 #include <limits>
 
+#include "nn/ops/attention.h"
 #include "nn/ops/dropout.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/matmul.h"
@@ -26,34 +27,14 @@ MultiheadAttention::MultiheadAttention(const AttentionOptions& o, Rng& rng)
 
 // x: (B, T, E) -> (B, T, E). Heads H, head width D = E / H.
 Tensor MultiheadAttention::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
-  const int64_t E = options.dim, H = options.heads, D = E / H;
+  const int64_t E = options.dim, H = options.heads;
   DIVA_CHECK(x.dim() == 3 && x.size(2) == E, "MultiheadAttention(dim=", E, "): input ", x.shape(),
              " is not (B, T, ", E, ")");
-  const int64_t B = x.size(0), T = x.size(1);
-  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);               // (B, T, 3E)
-  qkv = ops::permute(ops::reshape(qkv, {B, T, 3, H, D}), {2, 0, 3, 1, 4});  // (3, B, H, T, D)
-  Tensor q = ops::reshape(ops::slice(qkv, 0, 0, 1), {B, H, T, D});
-  Tensor k = ops::reshape(ops::slice(qkv, 0, 1, 2), {B, H, T, D});
-  Tensor v = ops::reshape(ops::slice(qkv, 0, 2, 3), {B, H, T, D});
-  q = ops::mul_scalar(q, 1.0 / std::sqrt(double(D)));  // PyTorch scales q, not the scores
-  Tensor scores = ops::matmul(q, k, false, true);       // (B, H, T, T)
-  Tensor attn;
-  if (key_mask.defined()) {
-    DIVA_CHECK(key_mask.dim() == 2 && key_mask.size(0) == B && key_mask.size(1) == T,
-               "MultiheadAttention: key_mask ", key_mask.shape(), " is not (B, T) = (", B, ", ", T, ")");
-    Tensor add = Tensor::zeros({B, 1, 1, T}, x.dtype());
-    for (int64_t i = 0; i < B * T; ++i)
-      if (key_mask.get(i) != 0.0) add.set(i, -std::numeric_limits<double>::infinity());
-    attn = ops::masked_softmax(scores, add);
-  } else {
-    attn = ops::softmax(scores);
-  }
-  if (is_training() && options.dropout > 0) {
-    DIVA_CHECK(rng != nullptr, "MultiheadAttention: attention dropout in training needs an Rng");
-    attn = ops::dropout(attn, options.dropout, true, *rng);
-  }
-  Tensor ctx = ops::matmul(attn, v);                                          // (B, H, T, D)
-  ctx = ops::reshape(ops::permute(ctx, {0, 2, 1, 3}), {B, T, E});             // (B, T, E)
+  const double p = is_training() ? options.dropout : 0.0;
+  DIVA_CHECK(p == 0.0 || rng != nullptr, "MultiheadAttention: attention dropout in training needs an Rng");
+  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);  // (B, T, 3E)
+  // The fused kernel; ops::attention_reference is the same math from primitives.
+  Tensor ctx = ops::attention(qkv, H, key_mask, p, rng);      // (B, T, E)
   return out_proj->forward(ctx);
 }
 

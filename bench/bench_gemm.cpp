@@ -1,0 +1,214 @@
+// bench_gemm: GFLOP/s of nn::gemm (OpenBLAS) against Eigen 3.4's own GEMM at the shapes
+// the paper's transformer runs, and both against the machine's fp32 FMA peak, measured in
+// the same run so the ratios do not depend on a remembered number.
+//
+// Shapes (DESIGN §9, issue 2 item 7): 256 x 29 = 7424 tokens of width 256, feed-forward
+// 1024. A Linear(in -> out) over the tokens costs three GEMMs:
+//   forward  Y (tok, out) = X (tok, in) W^T          M=tok N=out K=in
+//   dX       (tok, in)    = G (tok, out) W            M=tok N=in  K=out
+//   dW       (out, in)    = G^T X                     M=out N=in  K=tok
+// for linear1 (256 -> 1024) and linear2 (1024 -> 256), plus the per-frame batch-1 product
+// (29 x 256) @ (256 x 1024).
+//
+// Run with OPENBLAS_CORETYPE unset (env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE): a preset
+// Haswell core type forces AVX2 kernels at half speed; the first line says which core
+// OpenBLAS picked.
+//
+// Usage: bench_gemm [--threads 1,2] [--seconds 0.6] [--reps 5]
+#include <immintrin.h>
+#include <omp.h>
+
+// GCC 12 flags its own _mm512_undefined_ps() idiom ("__Y = __Y") once Eigen's AVX-512
+// GEMM packing is inlined here: a false positive in the compiler's header, not our code.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "nn/gemm.h"
+#include "nn/rng.h"
+
+using namespace diva;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// fp32 FMA peak: every thread runs a chain of _mm512_fmadd_ps on kAcc independent
+// accumulators, enough to cover FMA latency x FMA ports on current cores (4 x 2 = 8;
+// 16 leaves margin). FLOPs = 2 per lane per FMA, 16 lanes.
+constexpr int kAcc = 16;
+
+__attribute__((noinline)) float fma_loop(int64_t iters, float seed) {
+  __m512 acc[kAcc];
+  for (int i = 0; i < kAcc; ++i) acc[i] = _mm512_set1_ps(seed + 0.001f * float(i));
+  // Multiplier slightly below 1 and a small addend keep the values finite forever.
+  const __m512 a = _mm512_set1_ps(0.999999f), b = _mm512_set1_ps(1e-7f);
+  for (int64_t it = 0; it < iters; ++it) {
+#pragma GCC unroll 16
+    for (int i = 0; i < kAcc; ++i) acc[i] = _mm512_fmadd_ps(acc[i], a, b);
+  }
+  alignas(64) float lanes[16];
+  __m512 s = acc[0];
+  for (int i = 1; i < kAcc; ++i) s = _mm512_add_ps(s, acc[i]);
+  _mm512_store_ps(lanes, s);
+  float r = 0;
+  for (float v : lanes) r += v;
+  return r;
+}
+
+// GFLOP/s of all `threads` running the loop at once (the best of `reps` runs).
+double measure_peak(int threads, int reps) {
+  const int64_t iters = 20'000'000;  // ~0.1 s per run at ~3.5 GHz
+  double best = 0;
+  volatile float sink = 0;
+  fma_loop(iters / 10, 1.0f);  // warm up clocks
+  for (int r = 0; r < reps; ++r) {
+    const auto t0 = Clock::now();
+    float s = 0;
+#pragma omp parallel num_threads(threads) reduction(+ : s)
+    s += fma_loop(iters, 1.0f + float(omp_get_thread_num()));
+    const double dt = seconds_since(t0);
+    sink = sink + s;
+    best = std::max(best, double(threads) * iters * kAcc * 16 * 2 / dt * 1e-9);
+  }
+  (void)sink;
+  return best;
+}
+
+struct Shape3 {
+  const char* name;
+  bool ta, tb;
+  int64_t M, N, K;
+};
+
+// Median GFLOP/s over `reps` timed batches of calls, each batch running >= `secs`.
+double time_gflops(const std::function<void()>& f, double flops, double secs, int reps) {
+  f();  // warm-up: page faults, BLAS buffers, thread start
+  int64_t per = 1;
+  {
+    const auto t0 = Clock::now();
+    f();
+    const double one = std::max(seconds_since(t0), 1e-7);
+    per = std::max<int64_t>(1, int64_t(secs / one));
+  }
+  std::vector<double> g;
+  for (int r = 0; r < reps; ++r) {
+    const auto t0 = Clock::now();
+    for (int64_t i = 0; i < per; ++i) f();
+    g.push_back(flops * double(per) / seconds_since(t0) * 1e-9);
+  }
+  std::sort(g.begin(), g.end());
+  return g[g.size() / 2];
+}
+
+using RowMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using MapR = Eigen::Map<RowMat>;
+using CMapR = Eigen::Map<const RowMat>;
+
+// Eigen's own GEMM on the same row-major buffers: C = op(A) op(B).
+void eigen_gemm(const Shape3& s, const float* A, const float* B, float* C) {
+  CMapR a(A, s.ta ? s.K : s.M, s.ta ? s.M : s.K);
+  CMapR b(B, s.tb ? s.N : s.K, s.tb ? s.K : s.N);
+  MapR c(C, s.M, s.N);
+  if (!s.ta && !s.tb) c.noalias() = a * b;
+  else if (!s.ta && s.tb) c.noalias() = a * b.transpose();
+  else if (s.ta && !s.tb) c.noalias() = a.transpose() * b;
+  else c.noalias() = a.transpose() * b.transpose();
+}
+
+std::vector<int> parse_list(const char* s) {
+  std::vector<int> v;
+  for (const char* p = s; *p;) {
+    v.push_back(std::atoi(p));
+    while (*p && *p != ',') ++p;
+    if (*p == ',') ++p;
+  }
+  return v;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<int> threads = {1, 2};
+  double secs = 0.6;
+  int reps = 5;
+  for (int i = 1; i < argc; ++i) {
+    if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = parse_list(argv[++i]);
+    else if (!std::strcmp(argv[i], "--seconds") && i + 1 < argc) secs = std::atof(argv[++i]);
+    else if (!std::strcmp(argv[i], "--reps") && i + 1 < argc) reps = std::atoi(argv[++i]);
+    else {
+      std::fprintf(stderr, "usage: %s [--threads 1,2] [--seconds 0.6] [--reps 5]\n", argv[0]);
+      return 2;
+    }
+  }
+  if (!__builtin_cpu_supports("avx512f")) {
+    std::fprintf(stderr, "bench_gemm: this CPU has no AVX-512; the peak loop needs it\n");
+    return 1;
+  }
+  std::printf("BLAS: %s\n", nn::blas_info().c_str());
+  std::printf("Eigen %d.%d.%d, %s\n", EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION,
+              Eigen::SimdInstructionSetsInUse());
+
+  const int64_t tok = 256 * 29, d = 256, ff = 1024;
+  const std::vector<Shape3> shapes = {
+      {"linear1 fwd  X W^T (7424x256 . 256x1024)", false, true, tok, ff, d},
+      {"linear1 dX   G W   (7424x1024 . 1024x256)", false, false, tok, d, ff},
+      {"linear1 dW   G^T X (1024x7424 . 7424x256)", true, false, ff, d, tok},
+      {"linear2 fwd  X W^T (7424x1024 . 1024x256)", false, true, tok, d, ff},
+      {"linear2 dX   G W   (7424x256 . 256x1024)", false, false, tok, ff, d},
+      {"linear2 dW   G^T X (256x7424 . 7424x1024)", true, false, d, ff, tok},
+      {"batch-1      (29x256) @ (256x1024)", false, false, 29, ff, d},
+  };
+
+  nn::Rng rng(7);
+  auto fill = [&](std::vector<float>& v) {
+    for (auto& x : v) x = float(rng.uniform(-1, 1));
+  };
+
+  for (int nt : threads) {
+    nn::set_num_threads(nt);
+    Eigen::setNbThreads(nt);
+    const double peak = measure_peak(nt, reps);
+    std::printf("\n== %d thread%s: fp32 FMA peak %.1f GFLOP/s (%.1f per core)\n", nt, nt > 1 ? "s" : "",
+                peak, peak / nt);
+    std::printf("%-44s %10s %7s %10s %7s %8s\n", "shape", "OpenBLAS", "%peak", "Eigen", "%peak",
+                "ratio");
+    double sum_flops = 0, sum_t_blas = 0, sum_t_eigen = 0;
+    for (const Shape3& s : shapes) {
+      std::vector<float> A(size_t(s.M * s.K)), B(size_t(s.K * s.N)), C(size_t(s.M * s.N));
+      fill(A);
+      fill(B);
+      const double flops = 2.0 * double(s.M) * double(s.N) * double(s.K);
+      const int64_t lda = s.ta ? s.M : s.K, ldb = s.tb ? s.K : s.N;
+      const double gb = time_gflops(
+          [&] {
+            nn::gemm(s.ta, s.tb, s.M, s.N, s.K, 1.0f, A.data(), lda, B.data(), ldb, 0.0f, C.data(), s.N);
+          },
+          flops, secs, reps);
+      const double ge = time_gflops([&] { eigen_gemm(s, A.data(), B.data(), C.data()); }, flops, secs, reps);
+      std::printf("%-44s %10.1f %6.1f%% %10.1f %6.1f%% %7.2fx\n", s.name, gb, 100 * gb / peak, ge,
+                  100 * ge / peak, gb / ge);
+      if (s.M > 29) {  // the large products, as one Linear forward+backward
+        sum_flops += flops;
+        sum_t_blas += flops / gb;
+        sum_t_eigen += flops / ge;
+      }
+    }
+    const double lb = sum_flops / sum_t_blas, le = sum_flops / sum_t_eigen;
+    std::printf("%-44s %10.1f %6.1f%% %10.1f %6.1f%% %7.2fx\n", "all six large (time-weighted)", lb,
+                100 * lb / peak, le, 100 * le / peak, lb / le);
+  }
+  return 0;
+}

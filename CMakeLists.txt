@@ -31,6 +31,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(CLI11 QUIET CONFIG)
+find_package(EXPAT REQUIRED)  # MVNX import (src/data), streamed
 
 # GEMM route: OpenBLAS (OpenMP build, same libgomp runtime as ours). Its runtime CPU
 # detection picks the AVX-512 kernels when the environment sets nothing (see bench/).
@@ -71,6 +72,7 @@ if(DIVA_HAVE_model)
 endif()
 if(DIVA_HAVE_data)
   diva_library(diva_data data ${_deps})
+  target_link_libraries(diva_data PUBLIC EXPAT::EXPAT)
   list(APPEND _deps diva_data)
 endif()
 if(DIVA_HAVE_train)

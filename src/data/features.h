@@ -1,0 +1,116 @@
+#pragma once
+// Network inputs, targets and reference frames (paper §3.1, §3.2; DESIGN.md §4).
+//
+// Dimension letters: T = 29 input frames of a window (l + 1, l = 28), read from 30 raw
+// frames so the first input frame has a velocity; J = 23 joints.
+//
+// Per input frame, 81 features:
+//   for each tracker (head, left hand, right hand), 21 values (§3.1):
+//     position 3 | rotation 6D 6 | velocity 9 = (linear 3, 6D of R_{t-1}^T R_t 6) | acceleration 3
+//   then the head projected on the ground (x^HP), 18 values:
+//     position 3 (y = 0) | yaw-only rotation 6D 6 | velocity 9 (linear 3, 6D of the yaw change 6)
+// Linear velocities are finite differences times the frame rate (m/s); the relative
+// rotations are in the body frame, so they are the same in every reference frame.
+// Accelerations are the IMU free accelerations (m/s^2), rotated into the reference frame.
+//
+// Targets per input frame, 23 joints x 9 = 207 (upper 15 x 9 = 135 first, lower 8 x 9 = 72
+// after): the joint's global position and its GLOBAL rotation (6D), both expressed in the
+// window's reference frame; contacts 2 (left, right). Global rather than parent-relative
+// rotations keep joint errors from compounding down the chain; model/skeleton.h converts.
+//
+// Reference frames: origin at the ground-projected head of the middle frame t - l/2
+// (input index 14); R_proj faces that head's heading; R_traj faces the horizontal head
+// displacement from input frame 0 to 28. When that displacement is shorter than
+// `traj_min_disp` we blend towards R_proj's forward: v = d + eps (1 - |d|/eps)^2 f_proj.
+// It equals the paper's definition for |d| >= eps, is smooth in d and reaches f_proj at
+// d = 0. (No continuous direction field can extend d/|d| over the whole disc, so one
+// singular point remains, at d = -0.38 eps f_proj; there we return f_proj.)
+#include <cstdint>
+#include <vector>
+
+#include "data/clip.h"
+
+namespace diva::data {
+
+constexpr int kRawWindow = 30;
+constexpr int kWindow = 29;
+constexpr int kMidFrame = 14;  // t - l/2 as an input index
+constexpr int kTrackerDim = 21;
+constexpr int kHeadProjDim = 18;
+constexpr int kFeatureDim = 3 * kTrackerDim + kHeadProjDim;  // 81
+constexpr int kJointDim = 9;
+constexpr int kUpperDim = model::kNumUpper * kJointDim;  // 135
+constexpr int kLowerDim = model::kNumLower * kJointDim;  // 72
+constexpr int kFullDim = model::kNumSegments * kJointDim;  // 207
+constexpr int kContactDim = 2;
+constexpr int kCalibJoints = model::kNumSegments - 1;  // offsets without the pelvis (§3.3)
+
+// A yaw-only frame on the ground: world = R_y(yaw) * local + origin.
+struct RefFrame {
+  Vec3 origin = Vec3::Zero();
+  double yaw = 0;
+  Mat3 rotation() const { return model::rot_y(yaw); }
+  Vec3 to_local(const Vec3& p) const;       // points
+  Vec3 dir_to_local(const Vec3& v) const;   // directions, velocities
+};
+
+struct FeatureOptions {
+  double traj_min_disp = 0.05;  // m over the window, eps above
+};
+
+// Per-frame world-space quantities that windows read, computed once per clip in double
+// and kept as float (256 values a frame). Windows then only rotate and translate.
+class FrameTable {
+ public:
+  static constexpr int kStride = 256;
+  explicit FrameTable(const Clip& clip);
+  int64_t frames() const { return frames_; }
+  double fps() const { return fps_; }
+  const float* frame(int64_t t) const { return &data_[size_t(t) * kStride]; }
+  int32_t category(int64_t t) const { return category_[size_t(t)]; }
+
+  // Offsets inside one frame's block.
+  static constexpr int kPos = 0;           // (J, 3) joint positions
+  static constexpr int kRot = 69;          // (J, 6) joint rotations, 6D, world
+  static constexpr int kTrkVel = 207;      // (3, 3) tracker linear velocity, world
+  static constexpr int kTrkDRot = 216;     // (3, 6) tracker relative rotation, body
+  static constexpr int kTrkAcc = 234;      // (3, 3) tracker free acceleration, world
+  static constexpr int kHpVel = 243;       // (3) projected head velocity, world
+  static constexpr int kHpDRot = 246;      // (6) projected head yaw change
+  static constexpr int kHeadYaw = 252;     // (2) sin, cos of the head yaw
+  static constexpr int kContacts = 254;    // (2)
+
+ private:
+  int64_t frames_ = 0;
+  double fps_ = 0;
+  std::vector<float> data_;
+  std::vector<int32_t> category_;
+};
+
+struct WindowFrames {
+  RefFrame proj, traj;
+};
+
+// Reference frames of the window of raw frames [start, start + 30).
+WindowFrames reference_frames(const FrameTable& ft, int64_t start, const FeatureOptions& opt = {});
+
+// x: (T, 81), y: (T, 207), y_prev_lower: (T, 72) the lower body one frame earlier (raw
+// frames start .. start + 28, the L-model's previous-window condition, §3.5), expressed
+// in the same frame; contacts: (T, 2). Any output pointer may be null.
+void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x);
+void window_targets(const FrameTable& ft, int64_t start, const RefFrame& ref, float* y, float* y_prev_lower);
+void window_contacts(const FrameTable& ft, int64_t start, float* contacts);
+
+// R_traj -> R_proj: both frames share the origin, so re-expressing is the yaw rotation
+// R_y(yaw_traj - yaw_proj) applied to every position, direction and 6D column.
+Mat3 traj_to_proj(const WindowFrames& w);
+// In place on (T, 207) targets and on (T, 81) features.
+void targets_traj_to_proj(const Mat3& D, float* y, int T);
+void features_traj_to_proj(const Mat3& D, float* x, int T);
+
+// Calibration sample (§3.3): inputs (6, 3, 9) = for each pose, position and 6D rotation of
+// head, left hand, right hand in that pose's ground-projected head frame; targets (22, 3)
+// = the subject's offsets of segments 1..22. The clip must carry calibration poses.
+void calibration_sample(const Clip& clip, float* x, float* y);
+
+}  // namespace diva::data

@@ -1,0 +1,230 @@
+#include "data/windows.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+#include "data/synth.h"
+#include "nn/error.h"
+
+namespace diva::data {
+
+WindowDataset::WindowDataset(const std::vector<Clip>& clips, const WindowOptions& opt) : opt_(opt) {
+  DIVA_CHECK(opt.stride >= 1, "WindowDataset: stride must be >= 1, got ", opt.stride);
+  DIVA_CHECK(!clips.empty(), "WindowDataset: no clips");
+  fps_ = clips.front().fps;
+  for (const Clip& c : clips)
+    DIVA_CHECK(std::abs(c.fps - fps_) < 1e-9, "WindowDataset: clip '", c.name, "' is at ", c.fps,
+               " Hz, the first clip at ", fps_, " Hz; resample on import (divadata convert --fps)");
+  tables_.resize(clips.size());
+#pragma omp parallel for schedule(dynamic, 1)
+  for (size_t i = 0; i < clips.size(); ++i) tables_[i] = std::make_unique<FrameTable>(clips[i]);
+  for (size_t i = 0; i < clips.size(); ++i) {
+    const Clip& c = clips[i];
+    subjects_.push_back(c.subject_id);
+    std::vector<int32_t> map;
+    for (const auto& n : c.category_names) {
+      auto it = std::find(category_names_.begin(), category_names_.end(), n);
+      if (it == category_names_.end()) {
+        category_names_.push_back(n);
+        it = category_names_.end() - 1;
+      }
+      map.push_back(int32_t(it - category_names_.begin()));
+    }
+    category_map_.push_back(map);
+    for (int64_t s = 0; s + kRawWindow <= c.frames; s += opt.stride) windows_.push_back({int32_t(i), s});
+  }
+}
+
+namespace {
+void ensure(nn::Tensor& t, const nn::Shape& shape) {
+  if (!t.defined() || t.shape() != shape || t.dtype() != nn::DType::F32) t = nn::Tensor::empty(shape);
+}
+}  // namespace
+
+void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm) const {
+  DIVA_CHECK(n >= 1, "WindowDataset::fill: empty batch");
+  ensure(b.x_proj, {n, kWindow, kFeatureDim});
+  ensure(b.x_traj, {n, kWindow, kFeatureDim});
+  ensure(b.y_proj, {n, kWindow, kFullDim});
+  ensure(b.y_traj, {n, kWindow, kFullDim});
+  ensure(b.y_prev_lower_proj, {n, kWindow, kLowerDim});
+  ensure(b.y_prev_lower_traj, {n, kWindow, kLowerDim});
+  ensure(b.contacts, {n, kWindow, kContactDim});
+  ensure(b.traj_to_proj, {n, 3, 3});
+  b.size = n;
+  b.category.resize(size_t(n));
+  b.clip.resize(size_t(n));
+  b.start.resize(size_t(n));
+  for (int64_t i = 0; i < n; ++i)
+    DIVA_CHECK(idx[i] >= 0 && idx[i] < size(), "WindowDataset::fill: window ", idx[i], " outside [0, ", size(), ")");
+  float* xp = b.x_proj.data<float>();
+  float* xt = b.x_traj.data<float>();
+  float* yp = b.y_proj.data<float>();
+  float* yt = b.y_traj.data<float>();
+  float* lp = b.y_prev_lower_proj.data<float>();
+  float* lt = b.y_prev_lower_traj.data<float>();
+  float* ct = b.contacts.data<float>();
+  float* dd = b.traj_to_proj.data<float>();
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < n; ++i) {
+    const WindowRef& w = windows_[size_t(idx[i])];
+    const FrameTable& ft = *tables_[size_t(w.clip)];
+    const WindowFrames rf = reference_frames(ft, w.start, opt_.features);
+    window_features(ft, w.start, rf.proj, xp + i * kWindow * kFeatureDim);
+    window_features(ft, w.start, rf.traj, xt + i * kWindow * kFeatureDim);
+    window_targets(ft, w.start, rf.proj, yp + i * kWindow * kFullDim, lp + i * kWindow * kLowerDim);
+    window_targets(ft, w.start, rf.traj, yt + i * kWindow * kFullDim, lt + i * kWindow * kLowerDim);
+    window_contacts(ft, w.start, ct + i * kWindow * kContactDim);
+    const Mat3 D = traj_to_proj(rf);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) dd[i * 9 + r * 3 + c] = float(D(r, c));
+    b.category[size_t(i)] = category_map_[size_t(w.clip)][size_t(ft.category(w.start + kWindow))];
+    b.clip[size_t(i)] = w.clip;
+    b.start[size_t(i)] = w.start;
+  }
+  if (norm && !norm->empty()) norm->apply(b);
+}
+
+NormStats WindowDataset::compute_stats(int64_t max_windows, uint64_t seed) const {
+  DIVA_CHECK(size() > 0, "compute_stats: the dataset has no window");
+  std::vector<int64_t> idx(static_cast<size_t>(size()));
+  for (int64_t i = 0; i < size(); ++i) idx[size_t(i)] = i;
+  nn::Rng rng(seed);
+  for (int64_t i = size() - 1; i > 0; --i) std::swap(idx[size_t(i)], idx[size_t(rng.randint(i + 1))]);
+  const int64_t n = std::min<int64_t>(max_windows, size());
+  // Accumulate in double over chunks so the batch memory stays small.
+  std::vector<double> s[2], s2[2];
+  for (int f = 0; f < 2; ++f) s[f].assign(kFeatureDim, 0.0), s2[f].assign(kFeatureDim, 0.0);
+  Batch b;
+  for (int64_t at = 0; at < n; at += 1024) {
+    const int64_t m = std::min<int64_t>(1024, n - at);
+    fill(idx.data() + at, m, b);
+    for (int f = 0; f < 2; ++f) {
+      const float* x = (f == 0 ? b.x_proj : b.x_traj).data<float>();
+      for (int64_t r = 0; r < m * kWindow; ++r)
+        for (int c = 0; c < kFeatureDim; ++c) {
+          const double v = x[r * kFeatureDim + c];
+          s[f][c] += v, s2[f][c] += v * v;
+        }
+    }
+  }
+  NormStats st;
+  const double cnt = double(n) * kWindow;
+  std::vector<float>* means[2] = {&st.mean_proj, &st.mean_traj};
+  std::vector<float>* stds[2] = {&st.std_proj, &st.std_traj};
+  for (int f = 0; f < 2; ++f) {
+    means[f]->resize(kFeatureDim);
+    stds[f]->resize(kFeatureDim);
+    for (int c = 0; c < kFeatureDim; ++c) {
+      const double m = s[f][c] / cnt, var = std::max(s2[f][c] / cnt - m * m, 0.0);
+      const double sd = std::sqrt(var);
+      (*means[f])[c] = float(m);
+      (*stds[f])[c] = sd < 1e-4 ? 1.0f : float(sd);
+    }
+  }
+  return st;
+}
+
+void NormStats::apply(Batch& b) const {
+  DIVA_CHECK(mean_proj.size() == size_t(kFeatureDim) && std_proj.size() == size_t(kFeatureDim) &&
+                 mean_traj.size() == size_t(kFeatureDim) && std_traj.size() == size_t(kFeatureDim),
+             "NormStats::apply: statistics must have ", kFeatureDim, " channels per frame");
+  for (int f = 0; f < 2; ++f) {
+    float* x = (f == 0 ? b.x_proj : b.x_traj).data<float>();
+    const float* m = (f == 0 ? mean_proj : mean_traj).data();
+    const float* sd = (f == 0 ? std_proj : std_traj).data();
+    float inv[kFeatureDim];
+    for (int c = 0; c < kFeatureDim; ++c) inv[c] = 1.0f / sd[c];
+    const int64_t rows = b.size * kWindow;
+#pragma omp parallel for schedule(static)
+    for (int64_t r = 0; r < rows; ++r)
+      for (int c = 0; c < kFeatureDim; ++c) x[r * kFeatureDim + c] = (x[r * kFeatureDim + c] - m[c]) * inv[c];
+  }
+}
+
+void NormStats::save(h5::File& f, const std::string& group) const {
+  DIVA_CHECK(!empty(), "NormStats::save: no statistics");
+  f.write(group + "/mean_proj", mean_proj.data(), {kFeatureDim});
+  f.write(group + "/std_proj", std_proj.data(), {kFeatureDim});
+  f.write(group + "/mean_traj", mean_traj.data(), {kFeatureDim});
+  f.write(group + "/std_traj", std_traj.data(), {kFeatureDim});
+}
+
+NormStats NormStats::load(const h5::File& f, const std::string& group) {
+  NormStats s;
+  s.mean_proj = f.read<float>(group + "/mean_proj", {kFeatureDim});
+  s.std_proj = f.read<float>(group + "/std_proj", {kFeatureDim});
+  s.mean_traj = f.read<float>(group + "/mean_traj", {kFeatureDim});
+  s.std_traj = f.read<float>(group + "/std_traj", {kFeatureDim});
+  for (const auto* v : {&s.std_proj, &s.std_traj})
+    for (float x : *v)
+      DIVA_CHECK(std::isfinite(x) && x > 0, f.path(), ": ", group, ": a normalisation std is ", x,
+                 ", expected positive");
+  return s;
+}
+
+BatchSampler::BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t seed, bool shuffle, bool drop_last)
+    : ds_(ds), batch_(batch_size), seed_(seed), shuffle_(shuffle), drop_last_(drop_last) {
+  DIVA_CHECK(batch_size >= 1, "BatchSampler: batch size must be >= 1, got ", batch_size);
+  DIVA_CHECK(ds.size() >= (drop_last ? batch_size : 1), "BatchSampler: dataset has ", ds.size(),
+             " windows, fewer than one batch of ", batch_size);
+  new_epoch();
+}
+
+int64_t BatchSampler::batches_per_epoch() const {
+  return drop_last_ ? ds_.size() / batch_ : (ds_.size() + batch_ - 1) / batch_;
+}
+
+void BatchSampler::new_epoch() {
+  ++epoch_;
+  pos_ = 0;
+  order_.resize(size_t(ds_.size()));
+  for (int64_t i = 0; i < ds_.size(); ++i) order_[size_t(i)] = i;
+  if (shuffle_) {
+    nn::Rng rng(seed_ ^ (0x9E3779B97F4A7C15ull * uint64_t(epoch_ + 1)));
+    for (int64_t i = ds_.size() - 1; i > 0; --i) std::swap(order_[size_t(i)], order_[size_t(rng.randint(i + 1))]);
+  }
+}
+
+void BatchSampler::next(Batch& b, const NormStats* norm) {
+  const int64_t left = ds_.size() - pos_;
+  if (left <= 0 || (drop_last_ && left < batch_)) new_epoch();
+  const int64_t n = std::min(batch_, ds_.size() - pos_);
+  ds_.fill(order_.data() + pos_, n, b, norm);
+  pos_ += n;
+}
+
+void BatchSampler::skip(int64_t n) {
+  // Advances exactly as n calls of next() would, without filling any batch (resuming).
+  for (int64_t k = 0; k < n; ++k) {
+    const int64_t left = ds_.size() - pos_;
+    if (left <= 0 || (drop_last_ && left < batch_)) new_epoch();
+    pos_ += std::min(batch_, ds_.size() - pos_);
+  }
+}
+
+std::vector<Clip> load_split(const std::string& dir, const std::string& split) {
+  const auto entries = read_manifest((std::filesystem::path(dir) / "manifest.tsv").string());
+  std::vector<std::string> files;
+  for (const auto& e : entries)
+    if (e.split == split) files.push_back((std::filesystem::path(dir) / e.file).string());
+  DIVA_CHECK(!files.empty(), "load_split: ", dir, "/manifest.tsv lists no clip in split '", split, "'");
+  std::vector<Clip> clips(files.size());
+  for (size_t i = 0; i < files.size(); ++i) clips[i] = read_clip(files[i]);  // HDF5: one thread
+  return clips;
+}
+
+CalibrationBatch calibration_batch(const std::vector<const Clip*>& clips) {
+  DIVA_CHECK(!clips.empty(), "calibration_batch: no clips");
+  const int64_t B = int64_t(clips.size());
+  CalibrationBatch cb;
+  cb.x = nn::Tensor::empty({B, kNumCalibrationPoses, 3, 9});
+  cb.y = nn::Tensor::empty({B, kCalibJoints, 3});
+  for (int64_t i = 0; i < B; ++i)
+    calibration_sample(*clips[size_t(i)], cb.x.data<float>() + i * kNumCalibrationPoses * 27,
+                       cb.y.data<float>() + i * kCalibJoints * 3);
+  return cb;
+}
+
+}  // namespace diva::data

@@ -1,0 +1,116 @@
+#pragma once
+// Sliding windows over clips, batched into tensors for training (DESIGN.md §7).
+//
+// Shapes: B windows, T = 29 input frames. Every window is computed in both reference
+// frames (§3.2); the batch also carries the rotation that re-expresses R_traj quantities
+// in R_proj, which the B-model needs (§3.7).
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "data/clip.h"
+#include "data/features.h"
+#include "nn/hdf5.h"
+#include "nn/rng.h"
+#include "nn/tensor.h"
+
+namespace diva::data {
+
+struct Batch {
+  int64_t size = 0;
+  nn::Tensor x_proj, x_traj;                        // (B, T, 81) inputs
+  nn::Tensor y_proj, y_traj;                        // (B, T, 207) full body: [upper 135 | lower 72]
+  nn::Tensor y_prev_lower_proj, y_prev_lower_traj;  // (B, T, 72) lower body one frame earlier
+  nn::Tensor contacts;                              // (B, T, 2) left, right (0/1)
+  nn::Tensor traj_to_proj;                          // (B, 3, 3) v_proj = D v_traj
+  std::vector<int32_t> category;                    // (B) category of the window's last frame
+  std::vector<int32_t> clip;                        // (B) clip index in the dataset
+  std::vector<int64_t> start;                       // (B) first raw frame
+};
+
+// Per-channel input normalisation, computed once on the training split (§7) and stored
+// with the model. Channels that never vary (the projected head's height, the y parts of
+// its yaw-only rotation) keep std = 1 so they pass through unchanged.
+struct NormStats {
+  std::vector<float> mean_proj, std_proj, mean_traj, std_traj;  // 81 each
+  bool empty() const { return mean_proj.empty(); }
+  void apply(Batch& b) const;  // x <- (x - mean) / std, both frames
+  // Stored as datasets <group>/{mean_proj, std_proj, mean_traj, std_traj}.
+  void save(h5::File& f, const std::string& group) const;
+  static NormStats load(const h5::File& f, const std::string& group);
+};
+
+struct WindowOptions {
+  int stride = 1;  // raw frames between consecutive window starts
+  FeatureOptions features;
+};
+
+struct WindowRef {
+  int32_t clip;
+  int64_t start;
+};
+
+class WindowDataset {
+ public:
+  // Builds the per-frame tables of every clip; clips shorter than 30 frames add no window.
+  // All clips must share one frame rate (features are per-frame finite differences).
+  WindowDataset(const std::vector<Clip>& clips, const WindowOptions& opt = {});
+
+  int64_t size() const { return int64_t(windows_.size()); }
+  int num_clips() const { return int(tables_.size()); }
+  const WindowRef& window(int64_t i) const { return windows_[size_t(i)]; }
+  const std::string& subject(int clip) const { return subjects_[size_t(clip)]; }
+  const std::vector<std::string>& category_names() const { return category_names_; }
+  double fps() const { return fps_; }
+  const WindowOptions& options() const { return opt_; }
+
+  // Fills `b` with the windows idx[0..n) (OpenMP over windows). Tensors are re-used when
+  // `b` already has the right batch size. Applies `norm` to the inputs when non-empty.
+  void fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm = nullptr) const;
+  // Mean and std of the inputs over up to max_windows windows drawn with `seed`.
+  NormStats compute_stats(int64_t max_windows = 20000, uint64_t seed = 0) const;
+
+ private:
+  WindowOptions opt_;
+  double fps_ = 0;
+  std::vector<std::unique_ptr<FrameTable>> tables_;
+  std::vector<std::vector<int32_t>> category_map_;  // clip-local -> dataset category
+  std::vector<std::string> category_names_;
+  std::vector<std::string> subjects_;
+  std::vector<WindowRef> windows_;
+};
+
+// Seeded epochs over a dataset: a fresh permutation per epoch (Fisher-Yates from
+// nn::Rng), so the order depends only on the seed and the epoch.
+class BatchSampler {
+ public:
+  BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t seed, bool shuffle = true,
+               bool drop_last = true);
+  // Fills the next batch; starts a new epoch when the current one is exhausted.
+  void next(Batch& b, const NormStats* norm = nullptr);
+  // Advances past n batches without filling them (resuming a run at step n).
+  void skip(int64_t n);
+  int64_t epoch() const { return epoch_; }
+  int64_t batches_per_epoch() const;
+
+ private:
+  void new_epoch();
+  const WindowDataset& ds_;
+  int64_t batch_;
+  uint64_t seed_;
+  bool shuffle_, drop_last_;
+  int64_t epoch_ = -1, pos_ = 0;
+  std::vector<int64_t> order_;
+};
+
+// Clips of one split ("train", "val", "test") of a dataset directory with manifest.tsv.
+std::vector<Clip> load_split(const std::string& dir, const std::string& split);
+
+// Calibration batch from clips with calibration poses: x (B, 6, 3, 9), y (B, 22, 3).
+struct CalibrationBatch {
+  nn::Tensor x, y;
+};
+CalibrationBatch calibration_batch(const std::vector<const Clip*>& clips);
+
+}  // namespace diva::data

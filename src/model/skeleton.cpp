@@ -1,0 +1,82 @@
+#include "model/skeleton.h"
+
+namespace diva::model {
+
+const std::array<std::string_view, kNumSegments>& segment_names() {
+  static const std::array<std::string_view, kNumSegments> names = {
+      "Pelvis",        "L5",           "L3",           "T12",          "T8",
+      "Neck",          "Head",         "RightShoulder", "RightUpperArm", "RightForeArm",
+      "RightHand",     "LeftShoulder", "LeftUpperArm", "LeftForeArm",  "LeftHand",
+      "RightUpperLeg", "RightLowerLeg", "RightFoot",   "RightToe",     "LeftUpperLeg",
+      "LeftLowerLeg",  "LeftFoot",     "LeftToe"};
+  return names;
+}
+
+const std::array<int, kNumSegments>& segment_parents() {
+  // Shoulders hang off T8 and the legs off the pelvis, as in MVN.
+  static const std::array<int, kNumSegments> parents = {
+      -1, Pelvis, L5, L3, T12, T8, Neck,
+      T8, RightShoulder, RightUpperArm, RightForeArm,
+      T8, LeftShoulder, LeftUpperArm, LeftForeArm,
+      Pelvis, RightUpperLeg, RightLowerLeg, RightFoot,
+      Pelvis, LeftUpperLeg, LeftLowerLeg, LeftFoot};
+  return parents;
+}
+
+int segment_index(std::string_view name) {
+  const auto& n = segment_names();
+  for (int j = 0; j < kNumSegments; ++j)
+    if (n[j] == name) return j;
+  return -1;
+}
+
+const std::array<std::string_view, kNumTrackers>& tracker_names() {
+  static const std::array<std::string_view, kNumTrackers> names = {"Head", "LeftHand", "RightHand"};
+  return names;
+}
+
+Rotations local_to_global(const Rotations& local) {
+  const auto& par = segment_parents();
+  Rotations g;
+  for (int j = 0; j < kNumSegments; ++j) g[j] = par[j] < 0 ? local[j] : Mat3(g[par[j]] * local[j]);
+  return g;
+}
+
+Rotations global_to_local(const Rotations& global) {
+  const auto& par = segment_parents();
+  Rotations l;
+  for (int j = 0; j < kNumSegments; ++j)
+    l[j] = par[j] < 0 ? global[j] : Mat3(global[par[j]].transpose() * global[j]);
+  return l;
+}
+
+Positions positions_from_global(const Vec3& root, const Rotations& global, const Offsets& offsets) {
+  const auto& par = segment_parents();
+  Positions p;
+  p[0] = root;
+  for (int j = 1; j < kNumSegments; ++j)
+    p[j] = p[par[j]] + global[par[j]] * offsets.row(j).transpose();
+  return p;
+}
+
+void forward_kinematics(const Vec3& root, const Rotations& local, const Offsets& offsets,
+                        Rotations& global_out, Positions& pos_out) {
+  global_out = local_to_global(local);
+  pos_out = positions_from_global(root, global_out, offsets);
+}
+
+Offsets offsets_from_pose(const Positions& pos, const Rotations& global) {
+  const auto& par = segment_parents();
+  Offsets o = Offsets::Zero();
+  for (int j = 1; j < kNumSegments; ++j)
+    o.row(j) = (global[par[j]].transpose() * (pos[j] - pos[par[j]])).transpose();
+  return o;
+}
+
+std::array<double, kNumSegments> bone_lengths(const Offsets& offsets) {
+  std::array<double, kNumSegments> l{};
+  for (int j = 0; j < kNumSegments; ++j) l[j] = offsets.row(j).norm();
+  return l;
+}
+
+}  // namespace diva::model

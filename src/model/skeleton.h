@@ -1,0 +1,61 @@
+#pragma once
+// The 23-segment Xsens MVN skeleton (DESIGN.md §4, paper §3.1) and forward kinematics.
+//
+// Segment order is fixed: the first 15 (pelvis included) are the upper body, the last 8 the
+// lower body, so a full-body vector [upper | lower] is the segments in order. Offsets are
+// the skeleton: row j is the position of segment j's origin relative to its parent's
+// origin, in the parent's frame, when every local rotation is the identity (Xsens's
+// neutral pose, all segment axes aligned with the world). Row 0 (pelvis) is zero: the
+// pelvis position is given separately. Shapes: J = 23 joints.
+#include <array>
+#include <string>
+#include <string_view>
+
+#include "model/rotation.h"
+
+namespace diva::model {
+
+constexpr int kNumSegments = 23;
+constexpr int kNumUpper = 15;
+constexpr int kNumLower = 8;
+constexpr int kNumTrackers = 3;
+
+enum Segment : int {
+  Pelvis = 0, L5, L3, T12, T8, Neck, Head,
+  RightShoulder, RightUpperArm, RightForeArm, RightHand,
+  LeftShoulder, LeftUpperArm, LeftForeArm, LeftHand,
+  RightUpperLeg, RightLowerLeg, RightFoot, RightToe,
+  LeftUpperLeg, LeftLowerLeg, LeftFoot, LeftToe,
+};
+
+// The Xsens names, in order.
+const std::array<std::string_view, kNumSegments>& segment_names();
+// Parent index of each segment; -1 for the pelvis. A parent always precedes its child.
+const std::array<int, kNumSegments>& segment_parents();
+// Index of a segment name, or -1 when unknown.
+int segment_index(std::string_view name);
+inline bool is_upper(int j) { return j < kNumUpper; }
+
+// The trackers, in feature order: head, left hand, right hand (§3.1: x^H, x^L, x^R).
+constexpr std::array<int, kNumTrackers> kTrackerSegments = {Head, LeftHand, RightHand};
+const std::array<std::string_view, kNumTrackers>& tracker_names();
+
+using Offsets = Eigen::Matrix<double, kNumSegments, 3, Eigen::RowMajor>;  // (J, 3)
+using Rotations = std::array<Mat3, kNumSegments>;
+using Positions = std::array<Vec3, kNumSegments>;
+
+// Local (parent-relative) rotations -> global: G_j = G_parent * L_j, G_pelvis = L_pelvis.
+Rotations local_to_global(const Rotations& local);
+// Global -> local: L_j = G_parent^T * G_j.
+Rotations global_to_local(const Rotations& global);
+// Positions from global rotations: p_j = p_parent + G_parent * offset_j, p_0 = root.
+Positions positions_from_global(const Vec3& root, const Rotations& global, const Offsets& offsets);
+// Forward kinematics from local rotations; fills global rotations and positions.
+void forward_kinematics(const Vec3& root, const Rotations& local, const Offsets& offsets,
+                        Rotations& global_out, Positions& pos_out);
+// The offsets a posed skeleton implies: offset_j = G_parent^T (p_j - p_parent).
+Offsets offsets_from_pose(const Positions& pos, const Rotations& global);
+// Length of each bone |offset_j| (0 for the pelvis).
+std::array<double, kNumSegments> bone_lengths(const Offsets& offsets);
+
+}  // namespace diva::model

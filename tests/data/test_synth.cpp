@@ -1,0 +1,115 @@
+// The synthetic generator's quality, tested rather than assumed (issue 3 §4).
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <set>
+
+#include "data/quality.h"
+#include "data/synth.h"
+
+using namespace diva::data;
+
+namespace {
+
+// Every category once, a few seconds each, for one subject.
+std::vector<Category> all_categories() {
+  std::vector<Category> v;
+  for (int k = 0; k < kNumCategories; ++k) v.push_back(Category(k));
+  return v;
+}
+
+const Clip& shared_clip() {
+  static const Clip clip = [] {
+    diva::nn::Rng rng(7);
+    const Subject s = sample_subject("s00", rng);
+    GenClipOptions opt;
+    opt.seconds = 170;  // long enough for every category once
+    return generate_clip(s, all_categories(), 42, opt, "quality");
+  }();
+  return clip;
+}
+
+}  // namespace
+
+TEST_CASE("synth: generated clip is valid and covers every category", "[synth]") {
+  const Clip& c = shared_clip();
+  REQUIRE_NOTHROW(validate_clip(c, "generated"));
+  std::set<int> seen(c.category.begin(), c.category.end());
+  CHECK(int(seen.size()) == kNumCategories);
+  CHECK(c.has_calibration());
+}
+
+TEST_CASE("synth: quality checks", "[synth]") {
+  const ClipQuality q = clip_quality(shared_clip());
+  INFO("max contact speed " << q.max_contact_speed << " m/s, bone error " << q.max_bone_error
+                            << " m, min foot height " << q.min_foot_height << " m, acc low-freq rel error "
+                            << q.acc_lowfreq_rel_error << ", strike energy ratio " << q.strike_energy_ratio
+                            << " over " << q.strikes << " strikes");
+  CHECK(q.max_contact_speed < 0.02);
+  CHECK(q.max_bone_error < 1e-6);
+  CHECK(q.min_foot_height > -0.01);
+  CHECK(q.acc_lowfreq_rel_error < 0.1);
+  CHECK(q.strikes > 50);
+}
+
+TEST_CASE("synth: head acceleration carries heel-strike transients in locomotion", "[synth]") {
+  // Locomotion is where the transients matter (§4.4). Jumps and flight phases carry their
+  // own large, real accelerations, so a mixed clip's ratio is lower; we report both.
+  for (uint64_t seed : {1, 2, 3}) {
+    diva::nn::Rng rng(seed);
+    const Subject s = sample_subject("s", rng);
+    GenClipOptions opt;
+    opt.seconds = 60;
+    const Clip c = generate_clip(s, {Category::Walk, Category::Jog, Category::Run, Category::PaceChange,
+                                     Category::WalkBackward, Category::SideStep, Category::CrouchWalk},
+                                 seed, opt, "loco");
+    const ClipQuality q = clip_quality(c);
+    INFO("seed " << seed << ": strike energy ratio " << q.strike_energy_ratio << " over " << q.strikes << " strikes");
+    CHECK(q.strikes > 60);
+    CHECK(q.strike_energy_ratio > 2.0);
+    CHECK(q.max_contact_speed < 0.02);
+  }
+  const ClipQuality mixed = clip_quality(shared_clip());
+  INFO("mixed clip ratio " << mixed.strike_energy_ratio);
+  CHECK(mixed.strike_energy_ratio > 1.2);
+}
+
+TEST_CASE("synth: heights follow the truncated normal of §3.9", "[synth]") {
+  diva::nn::Rng rng(11);
+  const int n = 20000;
+  double sum = 0, sum2 = 0, lo = 1e9, hi = 0;
+  for (int i = 0; i < n; ++i) {
+    const double h = sample_height_cm(rng);
+    sum += h, sum2 += h * h, lo = std::min(lo, h), hi = std::max(hi, h);
+  }
+  const double mean = sum / n, sd = std::sqrt(sum2 / n - mean * mean);
+  // N(173.77, 8.98^2) truncated to [159, 192]: mean 174.28, sd 7.53 (closed form).
+  INFO("mean " << mean << " sd " << sd << " range " << lo << " - " << hi);
+  CHECK(lo >= 159.0);
+  CHECK(hi <= 192.0);
+  CHECK(std::abs(mean - 174.28) < 0.25);
+  CHECK(std::abs(sd - 7.53) < 0.15);
+}
+
+TEST_CASE("synth: deterministic for a seed", "[synth]") {
+  diva::nn::Rng r1(5), r2(5);
+  const Subject a = sample_subject("a", r1), b = sample_subject("a", r2);
+  GenClipOptions opt;
+  opt.seconds = 8;
+  const Clip c1 = generate_clip(a, {Category::Walk, Category::Kick}, 9, opt, "x");
+  const Clip c2 = generate_clip(b, {Category::Walk, Category::Kick}, 9, opt, "x");
+  CHECK(c1.positions == c2.positions);
+  CHECK(c1.free_acc == c2.free_acc);
+  CHECK(c1.contacts == c2.contacts);
+  const Clip c3 = generate_clip(a, {Category::Walk, Category::Kick}, 10, opt, "x");
+  CHECK(c1.positions != c3.positions);
+}
+
+TEST_CASE("synth: subjects vary in proportions, bones stay constant", "[synth]") {
+  diva::nn::Rng rng(3);
+  const Subject a = sample_subject("a", rng), b = sample_subject("b", rng);
+  const double ra = a.offsets.row(diva::model::LeftLowerLeg).norm() / a.height;
+  const double rb = b.offsets.row(diva::model::LeftLowerLeg).norm() / b.height;
+  CHECK(std::abs(ra - rb) > 1e-4);
+}

@@ -16,6 +16,8 @@
 //                      [--mode train,frame]
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <ctime>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -107,22 +109,30 @@ int main(int argc, char** argv) {
       Tensor R = nn::randn({B, T, E}, data);
       x.set_requires_grad(true);
       std::vector<double> dt;
-      double checksum = 0;
+      double checksum = 0, cpu = 0;
       for (int s = 0; s < steps + 2; ++s) {  // two warm-up steps fill the tensor pool
         layer.zero_grad();
         x.zero_grad();
         const auto t0 = Clock::now();
+        const std::clock_t c0 = std::clock();
         Tensor y = layer.forward(x, Tensor(), &drop);
         Tensor loss = nn::ops::sum(nn::ops::mul(y, R));
         nn::backward(loss);
-        if (s >= 2) dt.push_back(seconds_since(t0));
+        if (s >= 2) {
+          dt.push_back(seconds_since(t0));
+          cpu += double(std::clock() - c0) / CLOCKS_PER_SEC;
+        }
         if (s == 2) checksum = grad_checksum(layer);
       }
       const double med = percentile(dt, 0.5);
+      double wall = 0;
+      for (double v : dt) wall += v;
+      // CPU time over wall time x threads: well below 100% means other processes took the
+      // cores and the figure is not trustworthy (spinning OpenMP threads count as busy).
       std::printf("train fwd+bwd B=%lld T=%lld: median %.2f ms/step (min %.2f, max %.2f) -> %.1f samples/s"
-                  "  [grad checksum %.9g]\n",
+                  "  [cpu %.0f%%; grad checksum %.9g]\n",
                   (long long)B, (long long)T, med * 1e3, percentile(dt, 0) * 1e3, percentile(dt, 1) * 1e3,
-                  double(B) / med, checksum);
+                  double(B) / med, 100 * cpu / (wall * nt), checksum);
       std::printf("RESULT ours train threads=%d samples_per_s=%.3f ms_per_step=%.3f\n", nt, double(B) / med,
                   med * 1e3);
     }

@@ -70,19 +70,21 @@ def main():
             g = torch.Generator().manual_seed(2)
             x = torch.randn(B, T, E, generator=g, requires_grad=True)
             R = torch.randn(B, T, E, generator=g)
-            dt = []
+            dt, cpu = [], 0.0
             for s in range(a.steps + 2):
                 layer.zero_grad(set_to_none=True)
                 x.grad = None
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 y = layer(x)
                 loss = (y * R).sum()
                 loss.backward()
                 if s >= 2:
                     dt.append(time.perf_counter() - t0)
+                    cpu += time.process_time() - c0
             med = statistics.median(dt)
-            print("train fwd+bwd B=%d T=%d: median %.2f ms/step (min %.2f, max %.2f) -> %.1f samples/s"
-                  % (B, T, med * 1e3, min(dt) * 1e3, max(dt) * 1e3, B / med))
+            # CPU over wall x threads: well below 100% means the cores were shared.
+            print("train fwd+bwd B=%d T=%d: median %.2f ms/step (min %.2f, max %.2f) -> %.1f samples/s  [cpu %.0f%%]"
+                  % (B, T, med * 1e3, min(dt) * 1e3, max(dt) * 1e3, B / med, 100 * cpu / (sum(dt) * nt)))
             print("RESULT torch train threads=%d samples_per_s=%.3f ms_per_step=%.3f" % (nt, B / med, med * 1e3),
                   flush=True)
         if "frame" in a.mode:

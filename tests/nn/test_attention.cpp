@@ -135,3 +135,22 @@ TEST_CASE("attention: argument errors", "[attention]") {
   CHECK_THROWS_AS(ops::attention(qkv, 2, Tensor(), 0.1, nullptr), diva::Error);
   CHECK_THROWS_AS(ops::attention(rand64({10, 24}, 1), 2), diva::Error);
 }
+
+TEST_CASE("attention: dropout_keep (its mask source) equals sequential Rng::uniform draws", "[attention][dropout]") {
+  // Large masks are drawn in jumped-ahead lanes; they must be the sequential stream bit for
+  // bit, and leave the Rng where n sequential draws would.
+  for (int64_t n : {int64_t(1000), int64_t(1) << 16, int64_t(100003), int64_t(1) << 20}) {
+    for (double p : {0.1, 0.5, 0.9}) {
+      Rng a(n + 17), b(n + 17);
+      std::vector<float> keep(static_cast<size_t>(n));
+      ops::dropout_keep<float>(a, p, n, keep.data());
+      const float scale = float(1.0 / (1.0 - p));
+      int64_t bad = -1;
+      for (int64_t i = 0; i < n && bad < 0; ++i)
+        if (keep[size_t(i)] != (b.uniform() >= p ? scale : 0.0f)) bad = i;
+      INFO("n = " << n << " p = " << p << " first mismatch at " << bad);
+      CHECK(bad == -1);
+      CHECK(a.state() == b.state());
+    }
+  }
+}

@@ -1,23 +1,29 @@
 // divatrain: training front end. Parsing and printing only; the work is library calls.
+//   divatrain train --config configs/quick.toml [--data DIR] [--out DIR] [--resume [CKPT]] [--set key=value ...]
+//   divatrain calib --config configs/quick.toml
+//   divatrain demo
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
+#include <filesystem>
 #include <string>
 
 #include "nn/error.h"
 #include "nn/gemm.h"
 #include "train/copy_task.h"
+#include "train/trainer.h"
 
 namespace {
 
-int run_demo(const diva::train::CopyTaskOptions& o) {
+using namespace diva;
+
+int run_demo(const train::CopyTaskOptions& o) {
   std::printf("divatrain demo: 2-layer transformer + conv head learning a smoothed, delayed copy\n");
-  std::printf("  (T=%ld, d=%ld, %ld heads, delay %ld, batch %ld, %ld steps; %s)\n", long(o.frames),
-              long(o.width), long(o.heads), long(o.delay), long(o.batch), long(o.steps),
-              diva::nn::blas_info().c_str());
+  std::printf("  (T=%ld, d=%ld, %ld heads, delay %ld, batch %ld, %ld steps; %s)\n", long(o.frames), long(o.width),
+              long(o.heads), long(o.delay), long(o.batch), long(o.steps), nn::blas_info().c_str());
   double first = 0;
   const int64_t every = std::max<int64_t>(1, o.steps / 20);
-  auto losses = diva::train::train_copy_task(o, [&](int64_t step, double loss) {
+  auto losses = train::train_copy_task(o, [&](int64_t step, double loss) {
     if (step == 0) first = loss;
     if (step % every == 0 || step + 1 == o.steps)
       std::printf("  step %5ld  loss %.6f  (%.1fx below the first step)\n", long(step), loss, first / loss);
@@ -29,18 +35,84 @@ int run_demo(const diva::train::CopyTaskOptions& o) {
   return 0;
 }
 
+train::TrainConfig load_config(const std::string& path, const std::vector<std::string>& sets, const std::string& data,
+                               const std::string& out, int threads) {
+  train::Toml t = train::Toml::load(path);
+  for (const std::string& s : sets) t.set_from_string(s);
+  if (!data.empty()) t.set_from_string("data.dir=\"" + data + "\"");
+  if (!out.empty()) t.set_from_string("train.out_dir=\"" + out + "\"");
+  if (threads > 0) t.set_from_string("train.threads=" + std::to_string(threads));
+  return train::TrainConfig::from_toml(t);
+}
+
+int run_train(const train::TrainConfig& cfg, const std::string& resume) {
+  train::install_stop_handlers();
+  train::TrainerOptions opt;
+  opt.resume = resume;
+  std::printf("divatrain: config '%s', %ld steps of batch %ld, output in %s\n", cfg.name.c_str(), long(cfg.train.steps),
+              long(cfg.train.batch), cfg.train.out_dir.c_str());
+  train::TrainSummary s = train::train_fmodel(cfg, opt);
+  if (!s.term_names.empty() && !s.first_terms.empty()) {
+    std::printf("\nloss terms, first vs last log window:\n");
+    for (size_t i = 0; i < s.term_names.size(); ++i)
+      std::printf("  %-16s %12.5g -> %12.5g\n", s.term_names[i].c_str(), s.first_terms[i], s.last_terms[i]);
+    std::printf("  %-16s %12.5g -> %12.5g\n", "total", s.first_terms.back(), s.last_terms.back());
+  }
+  if (s.has_val) {
+    std::printf("\nvalidation (online protocol, ground-truth skeleton) at step %ld:\n", long(s.end_step));
+    std::printf("  %-10s", "");
+    for (const auto& [n, v] : s.val.named()) std::printf(" %8s", n.c_str());
+    std::printf("\n  %-10s", "DivaTrack");
+    for (const auto& [n, v] : s.val.named()) std::printf(" %8.2f", v);
+    std::printf("\n  %-10s", "mean pose");
+    for (const auto& [n, v] : s.baseline.named()) std::printf(" %8.2f", v);
+    std::printf("\n  MJPE: %.2f cm vs the mean-pose baseline's %.2f cm (%.1fx better)\n", s.val.mjpe, s.baseline.mjpe,
+                s.baseline.mjpe / std::max(s.val.mjpe, 1e-9));
+  }
+  std::printf("checkpoints: %s%s%s\n", s.last_checkpoint.c_str(), s.best_checkpoint.empty() ? "" : ", best: ",
+              s.best_checkpoint.c_str());
+  return s.interrupted ? 130 : 0;
+}
+
+int run_calib(const train::TrainConfig& cfg) {
+  train::CalibSummary s = train::train_calibration(cfg);
+  std::printf("\ncalibration model: mean bone-length error on held-out subjects %.2f cm (Table 3 layout)\n",
+              s.mean_error_cm);
+  for (const std::string& n : s.joint_names) std::printf(" %8s", n.c_str());
+  std::printf("\n");
+  for (double e : s.bone_error_cm) std::printf(" %8.2f", e);
+  std::printf("\ncheckpoint: %s\n", s.checkpoint.c_str());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"divatrain: train DivaTrack models"};
   app.require_subcommand(1);
-  diva::train::CopyTaskOptions demo;
+  std::string config = "configs/quick.toml", data, out, resume;
+  std::vector<std::string> sets;
+  int threads = 0;
+  auto common = [&](CLI::App* c) {
+    c->add_option("--config,-c", config, "TOML config (configs/paper.toml, quick.toml, ci.toml)")->check(CLI::ExistingFile);
+    c->add_option("--data", data, "dataset folder with manifest.tsv (default: generate one)");
+    c->add_option("--out", out, "output folder (default: train.out_dir)");
+    c->add_option("--set", sets, "override a config key, e.g. --set train.steps=100");
+    c->add_option("--threads", threads, "threads (default: train.threads, else all cores)")->check(CLI::NonNegativeNumber);
+  };
+  CLI::App* tr = app.add_subcommand("train", "train the F-Model end to end with Eq. 1");
+  common(tr);
+  tr->add_option("--resume", resume, "checkpoint to continue from (e.g. runs/quick/last.h5)")->check(CLI::ExistingFile);
+  CLI::App* ca = app.add_subcommand("calib", "train the calibration MLP (§3.3) and report bone-length errors");
+  common(ca);
+  train::CopyTaskOptions demo;
   CLI::App* d = app.add_subcommand("demo", "learning test of the autograd layer (seq2seq copy task)");
   d->add_option("--steps", demo.steps, "training steps")->check(CLI::PositiveNumber);
   d->add_option("--batch", demo.batch, "batch size")->check(CLI::PositiveNumber);
   d->add_option("--lr", demo.lr, "learning rate")->check(CLI::PositiveNumber);
   d->add_option("--seed", demo.seed, "random seed");
-  d->add_option("--threads", demo.threads, "threads (0: OMP_NUM_THREADS or all cores; default 1, the model is tiny)")->check(CLI::NonNegativeNumber);
+  d->add_option("--threads", demo.threads, "threads (0: OMP_NUM_THREADS or all cores; default 1, the model is tiny)")
+      ->check(CLI::NonNegativeNumber);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -48,7 +120,13 @@ int main(int argc, char** argv) {
   }
   try {
     if (d->parsed()) return run_demo(demo);
+    const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
+    if (tr->parsed()) return run_train(cfg, resume);
+    if (ca->parsed()) return run_calib(cfg);
   } catch (const diva::Error& e) {
+    std::fprintf(stderr, "divatrain: error: %s\n", e.what());
+    return 1;
+  } catch (const std::exception& e) {
     std::fprintf(stderr, "divatrain: error: %s\n", e.what());
     return 1;
   }

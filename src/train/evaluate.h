@@ -1,0 +1,48 @@
+#pragma once
+// The online protocol (§4, DESIGN.md §8): slide over each clip one frame at a time, predict
+// the last frame of every 29-frame window, and feed the predicted lower body back as the
+// next window's previous-lower condition (re-expressed in the new window's frame). The
+// final pose of each frame is reconstructed from the tracked head, the predicted rotations
+// and the skeleton (§3.7). Clips run in lockstep, batched together.
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "data/clip.h"
+#include "data/features.h"
+#include "model/networks.h"
+#include "train/metrics.h"
+
+namespace diva::train {
+
+struct OnlineOptions {
+  int64_t max_frames = -1;  // predicted frames per clip; -1: all
+  bool sample_z = false;    // z ~ N(0, I) from `seed`, or z = 0
+  uint64_t seed = 1;
+  bool use_contacts = true; // the Table 6 ablation feeds zero contacts to the L-Model
+  // Skeleton per clip for the reconstruction; empty: each clip's own (ground truth).
+  std::vector<model::Offsets> skeletons;
+  // A mean pose (207, in R_proj) for the trivial baseline; empty: no baseline.
+  std::vector<float> mean_pose;
+  std::function<void(int clips_done, int clips_total)> on_clip_done;
+  // Called for every predicted frame with the blended world-space pose.
+  std::function<void(int clip, int64_t frame, const model::Pose& world, const float* contact)> on_frame;
+};
+
+struct OnlineResult {
+  std::vector<std::string> category_names;  // indices used by the accumulators
+  MetricAccumulator blend{60}, proj{60}, traj{60}, baseline{60};
+  int64_t frames = 0;
+};
+
+OnlineResult evaluate_online(model::FModel& model, const std::vector<const data::Clip*>& clips,
+                             const OnlineOptions& opt);
+
+// The mean of the last-frame full-body targets (R_proj) over the training windows: the
+// trivial baseline's pose, placed under the tracked head.
+std::vector<float> mean_last_frame_pose(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed);
+
+// Re-expresses T frames of lower body (8 x [p 3, c0 3, c1 3]) from frame `from` into `to`.
+void reexpress_lower(const float* src, const data::RefFrame& from, const data::RefFrame& to, float* dst, int T);
+
+}  // namespace diva::train

@@ -1,0 +1,56 @@
+// The online protocol's plumbing: targets, head features and the reconstruction agree, so
+// a prediction equal to the ground truth scores zero; frame changes are exact.
+#include <catch2/catch.hpp>
+
+#include "data/features.h"
+#include "data/synth.h"
+#include "model/reconstruct.h"
+#include "train/evaluate.h"
+
+using namespace diva;
+using namespace diva::train;
+
+TEST_CASE("evaluate: ground truth through the reconstruction scores (near) zero", "[evaluate]") {
+  nn::Rng rng(3);
+  data::Subject subj = data::sample_subject("s00", rng);
+  data::GenClipOptions go;
+  go.seconds = 4;
+  data::Clip clip = data::generate_clip(subj, {data::Category::Walk, data::Category::Squat}, 5, go, "c");
+  data::FrameTable ft(clip);
+  MetricAccumulator acc(clip.fps);
+  acc.begin_sequence();
+  std::vector<float> x(data::kWindow * data::kFeatureDim), y(data::kWindow * data::kFullDim);
+  for (int64_t s = 0; s + data::kRawWindow <= clip.frames; s += 7) {
+    const data::WindowFrames wf = data::reference_frames(ft, s);
+    data::window_features(ft, s, wf.proj, x.data());
+    data::window_targets(ft, s, wf.proj, y.data(), nullptr);
+    const float* last = y.data() + (data::kWindow - 1) * data::kFullDim;
+    const float* xl = x.data() + (data::kWindow - 1) * data::kFeatureDim;
+    const model::Pose rec = model::reconstruct_pose(last, model::Vec3(xl[0], xl[1], xl[2]), clip.offsets);
+    acc.add(rec, model::pose_from_vector(last), nullptr, nullptr);
+  }
+  const Metrics m = acc.result();
+  INFO("MPPE " << m.mppe << " MJPE " << m.mjpe << " MJRE " << m.mjre);
+  CHECK(m.mppe < 0.05);   // cm: float storage of the targets only
+  CHECK(m.mjpe < 0.05);
+  CHECK(m.mjre < 0.05);   // degrees
+}
+
+TEST_CASE("evaluate: re-expressing a lower body between frames is exact and invertible", "[evaluate]") {
+  data::RefFrame a, b;
+  a.origin = model::Vec3(1.0, 0, -2.0);
+  a.yaw = 0.7;
+  b.origin = model::Vec3(-0.5, 0, 0.3);
+  b.yaw = -2.1;
+  std::vector<float> src(2 * 72), mid(2 * 72), back(2 * 72);
+  nn::Rng rng(1);
+  for (float& v : src) v = float(rng.normal());
+  reexpress_lower(src.data(), a, b, mid.data(), 2);
+  reexpress_lower(mid.data(), b, a, back.data(), 2);
+  for (size_t i = 0; i < src.size(); ++i) CHECK(back[i] == Approx(src[i]).margin(1e-5));
+  // A point: world = R_a p + o_a, and in b: R_b^T (world - o_b).
+  const model::Vec3 p(src[0], src[1], src[2]);
+  const model::Vec3 w = model::rot_y(a.yaw) * p + a.origin;
+  const model::Vec3 q = model::rot_y(b.yaw).transpose() * (w - b.origin);
+  for (int k = 0; k < 3; ++k) CHECK(mid[size_t(k)] == Approx(q[k]).margin(1e-5));
+}

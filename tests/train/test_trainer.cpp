@@ -1,0 +1,178 @@
+// Training end to end on generated data: every loss term falls, resume is bitwise exact,
+// interruption leaves a loadable checkpoint, bad data and divergence give clear errors.
+#include <catch2/catch.hpp>
+
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <sys/wait.h>
+#include <thread>
+#include <unistd.h>
+
+#include "model/networks.h"
+#include "nn/checkpoint.h"
+#include "train/trainer.h"
+
+using namespace diva;
+using namespace diva::train;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string tmp_dir(const std::string& name) {
+  fs::path p = fs::temp_directory_path() / "diva_train_tests" / name;
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p.string();
+}
+
+TrainConfig ci_config(const std::string& dir) {
+  Toml t = Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
+  t.set_from_string("train.out_dir=\"" + dir + "/run\"");
+  t.set_from_string("data.gen_dir=\"" + dir + "/data\"");
+  t.set_from_string("train.threads=1");
+  return TrainConfig::from_toml(t);
+}
+
+TrainerOptions quiet() {
+  TrainerOptions o;
+  o.log = [](const std::string&) {};
+  o.progress = false;
+  return o;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("trainer: a ci.toml run on generated data lowers every loss term", "[trainer]") {
+  const std::string dir = tmp_dir("falls");
+  TrainConfig cfg = ci_config(dir);
+  TrainSummary s = train_fmodel(cfg, quiet());
+  REQUIRE(s.end_step == cfg.train.steps);
+  REQUIRE(s.term_names.size() == 16);
+  for (size_t i = 0; i < s.term_names.size(); ++i) {
+    INFO(s.term_names[i] << ": " << s.first_terms[i] << " -> " << s.last_terms[i]);
+    CHECK(s.last_terms[i] < s.first_terms[i]);
+  }
+  CHECK(s.has_val);
+  CHECK(std::isfinite(s.val.mjpe));
+  CHECK(fs::exists(cfg.train.out_dir + "/last.h5"));
+  CHECK(fs::exists(cfg.train.out_dir + "/best.h5"));
+  // The CSV log has a header and one row per step.
+  std::ifstream csv(cfg.train.out_dir + "/train_log.csv");
+  std::string line;
+  int rows = -1;
+  while (std::getline(csv, line)) ++rows;
+  CHECK(rows == cfg.train.steps);
+}
+
+TEST_CASE("trainer: a resumed run equals an uninterrupted one bitwise", "[trainer]") {
+  const std::string dir = tmp_dir("resume");
+  TrainConfig cfg = ci_config(dir);
+  cfg.train.steps = 24;
+  cfg.train.val_every = 1000;
+  cfg.optim.schedule.kind = nn::LrSchedule::Kind::Cosine;
+  cfg.optim.schedule.warmup_steps = 5;
+  const TrainSummary full = train_fmodel(cfg, quiet());
+  REQUIRE(full.losses.size() == 24);
+
+  TrainConfig part = cfg;
+  part.train.out_dir = dir + "/run2";
+  TrainerOptions o = quiet();
+  o.stop_after = 10;
+  const TrainSummary first = train_fmodel(part, o);
+  CHECK(first.interrupted);
+  REQUIRE(first.losses.size() == 10);
+  TrainerOptions r = quiet();
+  r.resume = part.train.out_dir + "/last.h5";
+  const TrainSummary second = train_fmodel(part, r);
+  REQUIRE(second.start_step == 10);
+  REQUIRE(second.losses.size() == 14);
+  for (size_t i = 0; i < 10; ++i) CHECK(first.losses[i] == full.losses[i]);
+  for (size_t i = 0; i < 14; ++i) {
+    INFO("step " << 10 + i);
+    CHECK(second.losses[i] == full.losses[10 + i]);
+  }
+}
+
+TEST_CASE("trainer: SIGINT and SIGKILL leave a loadable checkpoint", "[trainer]") {
+  const std::string dir = tmp_dir("kill");
+  TrainConfig cfg = ci_config(dir);
+  (void)train_fmodel([&] {  // make the dataset first, so the child starts training at once
+    TrainConfig c = cfg;
+    c.train.steps = 1;
+    return c;
+  }(), quiet());
+  const std::string bin = std::string(DIVA_BINARY_DIR) + "/divatrain";
+  REQUIRE(fs::exists(bin));
+  for (int sig : {SIGINT, SIGKILL}) {
+    const std::string out = dir + (sig == SIGINT ? "/int" : "/kill");
+    const pid_t pid = fork();
+    if (pid == 0) {
+      std::freopen("/dev/null", "w", stdout);  // keep the test log readable
+      const std::string cfgp = std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml";
+      const std::string a1 = "train.steps=100000", a2 = "train.checkpoint_every=3", a3 = "data.gen_dir=\"" + dir + "/data\"";
+      execl(bin.c_str(), bin.c_str(), "train", "--config", cfgp.c_str(), "--out", out.c_str(), "--set", a1.c_str(),
+            "--set", a2.c_str(), "--set", a3.c_str(), "--threads", "1", static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    REQUIRE(pid > 0);
+    for (int i = 0; i < 600 && !fs::exists(out + "/last.h5"); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    std::this_thread::sleep_for(std::chrono::milliseconds(700));
+    kill(pid, sig);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    if (sig == SIGINT) {
+      CHECK(WIFEXITED(status));
+      CHECK(WEXITSTATUS(status) == 130);  // stopped cleanly after writing a checkpoint
+    } else {
+      CHECK(WIFSIGNALED(status));
+    }
+    REQUIRE(fs::exists(out + "/last.h5"));
+    nn::Rng rng(1);
+    model::FModel net(cfg.net, rng);
+    nn::CheckpointInfo info = nn::load_checkpoint(out + "/last.h5", net);
+    CHECK(info.step > 0);
+    CHECK(info.has_rng);
+  }
+}
+
+TEST_CASE("trainer: bad data and divergence stop with clear messages", "[trainer]") {
+  const std::string dir = tmp_dir("bad");
+  TrainConfig cfg = ci_config(dir);
+  cfg.data.dir = dir + "/nowhere";
+  CHECK(error_of([&] { train_fmodel(cfg, quiet()); }).find("no manifest.tsv") != std::string::npos);
+
+  // A corrupted clip file names the file.
+  TrainConfig good = ci_config(dir);
+  good.train.steps = 1;
+  (void)train_fmodel(good, quiet());
+  std::string victim;
+  for (const auto& e : fs::directory_iterator(dir + "/data"))
+    if (e.path().extension() == ".h5") victim = e.path().string();
+  REQUIRE(!victim.empty());
+  fs::resize_file(victim, fs::file_size(victim) / 3);
+  const std::string m = error_of([&] { train_fmodel(good, quiet()); });
+  INFO(m);
+  CHECK(m.find(fs::path(victim).filename().string()) != std::string::npos);
+
+  // An absurd learning rate diverges: the run names the term or gradient and keeps the
+  // last good checkpoint.
+  const std::string dir2 = tmp_dir("nan");
+  TrainConfig nan = ci_config(dir2);
+  nan.optim.lr = 1e30;
+  nan.optim.clip_grad = 0;
+  nan.train.checkpoint_every = 1;
+  const std::string msg = error_of([&] { train_fmodel(nan, quiet()); });
+  INFO(msg);
+  CHECK((msg.find("loss term") != std::string::npos || msg.find("gradient is not finite") != std::string::npos));
+  CHECK(msg.find("last good checkpoint") != std::string::npos);
+}

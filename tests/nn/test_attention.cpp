@@ -154,3 +154,14 @@ TEST_CASE("attention: dropout_keep (its mask source) equals sequential Rng::unif
     }
   }
 }
+
+TEST_CASE("attention: linear_relu (the encoder's fused feed-forward input) equals relu(linear)", "[attention][grad]") {
+  // Kept away from the kink: entries of x W^T + b near 0 would make central differences
+  // straddle it, so the check uses a bias that pushes most outputs clear of 0 both ways.
+  Tensor x = rand64({3, 4, 6}, 1), w = rand64({5, 6}, 2), b = rand64({5}, 3, 2.0);
+  Tensor y = ops::linear_relu(x, w, b), r = ops::relu(ops::linear(x, w, b));
+  CHECK(max_rel_diff(y, r) == 0.0);
+  CHECK_GRAD("linear_relu", [](const V& v) { return ops::linear_relu(v[0], v[1], v[2]); }, V{x, w, b});
+  CHECK_GRAD("linear_relu no bias", [](const V& v) { return ops::linear_relu(v[0], v[1]); },
+             V{rand64({7, 6}, 4), rand64({3, 6}, 5)});
+}

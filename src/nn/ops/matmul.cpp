@@ -126,17 +126,21 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
   return out;
 }
 
-// x: (..., in); weight: (out, in); bias: (out). out: (..., out).
-Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {
-  DIVA_CHECK(w.dim() == 2, "linear: weight must be (out, in), got ", w.shape());
-  DIVA_CHECK(x.dim() >= 1 && x.shape().at(-1) == w.shape()[1], "linear: input ", x.shape(),
+namespace {
+
+// x: (..., in); weight: (out, in); bias: (out) or undefined. out: (..., out) =
+// x W^T + b, then max(0, .) in place when relu is set (the fused epilogue of the encoder's
+// feed-forward: one pass less forward and backward, and no separate pre-activation kept).
+Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tensor& bias, bool relu) {
+  DIVA_CHECK(w.dim() == 2, op, ": weight must be (out, in), got ", w.shape());
+  DIVA_CHECK(x.dim() >= 1 && x.shape().at(-1) == w.shape()[1], op, ": input ", x.shape(),
              " does not end in ", w.shape()[1], " (weight ", w.shape(), ")");
-  check_same_dtype("linear", x, w);
+  check_same_dtype(op, x, w);
   const int64_t in = w.shape()[1], outf = w.shape()[0], rows = x.numel() / std::max<int64_t>(in, 1);
   if (bias.defined()) {
-    DIVA_CHECK(bias.dim() == 1 && bias.shape()[0] == outf, "linear: bias ", bias.shape(),
+    DIVA_CHECK(bias.dim() == 1 && bias.shape()[0] == outf, op, ": bias ", bias.shape(),
                " for weight ", w.shape());
-    check_same_dtype("linear", x, bias);
+    check_same_dtype(op, x, bias);
   }
   Shape os = x.shape();
   os[os.size() - 1] = outf;
@@ -152,13 +156,29 @@ Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {
     }
     gemm(false, true, rows, outf, in, T(1), x.data<T>(), in, w.data<T>(), in,
          bias.defined() ? T(1) : T(0), Y, outf);
+    if (relu) {
+      const int64_t n = rows * outf;
+#pragma omp parallel for schedule(static) if (n > (1 << 15))
+      for (int64_t i = 0; i < n; ++i) Y[i] = Y[i] > T(0) ? Y[i] : T(0);
+    }
   });
   Tape& tape = Tape::current();
   if (tape.wants({&x, &w, &bias})) {
-    tape.record("linear", {&x, &w, &bias}, out, [x, w, rows, in, outf](BackwardCtx& c) {
-      const Tensor& g = c.grad_out();
+    Tensor y = relu ? out : Tensor();  // relu'(pre) = [y > 0]: the output is the gate
+    tape.record(op, {&x, &w, &bias}, out, [x, w, y, rows, in, outf](BackwardCtx& c) {
+      Tensor g = c.grad_out();
       dispatch(g.dtype(), [&](auto z) {
         using T = decltype(z);
+        if (y.defined()) {  // through the ReLU: gate the gradient (0 at 0, as PyTorch)
+          Tensor gg = Tensor::empty(g.shape(), g.dtype());
+          const T* pg = g.data<T>();
+          const T* py = y.data<T>();
+          T* po = gg.data<T>();
+          const int64_t n = rows * outf;
+#pragma omp parallel for schedule(static) if (n > (1 << 15))
+          for (int64_t i = 0; i < n; ++i) po[i] = py[i] > T(0) ? pg[i] : T(0);
+          g = gg;
+        }
         const T* G = g.data<T>();
         if (c.needs(0)) {  // dX (rows, in) = G (rows, out) W (out, in)
           Tensor gx = Tensor::empty(x.shape(), x.dtype());
@@ -181,6 +201,17 @@ Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {
     });
   }
   return out;
+}
+
+}  // namespace
+
+// x: (..., in); weight: (out, in); bias: (out). out: (..., out).
+Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {
+  return linear_impl("linear", x, w, bias, false);
+}
+
+Tensor linear_relu(const Tensor& x, const Tensor& w, const Tensor& bias) {
+  return linear_impl("linear_relu", x, w, bias, true);
 }
 
 }  // namespace diva::nn::ops

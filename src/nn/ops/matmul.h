@@ -12,4 +12,8 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool trans_a = false, bool trans
 // x: (..., in); weight: (out, in) as PyTorch; bias: (out) or undefined. out: (..., out).
 Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor());
 
+// relu(linear(x, weight, bias)) as one op: the ReLU is applied in place on the product and
+// its backward gates the gradient by the output, so no pre-activation is stored.
+Tensor linear_relu(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor());
+
 }  // namespace diva::nn::ops

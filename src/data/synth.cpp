@@ -11,6 +11,8 @@
 #include <sstream>
 #include <type_traits>
 
+#include <omp.h>
+
 #include "nn/error.h"
 
 namespace diva::data {
@@ -1105,28 +1107,39 @@ GenSummary generate_dataset(const std::string& dir, const GenOptions& opt) {
   sum.clips.resize(n_clips);
   GenClipOptions copt = opt.clip;
   copt.seconds = opt.clip_seconds;
+  // Clips are generated in parallel in batches and written by this thread alone: HDF5
+  // calls stay on one thread (Debian's HDF5 keeps per-thread error state, and the library
+  // is not to be used concurrently), and memory holds one batch of clips at a time.
   std::string error;
+  const int batch = 2 * std::max(1, omp_get_max_threads());
+  for (int b0 = 0; b0 < n_clips && error.empty(); b0 += batch) {
+    const int b1 = std::min(n_clips, b0 + batch);
+    std::vector<Clip> made(size_t(b1 - b0));
 #pragma omp parallel for schedule(dynamic, 1)
-  for (int c = 0; c < n_clips; ++c) {
-    try {
+    for (int c = b0; c < b1; ++c) {
+      try {
+        char name[32];
+        std::snprintf(name, sizeof name, "clip_%04d", c);
+        made[size_t(c - b0)] = generate_clip(subjects[size_t(c % opt.subjects)], plans[size_t(c)], seeds[size_t(c)], copt, name);
+      } catch (const std::exception& ex) {
+#pragma omp critical(diva_gen_error)
+        if (error.empty()) error = ex.what();
+      }
+    }
+    if (!error.empty()) break;
+    for (int c = b0; c < b1; ++c) {
+      const Clip& clip = made[size_t(c - b0)];
       const int s = c % opt.subjects;
-      char name[32];
-      std::snprintf(name, sizeof name, "clip_%04d", c);
-      Clip clip = generate_clip(subjects[s], plans[c], seeds[c], copt, name);
       ManifestEntry e;
-      e.file = std::string(name) + ".h5";
-      e.subject = subjects[s].id, e.split = split[s], e.height_m = subjects[s].height;
+      e.file = clip.name + ".h5";
+      e.subject = subjects[size_t(s)].id, e.split = split[size_t(s)], e.height_m = subjects[size_t(s)].height;
       e.frames = clip.frames, e.fps = clip.fps;
       std::vector<bool> seen(kNumCategories, false);
-      for (int32_t k : clip.category) seen[k] = true;
+      for (int32_t k : clip.category) seen[size_t(k)] = true;
       for (int k = 0; k < kNumCategories; ++k)
-        if (seen[k]) e.categories.push_back(category_names()[k]);
-#pragma omp critical(diva_hdf5)
+        if (seen[size_t(k)]) e.categories.push_back(category_names()[size_t(k)]);
       write_clip((std::filesystem::path(dir) / e.file).string(), clip);
-      sum.clips[c] = e;
-    } catch (const std::exception& ex) {
-#pragma omp critical(diva_gen_error)
-      if (error.empty()) error = ex.what();
+      sum.clips[size_t(c)] = e;
     }
   }
   DIVA_CHECK(error.empty(), "generate_dataset: ", error);

@@ -86,8 +86,7 @@ struct GenSummary {
 };
 
 // Generates a dataset into `dir` (created if needed): clip_XXXX.h5 files and manifest.tsv.
-// Clips are generated in parallel (OpenMP) and written one at a time (HDF5 is not built
-// thread-safe).
+// Clips are generated in parallel (OpenMP) and written by the calling thread only.
 GenSummary generate_dataset(const std::string& dir, const GenOptions& opt);
 
 // manifest.tsv: one line per clip, tab-separated, header first (docs/FORMAT.md).

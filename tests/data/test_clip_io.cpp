@@ -1,0 +1,211 @@
+// The clip file: round trip, and every kind of bad file gives a diva::Error, never a crash
+// (issue 3 §1).
+#include <catch2/catch.hpp>
+
+#include <hdf5.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "data/clip.h"
+#include "data/synth.h"
+#include "nn/error.h"
+#include "nn/hdf5.h"
+
+using namespace diva::data;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string tmp_path(const std::string& name) {
+  const fs::path d = fs::path(DIVA_BINARY_DIR) / "test_tmp" / "clip_io";
+  fs::create_directories(d);
+  return (d / name).string();
+}
+
+const Clip& small_clip() {
+  static const Clip c = [] {
+    diva::nn::Rng rng(4);
+    GenClipOptions opt;
+    opt.seconds = 3;
+    return generate_clip(sample_subject("s01", rng), {Category::Walk}, 3, opt, "small");
+  }();
+  return c;
+}
+
+// Writes a clip like write_clip, but lets one dataset be replaced (wrong shape, values).
+void write_tampered(const std::string& path, const Clip& c, const std::string& replace,
+                    const std::vector<float>& values, const diva::h5::Dims& dims) {
+  diva::h5::File f = diva::h5::File::create(path);
+  const int64_t T = c.frames, J = 23, S = int64_t(c.sensors.size());
+  f.set_attr("/", "format", std::string(kClipFormatName));
+  f.set_attr("/", "format_version", kClipFormatVersion);
+  f.set_attr("/", "name", c.name);
+  f.set_attr("/", "source", c.source);
+  f.set_attr("/", "fps", c.fps);
+  f.set_attr("/", "frames", T);
+  f.set_attr("/", "subject_id", c.subject_id);
+  f.set_attr("/", "subject_height_m", c.subject_height);
+  std::vector<std::string> names(diva::model::segment_names().begin(), diva::model::segment_names().end());
+  std::vector<int32_t> parents(diva::model::segment_parents().begin(), diva::model::segment_parents().end());
+  f.write_strings("skeleton/segment_names", names);
+  f.write("skeleton/parents", parents.data(), {J});
+  f.write("skeleton/offsets", c.offsets.data(), {J, 3});
+  auto put = [&](const std::string& name, const std::vector<double>& v, const diva::h5::Dims& d) {
+    if (name == replace) return f.write(name, values.data(), dims);
+    std::vector<float> x(v.begin(), v.end());
+    f.write(name, x.data(), d);
+  };
+  put("motion/positions", c.positions, {T, J, 3});
+  put("motion/orientations", c.orientations, {T, J, 4});
+  f.write_strings("imu/sensor_names", c.sensors);
+  put("imu/free_acceleration", c.free_acc, {T, S, 3});
+  f.write("contacts/feet", c.contacts.data(), {T, 2});
+  f.write("labels/category", c.category.data(), {T});
+  f.write_strings("labels/category_names", c.category_names);
+}
+
+}  // namespace
+
+TEST_CASE("clip io: write then read gives the clip back", "[clip]") {
+  const Clip& c = small_clip();
+  const std::string p = tmp_path("roundtrip.h5");
+  write_clip(p, c);
+  const Clip r = read_clip(p);
+  CHECK(r.frames == c.frames);
+  CHECK(r.fps == c.fps);
+  CHECK(r.subject_id == c.subject_id);
+  CHECK(r.sensors == c.sensors);
+  CHECK(r.contacts == c.contacts);
+  CHECK(r.heel_toe == c.heel_toe);
+  CHECK(r.category == c.category);
+  CHECK(r.category_names == c.category_names);
+  CHECK((r.offsets - c.offsets).norm() == 0);  // float64 on disk
+  double err = 0;
+  for (size_t i = 0; i < c.positions.size(); ++i) err = std::max(err, std::abs(r.positions[i] - c.positions[i]));
+  for (size_t i = 0; i < c.free_acc.size(); ++i) err = std::max(err, std::abs(r.free_acc[i] - c.free_acc[i]) / 100);
+  CHECK(err < 1e-5);  // float32 storage
+  CHECK(r.has_calibration());
+}
+
+TEST_CASE("clip io: missing, truncated and corrupted files are errors", "[clip]") {
+  const std::string p = tmp_path("good.h5");
+  write_clip(p, small_clip());
+  CHECK_THROWS_AS(read_clip(tmp_path("does_not_exist.h5")), diva::Error);
+  const auto size = fs::file_size(p);
+  for (double frac : {0.0, 0.01, 0.3, 0.6, 0.95}) {
+    const std::string t = tmp_path("truncated.h5");
+    fs::copy_file(p, t, fs::copy_options::overwrite_existing);
+    fs::resize_file(t, uintmax_t(double(size) * frac));
+    INFO("truncated to " << frac);
+    CHECK_THROWS_AS(read_clip(t), diva::Error);
+  }
+  {  // garbage over the superblock
+    const std::string t = tmp_path("header.h5");
+    fs::copy_file(p, t, fs::copy_options::overwrite_existing);
+    std::fstream f(t, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(0);
+    const std::string junk(64, 'x');
+    f.write(junk.data(), std::streamsize(junk.size()));
+    f.close();
+    CHECK_THROWS_AS(read_clip(t), diva::Error);
+  }
+  {  // 0xFF bytes over the raw orientation data: NaNs, caught by validation
+    haddr_t offset;
+    {
+      hid_t fid = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+      hid_t ds = H5Dopen2(fid, "/motion/orientations", H5P_DEFAULT);
+      offset = H5Dget_offset(ds);
+      H5Dclose(ds);
+      H5Fclose(fid);
+    }
+    REQUIRE(offset != HADDR_UNDEF);
+    const std::string t = tmp_path("data.h5");
+    fs::copy_file(p, t, fs::copy_options::overwrite_existing);
+    std::fstream f(t, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(std::streamoff(offset + 400));
+    const std::string junk(256, char(0xFF));
+    f.write(junk.data(), std::streamsize(junk.size()));
+    f.close();
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("orientations"));
+  }
+  {  // not an HDF5 file at all
+    const std::string t = tmp_path("text.h5");
+    std::ofstream(t) << "hello";
+    CHECK_THROWS_AS(read_clip(t), diva::Error);
+  }
+}
+
+TEST_CASE("clip io: wrong shapes and invalid values name the dataset", "[clip]") {
+  const Clip& c = small_clip();
+  const int64_t T = c.frames;
+  const std::string t = tmp_path("tampered.h5");
+  {
+    write_tampered(t, c, "motion/positions", std::vector<float>(size_t(T) * 22 * 3, 0.f), {T, 22, 3});
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("motion/positions"));
+  }
+  {
+    write_tampered(t, c, "motion/orientations", std::vector<float>(size_t(T - 1) * 23 * 4, 0.f), {T - 1, 23, 4});
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("motion/orientations"));
+  }
+  {
+    std::vector<float> q(c.orientations.begin(), c.orientations.end());
+    q[4 * 5] = 0.5f;  // frame 0, segment 5: not unit length
+    write_tampered(t, c, "motion/orientations", q, {T, 23, 4});
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("unit length"));
+  }
+  {
+    std::vector<float> p(c.positions.begin(), c.positions.end());
+    p[10] = std::nanf("");
+    write_tampered(t, c, "motion/positions", p, {T, 23, 3});
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("NaN"));
+  }
+  {
+    write_tampered(t, c, "imu/free_acceleration", std::vector<float>(size_t(T) * 3 * 2, 0.f), {T, 3, 2});
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("imu/free_acceleration"));
+  }
+}
+
+TEST_CASE("clip io: validation of in-memory clips", "[clip]") {
+  Clip c = small_clip();
+  CHECK_NOTHROW(validate_clip(c, "ok"));
+  {
+    Clip d = c;
+    d.fps = 0;
+    CHECK_THROWS_WITH(validate_clip(d, "x"), Catch::Contains("frame rate"));
+  }
+  {
+    Clip d = c;
+    d.sensors[0] = "Pelvis";  // Head missing now
+    CHECK_THROWS_WITH(validate_clip(d, "x"), Catch::Contains("Head"));
+  }
+  {
+    Clip d = c;
+    d.offsets *= 100;  // centimetres
+    CHECK_THROWS_WITH(validate_clip(d, "x"), Catch::Contains("metres"));
+  }
+  {
+    Clip d = c;
+    d.contacts[3] = 2;
+    CHECK_THROWS_WITH(validate_clip(d, "x"), Catch::Contains("contacts"));
+  }
+  {
+    Clip d = c;
+    d.category[0] = 99;
+    CHECK_THROWS_WITH(validate_clip(d, "x"), Catch::Contains("category"));
+  }
+  {
+    Clip d = c;
+    d.positions.pop_back();
+    CHECK_THROWS_WITH(validate_clip(d, "x"), Catch::Contains("positions"));
+  }
+  // write_clip refuses an invalid clip and leaves no file behind.
+  Clip d = c;
+  d.fps = -1;
+  const std::string p = tmp_path("refused.h5");
+  fs::remove(p);
+  CHECK_THROWS_AS(write_clip(p, d), diva::Error);
+  CHECK(!fs::exists(p));
+}

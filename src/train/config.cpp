@@ -111,7 +111,6 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   c.calib.steps = t.get_int("calib.steps", c.calib.steps);
   c.calib.batch = t.get_int("calib.batch", c.calib.batch);
   c.calib.lr = t.get_double("calib.lr", c.calib.lr);
-  c.calib.samples_per_subject = t.get_int("calib.samples_per_subject", c.calib.samples_per_subject);
 
   t.check_all_used();
   try {
@@ -193,7 +192,7 @@ std::string TrainConfig::to_toml() const {
     << "\nnorm_windows = " << data.norm_windows
     << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
     << "\n\n[calib]\nhidden = " << calib.hidden << "\nsteps = " << calib.steps << "\nbatch = " << calib.batch
-    << "\nlr = " << calib.lr << "\nsamples_per_subject = " << calib.samples_per_subject << "\n";
+    << "\nlr = " << calib.lr << "\n";
   return s.str();
 }
 

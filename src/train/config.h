@@ -63,7 +63,6 @@ struct CalibConfig {
   int64_t steps = 2000;
   int64_t batch = 64;
   double lr = 1e-3;
-  int64_t samples_per_subject = 64;  // jittered calibration sessions per training subject
 };
 
 struct TrainConfig {

@@ -1,0 +1,74 @@
+// divaeval: the online protocol over held-out clips, printed like the paper's tables and
+// written as JSON and CSV. Parsing and printing only.
+#include <CLI/CLI.hpp>
+#include <unistd.h>
+
+#include <cstdio>
+
+#include "data/windows.h"
+#include "nn/error.h"
+#include "nn/gemm.h"
+#include "train/model_io.h"
+#include "train/report.h"
+#include "train/trainer.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"divaeval: evaluate a trained DivaTrack model with the paper's metrics (online protocol)"};
+  std::string ckpt, data, split = "test", calib, json, csv;
+  int64_t max_frames = -1;
+  int threads = 0;
+  bool sample_z = false, no_contacts = false;
+  uint64_t seed = 1;
+  app.add_option("checkpoint", ckpt, "F-Model checkpoint (e.g. runs/quick/best.h5)")->required()->check(CLI::ExistingFile);
+  app.add_option("--data", data, "dataset folder (default: the one the checkpoint's config names)");
+  app.add_option("--split", split, "split to evaluate: test, val or train")->check(CLI::IsMember({"test", "val", "train"}));
+  app.add_option("--calib", calib, "calibration-model checkpoint: also report DivaTrack* (predicted skeletons)")
+      ->check(CLI::ExistingFile);
+  app.add_option("--json", json, "write the report as JSON");
+  app.add_option("--csv", csv, "write the report as CSV");
+  app.add_option("--max-frames", max_frames, "predicted frames per clip (default: all)");
+  app.add_flag("--sample-z", sample_z, "z ~ N(0, I) (seeded) instead of z = 0");
+  app.add_option("--seed", seed, "seed for --sample-z");
+  app.add_flag("--no-contacts", no_contacts, "feed zero contacts to the L-Model (Table 6 ablation)");
+  app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
+  CLI11_PARSE(app, argc, argv);
+  try {
+    diva::nn::set_num_threads(threads);
+    diva::train::LoadedFModel lm = diva::train::load_fmodel(ckpt);
+    diva::train::DataConfig dc = lm.config.data;
+    if (!data.empty()) dc.dir = data;
+    const std::string dir = diva::train::ensure_dataset(dc, [](const std::string& s) { std::fprintf(stderr, "%s\n", s.c_str()); });
+    std::vector<diva::data::Clip> clips = diva::data::load_split(dir, split);
+    std::vector<const diva::data::Clip*> ptrs;
+    for (const auto& c : clips) ptrs.push_back(&c);
+    diva::train::EvalRequest req;
+    req.max_frames = max_frames;
+    req.sample_z = sample_z;
+    req.seed = seed;
+    req.use_contacts = !no_contacts;
+    req.mean_pose = lm.mean_pose;
+    diva::train::LoadedCalib lc;
+    if (!calib.empty()) {
+      lc = diva::train::load_calib(calib);
+      req.calib = lc.model.get();
+    }
+    const bool tty = isatty(STDERR_FILENO);
+    req.progress = [&](const std::string& stage, int done, int total) {
+      const int w = 30, fill = total ? done * w / total : w;
+      std::fprintf(stderr, "%s[%s%s] %d/%d clips (%s)%s", tty ? "\r" : "", std::string(size_t(fill), '#').c_str(),
+                   std::string(size_t(w - fill), '.').c_str(), done, total, stage.c_str(), tty ? "" : "\n");
+      if (tty && done == total) std::fprintf(stderr, "\n");
+    };
+    diva::train::EvalReport r = diva::train::evaluate_clips(*lm.model, ptrs, req);
+    r.checkpoint = ckpt;
+    r.data_dir = dir;
+    r.split = split;
+    std::printf("%s", diva::train::format_report(r).c_str());
+    if (!json.empty()) diva::train::write_report_json(json, r), std::printf("wrote %s\n", json.c_str());
+    if (!csv.empty()) diva::train::write_report_csv(csv, r), std::printf("wrote %s\n", csv.c_str());
+  } catch (const diva::Error& e) {
+    std::fprintf(stderr, "divaeval: error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,38 @@
+#include "train/model_io.h"
+
+#include "nn/checkpoint.h"
+
+namespace diva::train {
+
+LoadedFModel load_fmodel(const h5::File& f) {
+  nn::check_checkpoint_format(f);
+  DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "FModel", f.path(),
+             ": not an F-Model checkpoint (model_type '",
+             f.has_attr("/", "model_type") ? f.attr_string("/", "model_type") : std::string("?"), "')");
+  LoadedFModel out;
+  out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
+  nn::Rng rng(out.config.train.seed);
+  out.model = std::make_unique<model::FModel>(out.config.net, rng);
+  out.step = nn::load_checkpoint(f, *out.model).step;
+  if (f.is_dataset("train/mean_pose")) out.mean_pose = f.read<float>("train/mean_pose", {model::kFullDim});
+  out.model->eval();
+  return out;
+}
+
+LoadedFModel load_fmodel(const std::string& path) { return load_fmodel(h5::File::open(path)); }
+
+LoadedCalib load_calib(const std::string& path) {
+  h5::File f = h5::File::open(path);
+  nn::check_checkpoint_format(f);
+  DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "CalibModel", path,
+             ": not a calibration-model checkpoint (train one with divatrain calib)");
+  LoadedCalib out;
+  out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), path + " (stored config)"));
+  nn::Rng rng(1);
+  out.model = std::make_unique<model::CalibModel>(out.config.calib.hidden, rng);
+  nn::load_checkpoint(f, *out.model);
+  out.model->eval();
+  return out;
+}
+
+}  // namespace diva::train

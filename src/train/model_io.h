@@ -1,0 +1,30 @@
+#pragma once
+// Rebuilding trained models from checkpoints: a checkpoint stores its resolved config, so
+// the file alone determines the architecture.
+#include <memory>
+#include <string>
+
+#include "model/networks.h"
+#include "nn/hdf5.h"
+#include "train/config.h"
+
+namespace diva::train {
+
+struct LoadedFModel {
+  std::unique_ptr<model::FModel> model;
+  TrainConfig config;
+  int64_t step = 0;
+  std::vector<float> mean_pose;  // (207) training mean pose, empty when absent
+};
+
+// Builds the F-Model described by the checkpoint's config and loads its weights (strict).
+LoadedFModel load_fmodel(const h5::File& f);
+LoadedFModel load_fmodel(const std::string& path);
+
+struct LoadedCalib {
+  std::unique_ptr<model::CalibModel> model;
+  TrainConfig config;
+};
+LoadedCalib load_calib(const std::string& path);
+
+}  // namespace diva::train

@@ -1,0 +1,197 @@
+#include "train/report.h"
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "data/features.h"
+#include "nn/tape.h"
+#include "train/evaluate.h"
+
+namespace diva::train {
+
+model::Offsets predict_skeleton(const model::CalibModel& calib, const data::Clip& clip) {
+  DIVA_CHECK(clip.has_calibration(), "clip '", clip.name, "' has no calibration poses; DivaTrack* needs them");
+  nn::Tensor x = nn::Tensor::empty({1, data::kNumCalibrationPoses, 3, 9});
+  std::vector<float> y(size_t(data::kCalibJoints * 3));
+  data::calibration_sample(clip, x.data<float>(), y.data());
+  nn::NoGrad ng;
+  nn::Tensor pred = calib.forward(x);
+  model::Offsets off = model::Offsets::Zero();
+  for (int j = 1; j < model::kNumSegments; ++j)
+    for (int k = 0; k < 3; ++k) off(j, k) = pred.get((j - 1) * 3 + k);
+  return off;
+}
+
+EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req) {
+  EvalReport r;
+  r.clips = int(clips.size());
+  r.sample_z = req.sample_z;
+  OnlineOptions oo;
+  oo.max_frames = req.max_frames;
+  oo.sample_z = req.sample_z;
+  oo.seed = req.seed;
+  oo.use_contacts = req.use_contacts;
+  oo.mean_pose = req.mean_pose;
+  if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
+  OnlineResult res = evaluate_online(model, clips, oo);
+  r.frames = res.frames;
+  r.category_names = res.category_names;
+  r.blend = res.blend.result();
+  r.proj = res.proj.result();
+  r.traj = res.traj.result();
+  r.baseline = res.baseline.result();
+  r.by_category = res.blend.by_category();
+  r.by_segment = res.blend.by_segment();
+  if (req.calib) {
+    OnlineOptions oc = oo;
+    oc.mean_pose.clear();
+    double err = 0;
+    int n = 0;
+    for (const data::Clip* c : clips) {
+      oc.skeletons.push_back(predict_skeleton(*req.calib, *c));
+      for (int j = 1; j < model::kNumSegments; ++j, ++n)
+        err += std::abs(oc.skeletons.back().row(j).norm() - c->offsets.row(j).norm()) * 100.0;
+    }
+    r.calib_bone_error_cm = err / std::max(n, 1);
+    if (req.progress) oc.on_clip_done = [&](int d, int k) { req.progress("calibrated skeleton", d, k); };
+    r.calibrated = evaluate_online(model, clips, oc).blend.result();
+    r.has_calibrated = true;
+  }
+  return r;
+}
+
+namespace {
+
+std::string row(const std::string& label, const Metrics& m, const std::vector<std::string>& cols) {
+  char buf[32];
+  std::string s;
+  std::snprintf(buf, sizeof buf, "%-22s", label.c_str());
+  s += buf;
+  for (const auto& [n, v] : m.named()) {
+    bool want = false;
+    for (const auto& c : cols) want = want || c == n;
+    if (!want) continue;
+    std::snprintf(buf, sizeof buf, " %8.2f", v);
+    s += buf;
+  }
+  return s + "\n";
+}
+
+std::string header(const std::vector<std::string>& cols) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%-22s", "");
+  std::string s = buf;
+  for (const auto& c : cols) {
+    std::snprintf(buf, sizeof buf, " %8s", c.c_str());
+    s += buf;
+  }
+  return s + "\n";
+}
+
+}  // namespace
+
+std::string format_report(const EvalReport& r) {
+  std::ostringstream o;
+  o << "DivaTrack evaluation: " << r.clips << " clips, " << r.frames << " frames (" << r.split
+    << "), online protocol, " << (r.sample_z ? "z ~ N(0, I) seeded" : "z = 0") << "\n\n";
+  const std::vector<std::string> t2 = {"MPPE", "MPRE", "MJPE", "MJRE", "ContAcc", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
+  o << "Table 2 layout (cm, deg, %):\n" << header(t2);
+  o << row("DivaTrack", r.blend, t2);
+  if (r.has_calibrated) o << row("DivaTrack* (calibrated)", r.calibrated, t2);
+  if (r.baseline.frames) o << row("mean pose (baseline)", r.baseline, t2);
+  if (r.has_calibrated) {
+    char buf[96];
+    std::snprintf(buf, sizeof buf, "(calibrated skeletons: mean bone-length error %.2f cm)\n", r.calib_bone_error_cm);
+    o << buf;
+  }
+  const std::vector<std::string> t5 = {"MPPE", "MJPE", "ContAcc", "MPJVE", "Jitter"};
+  o << "\nTable 5 layout: reference frames (cm, %, cm/s, 10^2 m/s^3):\n" << header(t5);
+  o << row("R_proj", r.proj, t5) << row("R_traj", r.traj, t5) << row("R_proj,traj (blend)", r.blend, t5);
+  char jb[96];
+  std::snprintf(jb, sizeof jb, "(ground-truth jitter %.2f)\n", r.blend.jitter_gt);
+  o << jb;
+  o << "\nPer motion category (blend):\n" << header({"frames", "MPPE", "MJPE", "MLJPE", "ContAcc"});
+  for (const auto& [c, m] : r.by_category) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%-22s %8ld %8.2f %8.2f %8.2f %8.2f\n",
+                  c < int(r.category_names.size()) ? r.category_names[size_t(c)].c_str() : "?", long(m.frames), m.mppe,
+                  m.mjpe, m.mljpe, m.contact_acc);
+    o << buf;
+  }
+  o << "\nPer segment (blend): position cm / rotation deg\n";
+  const auto& names = model::segment_names();
+  for (size_t j = 0; j < r.by_segment.size(); ++j) {
+    char buf[96];
+    std::snprintf(buf, sizeof buf, "  %-14s %7.2f %7.2f\n", std::string(names[j]).c_str(), r.by_segment[j].first,
+                  r.by_segment[j].second);
+    o << buf;
+  }
+  return o.str();
+}
+
+namespace {
+std::string json_metrics(const Metrics& m) {
+  std::ostringstream o;
+  o.precision(6);
+  o << "{\"frames\": " << m.frames;
+  for (const auto& [n, v] : m.named()) o << ", \"" << n << "\": " << (std::isfinite(v) ? v : 0.0);
+  return o.str() + "}";
+}
+std::string json_str(const std::string& s) {
+  std::string o = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') o += '\\';
+    o += c;
+  }
+  return o + "\"";
+}
+}  // namespace
+
+void write_report_json(const std::string& path, const EvalReport& r) {
+  std::ofstream f(path);
+  DIVA_CHECK(f.good(), path, ": cannot write the JSON report");
+  f << "{\n  \"checkpoint\": " << json_str(r.checkpoint) << ",\n  \"data\": " << json_str(r.data_dir)
+    << ",\n  \"split\": " << json_str(r.split) << ",\n  \"clips\": " << r.clips << ",\n  \"frames\": " << r.frames
+    << ",\n  \"units\": {\"position\": \"cm\", \"rotation\": \"deg\", \"contact\": \"%\", \"velocity\": \"cm/s\", "
+       "\"jitter\": \"1e2 m/s^3\"},\n  \"blend\": " << json_metrics(r.blend)
+    << ",\n  \"proj\": " << json_metrics(r.proj) << ",\n  \"traj\": " << json_metrics(r.traj)
+    << ",\n  \"baseline_mean_pose\": " << json_metrics(r.baseline);
+  if (r.has_calibrated)
+    f << ",\n  \"calibrated\": " << json_metrics(r.calibrated) << ",\n  \"calib_bone_error_cm\": " << r.calib_bone_error_cm;
+  f << ",\n  \"by_category\": {";
+  bool first = true;
+  for (const auto& [c, m] : r.by_category) {
+    f << (first ? "\n" : ",\n") << "    " << json_str(c < int(r.category_names.size()) ? r.category_names[size_t(c)] : "?")
+      << ": " << json_metrics(m);
+    first = false;
+  }
+  f << "\n  },\n  \"by_segment\": {";
+  for (size_t j = 0; j < r.by_segment.size(); ++j)
+    f << (j ? ",\n" : "\n") << "    " << json_str(std::string(model::segment_names()[j])) << ": {\"position_cm\": "
+      << r.by_segment[j].first << ", \"rotation_deg\": " << r.by_segment[j].second << "}";
+  f << "\n  }\n}\n";
+}
+
+void write_report_csv(const std::string& path, const EvalReport& r) {
+  std::ofstream f(path);
+  DIVA_CHECK(f.good(), path, ": cannot write the CSV report");
+  f << "set,name,frames";
+  for (const auto& [n, v] : Metrics{}.named()) f << "," << n;
+  f << "\n";
+  auto line = [&](const std::string& set, const std::string& name, const Metrics& m) {
+    f << set << "," << name << "," << m.frames;
+    for (const auto& [n, v] : m.named()) f << "," << v;
+    f << "\n";
+  };
+  line("overall", "blend", r.blend);
+  line("overall", "proj", r.proj);
+  line("overall", "traj", r.traj);
+  if (r.baseline.frames) line("overall", "baseline_mean_pose", r.baseline);
+  if (r.has_calibrated) line("overall", "calibrated", r.calibrated);
+  for (const auto& [c, m] : r.by_category)
+    line("category", c < int(r.category_names.size()) ? r.category_names[size_t(c)] : "?", m);
+}
+
+}  // namespace diva::train

@@ -1,0 +1,89 @@
+// Evaluation reports: the three streams, the calibrated skeleton, per-category and
+// per-segment breakdowns, JSON/CSV output; checkpoints rebuild their own models.
+#include <catch2/catch.hpp>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "data/synth.h"
+#include "nn/checkpoint.h"
+#include "train/model_io.h"
+#include "train/report.h"
+
+using namespace diva;
+using namespace diva::train;
+namespace fs = std::filesystem;
+
+namespace {
+TrainConfig tiny_config() {
+  TrainConfig c = TrainConfig::from_toml(Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml"));
+  return c;
+}
+std::string slurp(const std::string& p) {
+  std::ifstream f(p);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+}  // namespace
+
+TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons", "[report]") {
+  const fs::path dir = fs::temp_directory_path() / "diva_report_test";
+  fs::create_directories(dir);
+  const TrainConfig cfg = tiny_config();
+  // A checkpoint written the way the trainer writes one rebuilds the same model.
+  nn::Rng rng(4);
+  model::FModel net(cfg.net, rng);
+  nn::CheckpointInfo info;
+  info.config = cfg.to_toml();
+  info.step = 7;
+  const std::string ck = (dir / "f.h5").string();
+  nn::save_checkpoint(ck, net, nullptr, info);
+  LoadedFModel lm = load_fmodel(ck);
+  CHECK(lm.step == 7);
+  CHECK(lm.model->num_parameters() == net.num_parameters());
+  CHECK(lm.model->blend->embed_x->weight.to_vector() == net.blend->embed_x->weight.to_vector());
+  model::CalibModel cm(cfg.calib.hidden, rng);
+  nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info);
+  CHECK_THROWS_AS(load_fmodel((dir / "c.h5").string()), Error);  // a calibration model is not an F-Model
+  LoadedCalib lc = load_calib((dir / "c.h5").string());
+
+  nn::Rng srng(2);
+  data::GenClipOptions go;
+  go.seconds = 3;
+  std::vector<data::Clip> clips;
+  clips.push_back(data::generate_clip(data::sample_subject("a", srng), {data::Category::Walk}, 1, go, "a"));
+  clips.push_back(data::generate_clip(data::sample_subject("b", srng), {data::Category::Squat, data::Category::Idle}, 2, go, "b"));
+  std::vector<const data::Clip*> ptrs{&clips[0], &clips[1]};
+  EvalRequest req;
+  req.calib = lc.model.get();
+  req.mean_pose = mean_last_frame_pose(clips, 100, 1);
+  req.max_frames = 40;
+  int calls = 0;
+  req.progress = [&](const std::string&, int, int) { ++calls; };
+  EvalReport r = evaluate_clips(*lm.model, ptrs, req);
+  CHECK(r.frames == 80);
+  CHECK(r.blend.frames == 80);
+  CHECK(r.proj.frames == 80);
+  CHECK(r.baseline.frames == 80);
+  CHECK(r.has_calibrated);
+  CHECK(r.calibrated.frames == 80);
+  CHECK(r.calib_bone_error_cm > 0);
+  CHECK(calls == 4);
+  CHECK(r.by_segment.size() == 23);
+  CHECK(r.by_segment[model::Head].first < 1e-3);  // the head position is the tracker's
+  CHECK(!r.by_category.empty());
+  const std::string text = format_report(r);
+  CHECK(text.find("Table 2 layout") != std::string::npos);
+  CHECK(text.find("DivaTrack* (calibrated)") != std::string::npos);
+  CHECK(text.find("R_traj") != std::string::npos);
+  write_report_json((dir / "r.json").string(), r);
+  write_report_csv((dir / "r.csv").string(), r);
+  const std::string js = slurp((dir / "r.json").string());
+  CHECK(js.find("\"blend\": {\"frames\": 80") != std::string::npos);
+  CHECK(js.find("\"LeftToe\"") != std::string::npos);
+  const std::string cs = slurp((dir / "r.csv").string());
+  CHECK(cs.rfind("set,name,frames,MPPE", 0) == 0);
+  CHECK(cs.find("overall,calibrated,80") != std::string::npos);
+}

@@ -9,6 +9,7 @@
 #include "data/synth.h"
 #include "nn/checkpoint.h"
 #include "train/model_io.h"
+#include "train/evaluate.h"
 #include "train/report.h"
 
 using namespace diva;

@@ -18,9 +18,14 @@ static_assert(sizeof(hid_t) == sizeof(int64_t), "hid_t must be 64-bit (HDF5 >= 1
 
 namespace {
 
+// HDF5 keeps its automatic error printing per thread (thread-safe builds), so every
+// thread that touches a file switches it off once; errors reach users as diva::Error.
 void quiet_hdf5() {
-  static std::once_flag once;
-  std::call_once(once, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
+  thread_local bool quiet = false;
+  if (!quiet) {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    quiet = true;
+  }
 }
 
 // Closes an HDF5 handle with the right function when it leaves scope.
@@ -137,6 +142,7 @@ void File::close() {
 }
 
 bool File::exists(const std::string& name) const {
+  quiet_hdf5();
   DIVA_CHECK(id_ >= 0, path_, ": file is closed");
   const std::string p = norm_path(name);
   if (p == "/") return true;
@@ -199,7 +205,7 @@ std::vector<std::string> File::datasets(const std::string& group) const {
   return out;
 }
 
-void File::write(const std::string& n, const float* d, const Dims& dims) { write_impl(id_, path_, n, d, dims); }
+void File::write(const std::string& n, const float* d, const Dims& dims) { quiet_hdf5(); write_impl(id_, path_, n, d, dims); }
 void File::write(const std::string& n, const double* d, const Dims& dims) { write_impl(id_, path_, n, d, dims); }
 void File::write(const std::string& n, const int32_t* d, const Dims& dims) { write_impl(id_, path_, n, d, dims); }
 void File::write(const std::string& n, const int64_t* d, const Dims& dims) { write_impl(id_, path_, n, d, dims); }
@@ -229,6 +235,7 @@ void File::write_strings(const std::string& name, const std::vector<std::string>
 }
 
 Dims File::dims(const std::string& name) const {
+  quiet_hdf5();
   DIVA_CHECK(is_dataset(name), path_, ": missing dataset ", name);
   Handle ds(H5Dopen2(id_, norm_path(name).c_str(), H5P_DEFAULT), H5Dclose);
   DIVA_CHECK(ds >= 0, path_, ": cannot open dataset ", name);

@@ -194,29 +194,34 @@ FModel::FModel(const NetOptions& o, Rng& rng) : Module("FModel"), options(o) {
   proj = register_module("proj", std::make_shared<PModel>(o, rng));
   traj = register_module("traj", std::make_shared<PModel>(o, rng));
   blend = register_module("blend", std::make_shared<BModel>(o, rng));
-  input_mean = register_buffer("input_mean", Tensor::zeros({kInputDim}));
-  input_std = register_buffer("input_std", Tensor::ones({kInputDim}));
+  mean_proj = register_buffer("mean_proj", Tensor::zeros({kInputDim}));
+  std_proj = register_buffer("std_proj", Tensor::ones({kInputDim}));
+  mean_traj = register_buffer("mean_traj", Tensor::zeros({kInputDim}));
+  std_traj = register_buffer("std_traj", Tensor::ones({kInputDim}));
 }
 
-Tensor FModel::normalize(const Tensor& x) const {
-  return ops::div(ops::sub(x, input_mean), input_std);
-}
+Tensor FModel::normalize_proj(const Tensor& x) const { return ops::div(ops::sub(x, mean_proj), std_proj); }
+Tensor FModel::normalize_traj(const Tensor& x) const { return ops::div(ops::sub(x, mean_traj), std_traj); }
 
-void FModel::set_normalization(const Tensor& mean, const Tensor& std) {
-  DIVA_CHECK(mean.shape() == input_mean.shape() && std.shape() == input_std.shape(),
-             "FModel::set_normalization: expected (81) statistics, got ", mean.shape(), " and ", std.shape());
-  for (int64_t i = 0; i < std.numel(); ++i)
-    DIVA_CHECK(std::isfinite(std.get(i)) && std.get(i) > 0, "FModel::set_normalization: std[", i, "] = ",
-               std.get(i), " must be positive");
-  input_mean.copy_from(mean);
-  input_std.copy_from(std);
+void FModel::set_normalization(const Tensor& mp, const Tensor& sp, const Tensor& mt, const Tensor& st) {
+  for (const Tensor* t : {&mp, &sp, &mt, &st})
+    DIVA_CHECK(t->shape() == mean_proj.shape(), "FModel::set_normalization: expected (81) statistics, got ",
+               t->shape());
+  for (const Tensor* t : {&sp, &st})
+    for (int64_t i = 0; i < t->numel(); ++i)
+      DIVA_CHECK(std::isfinite(t->get(i)) && t->get(i) > 0, "FModel::set_normalization: std[", i, "] = ",
+                 t->get(i), " must be positive");
+  mean_proj.copy_from(mp);
+  std_proj.copy_from(sp);
+  mean_traj.copy_from(mt);
+  std_traj.copy_from(st);
 }
 
 FModelOut FModel::forward(const FModelInputs& in, Rng* rng) {
   FModelOut out;
   PModelInputs pin = in.proj, tin = in.traj;
-  pin.x = normalize(in.proj.x);
-  tin.x = normalize(in.traj.x);
+  pin.x = normalize_proj(in.proj.x);
+  tin.x = normalize_traj(in.traj.x);
   out.proj = proj->forward(pin, rng);
   out.traj = traj->forward(tin, rng);
   Tensor traj_in_proj = rotate_pose(out.traj.pose(), in.traj_to_proj);

@@ -158,17 +158,21 @@ struct FModelOut {
 };
 
 // F-Model (§3.7): two P-Models with their own weights (R_proj, R_traj) + the B-Model.
-// Holds the input normalisation statistics as buffers (saved with the weights).
+// Holds the input normalisation statistics of each stream as buffers, so they are saved
+// with the weights; forward() takes raw features and normalises them.
 class FModel : public nn::Module {
  public:
   FModel(const NetOptions& o, nn::Rng& rng);
   FModelOut forward(const FModelInputs& in, nn::Rng* rng);
-  // (x - mean) / std with the stored statistics; x: (..., 81).
-  nn::Tensor normalize(const nn::Tensor& x) const;
-  void set_normalization(const nn::Tensor& mean, const nn::Tensor& std);
+  // (x - mean) / std with a stream's stored statistics; x: (..., 81).
+  nn::Tensor normalize_proj(const nn::Tensor& x) const;
+  nn::Tensor normalize_traj(const nn::Tensor& x) const;
+  // Each (81); every std must be positive and finite.
+  void set_normalization(const nn::Tensor& mean_proj, const nn::Tensor& std_proj, const nn::Tensor& mean_traj,
+                         const nn::Tensor& std_traj);
   std::shared_ptr<PModel> proj, traj;
   std::shared_ptr<BModel> blend;
-  nn::Tensor input_mean, input_std;  // (81) buffers
+  nn::Tensor mean_proj, std_proj, mean_traj, std_traj;  // (81) buffers
   NetOptions options;
 };
 

@@ -259,7 +259,8 @@ TEST_CASE("gradcheck: the whole Eq. 1 loss through the F-Model", "[networks][gra
   nn::Rng rng(3);
   FModel f(o, rng);
   f.to(nn::DType::F64);
-  f.set_normalization(rand({kInputDim}, 30, 0.1), ops::add_scalar(ops::abs(rand({kInputDim}, 31)), 0.5));
+  f.set_normalization(rand({kInputDim}, 30, 0.1), ops::add_scalar(ops::abs(rand({kInputDim}, 31)), 0.5),
+                      rand({kInputDim}, 32, 0.1), ops::add_scalar(ops::abs(rand({kInputDim}, 33)), 0.5));
   Batch b = make_batch(o, 2, 40);
   b.in.proj.x.set_requires_grad(true);
   V in{b.in.proj.x};

@@ -8,6 +8,7 @@ scripts/deps.sh
 cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
 cmake --build build -j2
 config=${1:-configs/quick.toml}
-out=$(build/divatrain train --config "$config" --set train.out_dir='"runs/main"' | tee /dev/stderr | sed -n 's/^checkpoints: .*best: \(.*\)$/\1/p')
-best=${out:-runs/main/last.h5}
+build/divatrain train --config "$config" --out runs/main
+best=runs/main/best.h5
+[ -f "$best" ] || best=runs/main/last.h5
 build/divaeval "$best" --json runs/main/eval.json --csv runs/main/eval.csv

@@ -5,31 +5,17 @@
 
 namespace diva::nn {
 
-namespace {
-std::string slashed(const std::string& dotted) {
-  std::string s = dotted;
-  for (char& c : s)
-    if (c == '.') c = '/';
-  return s;
-}
-std::string dotted(const std::string& slash) {
-  std::string s = slash;
-  for (char& c : s)
-    if (c == '/') c = '.';
-  return s;
-}
-}  // namespace
 
 void write_state(h5::File& f, const std::string& group, const Module& model) {
   f.create_group(group);
-  for (const auto& [name, t] : model.state()) f.write_tensor(group + "/" + slashed(name), t);
+  for (const auto& [name, t] : model.state()) f.write_tensor(group + "/" + name_to_path(name), t);
 }
 
 void read_state(const h5::File& f, const std::string& group, Module& model) {
   DIVA_CHECK(f.exists(group), f.path(), ": no model state (group ", group, ")");
   const NamedTensors want = model.state();
   std::set<std::string> stored;
-  for (const std::string& d : f.datasets(group)) stored.insert(dotted(d));
+  for (const std::string& d : f.datasets(group)) stored.insert(path_to_name(d));
   std::string missing, unexpected, misshaped;
   std::set<std::string> expected;
   for (const auto& [name, t] : want) {
@@ -38,7 +24,7 @@ void read_state(const h5::File& f, const std::string& group, Module& model) {
       missing += "\n  missing: " + name + " " + t.shape().str();
       continue;
     }
-    const h5::Dims d = f.dims(group + "/" + slashed(name));
+    const h5::Dims d = f.dims(group + "/" + name_to_path(name));
     if (d != t.shape().vec())
       misshaped += "\n  mis-shaped: " + name + " is " + Shape(d).str() + " in the file, the model has " +
                    t.shape().str();
@@ -51,7 +37,7 @@ void read_state(const h5::File& f, const std::string& group, Module& model) {
   // Read everything first so a failure half-way leaves the model untouched.
   std::vector<Tensor> values;
   values.reserve(want.size());
-  for (const auto& [name, t] : want) values.push_back(f.read_tensor(group + "/" + slashed(name), t.dtype()));
+  for (const auto& [name, t] : want) values.push_back(f.read_tensor(group + "/" + name_to_path(name), t.dtype()));
   for (size_t i = 0; i < want.size(); ++i) {
     Tensor dst = want[i].second;
     dst.copy_from(values[i]);

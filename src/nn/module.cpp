@@ -116,6 +116,20 @@ std::string Module::summary(int depth) const {
   return out;
 }
 
+std::string name_to_path(const std::string& dotted) {
+  std::string s = dotted;
+  for (char& c : s)
+    if (c == '.') c = '/';
+  return s;
+}
+
+std::string path_to_name(const std::string& path) {
+  std::string s = path;
+  for (char& c : s)
+    if (c == '/') c = '.';
+  return s;
+}
+
 Tensor init_uniform_fan_in(const Shape& shape, int64_t fan_in, Rng& rng) {
   DIVA_CHECK(fan_in > 0, "init_uniform_fan_in: fan_in must be positive");
   const double b = 1.0 / std::sqrt(double(fan_in));

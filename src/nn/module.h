@@ -67,6 +67,10 @@ class Module {
   std::vector<std::pair<std::string, std::shared_ptr<Module>>> children_;
 };
 
+// Dotted state name <-> HDF5 path: "enc.linear1.weight" <-> "enc/linear1/weight".
+std::string name_to_path(const std::string& dotted);
+std::string path_to_name(const std::string& path);
+
 // PyTorch's default Linear/Conv initialisation: U(-1/sqrt(fan_in), 1/sqrt(fan_in)), which is
 // kaiming_uniform(a = sqrt(5)) for the weight and the bias rule alike.
 Tensor init_uniform_fan_in(const Shape& shape, int64_t fan_in, Rng& rng);

@@ -6,15 +6,6 @@
 
 namespace diva::nn {
 
-namespace {
-std::string slashed(const std::string& dotted) {
-  std::string s = dotted;
-  for (char& c : s)
-    if (c == '.') c = '/';
-  return s;
-}
-}  // namespace
-
 Adam::Adam(NamedTensors params, AdamOptions opt) : params_(std::move(params)), opt_(opt) {
   DIVA_CHECK(opt_.lr >= 0 && opt_.eps > 0 && opt_.beta1 >= 0 && opt_.beta1 < 1 && opt_.beta2 >= 0 &&
                  opt_.beta2 < 1 && opt_.weight_decay >= 0,
@@ -71,8 +62,8 @@ void Adam::zero_grad() {
 void Adam::save(h5::File& f, const std::string& group) const {
   f.create_group(group);
   for (const auto& [name, st] : state_) {
-    f.write_tensor(group + "/m/" + slashed(name), st.m);
-    f.write_tensor(group + "/v/" + slashed(name), st.v);
+    f.write_tensor(group + "/m/" + name_to_path(name), st.m);
+    f.write_tensor(group + "/v/" + name_to_path(name), st.v);
   }
   f.set_attr(group, "step", step_);
   f.set_attr(group, "lr", opt_.lr);
@@ -88,7 +79,7 @@ void Adam::load(const h5::File& f, const std::string& group) {
   std::map<std::string, Moments> loaded;
   std::string problems;
   for (const auto& [name, st] : state_) {
-    const std::string pm = group + "/m/" + slashed(name), pv = group + "/v/" + slashed(name);
+    const std::string pm = group + "/m/" + name_to_path(name), pv = group + "/v/" + name_to_path(name);
     if (!f.is_dataset(pm) || !f.is_dataset(pv)) {
       problems += "\n  missing moments for " + name;
       continue;

@@ -176,3 +176,21 @@ TEST_CASE("trainer: bad data and divergence stop with clear messages", "[trainer
   CHECK((msg.find("loss term") != std::string::npos || msg.find("gradient is not finite") != std::string::npos));
   CHECK(msg.find("last good checkpoint") != std::string::npos);
 }
+
+TEST_CASE("trainer: calibration MLP learns bone offsets and reports Table 3 errors", "[trainer][calib]") {
+  const std::string dir = tmp_dir("calib");
+  TrainConfig cfg = ci_config(dir);
+  cfg.calib.steps = 300;
+  CalibSummary s = train_calibration(cfg, quiet());
+  REQUIRE(s.losses.size() == 300);
+  const double first = (s.losses[0] + s.losses[1] + s.losses[2]) / 3;
+  const double last = (s.losses[297] + s.losses[298] + s.losses[299]) / 3;
+  INFO("calibration loss " << first << " -> " << last << " m; mean bone error " << s.mean_error_cm << " cm");
+  CHECK(last < 0.5 * first);
+  REQUIRE(s.joint_names.size() == 14);
+  CHECK(s.joint_names.front() == "Chest");
+  CHECK(s.joint_names.back() == "Toe");
+  for (double e : s.bone_error_cm) CHECK(std::isfinite(e));
+  CHECK(s.mean_error_cm < 10.0);  // bones are 5-50 cm; an untrained MLP is off by about that much
+  CHECK(fs::exists(s.checkpoint));
+}

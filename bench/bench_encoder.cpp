@@ -133,8 +133,8 @@ int main(int argc, char** argv) {
                   "  [cpu %.0f%%; grad checksum %.9g]\n",
                   (long long)B, (long long)T, med * 1e3, percentile(dt, 0) * 1e3, percentile(dt, 1) * 1e3,
                   double(B) / med, 100 * cpu / (wall * nt), checksum);
-      std::printf("RESULT ours train threads=%d samples_per_s=%.3f ms_per_step=%.3f\n", nt, double(B) / med,
-                  med * 1e3);
+      std::printf("RESULT ours train threads=%d samples_per_s=%.3f ms_per_step=%.3f cpu_ms_per_step=%.3f\n", nt,
+                  double(B) / med, med * 1e3, cpu / double(dt.size()) * 1e3);
     }
     if (do_frame) {
       layer.eval();

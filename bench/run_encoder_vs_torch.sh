@@ -66,6 +66,12 @@ awk -v tl="$tlist" '
       d = median("torch-default|train|" t "|samples_per_s"); m = median("torch-nommap|train|" t "|samples_per_s")
       best = d > m ? d : m
       printf "%-8s %-10s %14.1f %14.1f %14.1f %7.2fx  (samples/s, fwd+bwd B=256; ratio vs the faster torch)\n", t, "train", o, d, m, o / best
+      # CPU time per step: with one thread it does not depend on how much of the core other
+      # processes took, so it is the robust figure on a shared machine.
+      o = median("ours-default|train|" t "|cpu_ms_per_step")
+      d = median("torch-default|train|" t "|cpu_ms_per_step"); m = median("torch-nommap|train|" t "|cpu_ms_per_step")
+      best = d < m ? d : m
+      printf "%-8s %-10s %14.1f %14.1f %14.1f %7.2fx  (CPU ms per step; ratio = torch / ours)\n", t, "train cpu", o, d, m, best / o
     }
     for (i = 1; i <= n; i++) {
       t = ts[i]

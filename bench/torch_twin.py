@@ -85,8 +85,8 @@ def main():
             # CPU over wall x threads: well below 100% means the cores were shared.
             print("train fwd+bwd B=%d T=%d: median %.2f ms/step (min %.2f, max %.2f) -> %.1f samples/s  [cpu %.0f%%]"
                   % (B, T, med * 1e3, min(dt) * 1e3, max(dt) * 1e3, B / med, 100 * cpu / (sum(dt) * nt)))
-            print("RESULT torch train threads=%d samples_per_s=%.3f ms_per_step=%.3f" % (nt, B / med, med * 1e3),
-                  flush=True)
+            print("RESULT torch train threads=%d samples_per_s=%.3f ms_per_step=%.3f cpu_ms_per_step=%.3f"
+                  % (nt, B / med, med * 1e3, cpu / len(dt) * 1e3), flush=True)
         if "frame" in a.mode:
             layer.eval()
             x = torch.randn(1, T, E, generator=torch.Generator().manual_seed(4))

@@ -79,6 +79,12 @@ if(DIVA_HAVE_train)
   diva_library(diva_train train ${_deps})
   list(APPEND _deps diva_train)
 endif()
+# The real-time runtime (diva::Tracker, its C API): src/runtime/tracker.h and diva_c.h.
+if(DIVA_HAVE_train AND EXISTS ${CMAKE_SOURCE_DIR}/src/runtime/tracker.cpp)
+  diva_library(diva_runtime runtime ${_deps})
+  list(APPEND _deps diva_runtime)
+  set(DIVA_HAVE_runtime ON)
+endif()
 set(DIVA_ALL_LIBS ${_deps})
 
 # Apps: apps/<name>/*.cpp -> executable <name>, linked against every library.
@@ -96,6 +102,14 @@ foreach(app_dir ${_apps})
     endif()
   endif()
 endforeach()
+
+# Checkpoints compiled into binaries: diva_embed_weights(), the untrained default model.
+if(DIVA_HAVE_runtime)
+  include(${CMAKE_SOURCE_DIR}/cmake/DivaEmbed.cmake)
+  if(TARGET divatrack)
+    diva_embed_weights(divatrack ${DIVA_EMBED_SOURCE})
+  endif()
+endif()
 
 if(DIVA_BUILD_BENCH)
   file(GLOB _benches CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
@@ -131,4 +145,22 @@ if(DIVA_BUILD_TESTS)
       endif()
     endif()
   endforeach()
+endif()
+
+# The runtime tests: the untrained fixtures generated above, an embedded copy of one, and
+# the C API driven by a C program (tests/runtime/c_api_test.c, also linked into
+# test_runtime, where a Catch test calls it without its main()).
+if(DIVA_BUILD_TESTS AND DIVA_HAVE_runtime AND TARGET test_runtime)
+  add_dependencies(test_runtime diva_untrained_models)
+  target_compile_definitions(test_runtime PRIVATE
+    DIVA_UNTRAINED_CHECKPOINT="${DIVA_UNTRAINED_CHECKPOINT}" DIVA_UNTRAINED_CALIB="${DIVA_UNTRAINED_CALIB}")
+  diva_embed_weights(test_runtime ${DIVA_UNTRAINED_CHECKPOINT})
+  add_executable(c_api_test ${CMAKE_SOURCE_DIR}/tests/runtime/c_api_test.c)
+  target_compile_definitions(c_api_test PRIVATE DIVA_C_TEST_MAIN)
+  target_include_directories(c_api_test PRIVATE ${CMAKE_SOURCE_DIR}/src)
+  target_link_libraries(c_api_test PRIVATE diva_runtime)
+  set_target_properties(c_api_test PROPERTIES LINKER_LANGUAGE CXX)
+  add_dependencies(c_api_test diva_untrained_models)
+  add_test(NAME c_api_test COMMAND c_api_test ${DIVA_UNTRAINED_CHECKPOINT} ${DIVA_UNTRAINED_CALIB})
+  set_tests_properties(c_api_test PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
 endif()

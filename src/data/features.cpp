@@ -1,6 +1,7 @@
 #include "data/features.h"
 
 #include <cmath>
+#include <cstring>
 
 #include "nn/error.h"
 
@@ -30,48 +31,68 @@ FrameTable::FrameTable(const Clip& clip) : frames_(clip.frames), fps_(clip.fps) 
   }
   data_.assign(size_t(frames_) * kStride, 0.0f);
   category_ = clip.category;
-  const double fps = clip.fps;
-  std::vector<Mat3> prev_rot(3), cur_rot(3);
-  double prev_yaw = 0;
-  Vec3 prev_head = Vec3::Zero();
-  std::array<Vec3, 3> prev_trk;
+  TrackerSample prev, cur;
   for (int64_t t = 0; t < frames_; ++t) {
     float* f = &data_[size_t(t) * kStride];
-    Mat3 head_R;
     for (int j = 0; j < J; ++j) {
       const Vec3 p = clip.pos(t, j);
-      const Mat3 R = clip.rot(t, j);
       for (int d = 0; d < 3; ++d) f[kPos + j * 3 + d] = float(p[d]);
-      model::matrix_to_6d(R, f + kRot + j * 6);
-      if (j == model::Head) head_R = R;
+      model::matrix_to_6d(clip.rot(t, j), f + kRot + j * 6);
     }
-    const double yaw = model::yaw_of(head_R);
-    const Vec3 head = clip.pos(t, model::Head);
     for (int k = 0; k < 3; ++k) {
       const int seg = kTrackerSegments[k];
-      const Vec3 p = clip.pos(t, seg);
-      cur_rot[k] = clip.rot(t, seg);
-      const Vec3 v = t > 0 ? Vec3((p - prev_trk[k]) * fps) : Vec3::Zero();
-      const Mat3 dR = t > 0 ? Mat3(prev_rot[k].transpose() * cur_rot[k]) : Mat3::Identity();
-      for (int d = 0; d < 3; ++d) f[kTrkVel + k * 3 + d] = float(v[d]);
-      model::matrix_to_6d(dR, f + kTrkDRot + k * 6);
-      const Vec3 a = clip.acc(t, sensor[k]);
-      for (int d = 0; d < 3; ++d) f[kTrkAcc + k * 3 + d] = float(a[d]);
-      prev_trk[k] = p;
-      prev_rot[k] = cur_rot[k];
+      cur.pos[size_t(k)] = clip.pos(t, seg);
+      cur.rot[size_t(k)] = clip.rot(t, seg);
+      cur.acc[size_t(k)] = clip.acc(t, sensor[k]);
     }
-    if (t > 0) {
-      f[kHpVel + 0] = float((head.x() - prev_head.x()) * fps);
-      f[kHpVel + 2] = float((head.z() - prev_head.z()) * fps);
-    }
-    model::matrix_to_6d(model::rot_y(t > 0 ? yaw - prev_yaw : 0.0), f + kHpDRot);
-    f[kHeadYaw] = float(std::sin(yaw));
-    f[kHeadYaw + 1] = float(std::cos(yaw));
+    set_trackers(t, cur, t > 0 ? &prev : nullptr);
     f[kContacts] = clip.contacts[size_t(t) * 2];
     f[kContacts + 1] = clip.contacts[size_t(t) * 2 + 1];
-    prev_yaw = yaw;
-    prev_head = head;
+    prev = cur;
   }
+}
+
+FrameTable::FrameTable(int64_t frames, double fps) : frames_(frames), fps_(fps) {
+  DIVA_CHECK(frames >= 1 && fps > 0, "FrameTable: ", frames, " frames at ", fps, " Hz");
+  data_.assign(size_t(frames_) * kStride, 0.0f);
+  category_.assign(size_t(frames_), -1);
+}
+
+void FrameTable::set_trackers(int64_t t, const TrackerSample& cur, const TrackerSample* prev) {
+  DIVA_CHECK(t >= 0 && t < frames_, "FrameTable::set_trackers: frame ", t, " outside ", frames_);
+  float* f = &data_[size_t(t) * kStride];
+  const double fps = fps_;
+  for (int k = 0; k < 3; ++k) {
+    const int seg = kTrackerSegments[k];
+    const Vec3& p = cur.pos[size_t(k)];
+    const Mat3& R = cur.rot[size_t(k)];
+    for (int d = 0; d < 3; ++d) f[kPos + seg * 3 + d] = float(p[d]);
+    model::matrix_to_6d(R, f + kRot + seg * 6);
+    const Vec3 v = prev ? Vec3((p - prev->pos[size_t(k)]) * fps) : Vec3::Zero();
+    const Mat3 dR = prev ? Mat3(prev->rot[size_t(k)].transpose() * R) : Mat3::Identity();
+    for (int d = 0; d < 3; ++d) f[kTrkVel + k * 3 + d] = float(v[d]);
+    model::matrix_to_6d(dR, f + kTrkDRot + k * 6);
+    for (int d = 0; d < 3; ++d) f[kTrkAcc + k * 3 + d] = float(cur.acc[size_t(k)][d]);
+  }
+  const Vec3& head = cur.pos[0];
+  const double yaw = model::yaw_of(cur.rot[0]);
+  if (prev) {
+    f[kHpVel + 0] = float((head.x() - prev->pos[0].x()) * fps);
+    f[kHpVel + 1] = 0.0f;
+    f[kHpVel + 2] = float((head.z() - prev->pos[0].z()) * fps);
+  } else {
+    f[kHpVel + 0] = f[kHpVel + 1] = f[kHpVel + 2] = 0.0f;
+  }
+  model::matrix_to_6d(model::rot_y(prev ? yaw - model::yaw_of(prev->rot[0]) : 0.0), f + kHpDRot);
+  f[kHeadYaw] = float(std::sin(yaw));
+  f[kHeadYaw + 1] = float(std::cos(yaw));
+}
+
+void FrameTable::shift(int64_t n) {
+  DIVA_CHECK(n >= 0 && n <= frames_, "FrameTable::shift: ", n, " of ", frames_, " frames");
+  if (n == 0 || n == frames_) return;
+  std::memmove(data_.data(), data_.data() + size_t(n) * kStride, size_t(frames_ - n) * kStride * sizeof(float));
+  std::memmove(category_.data(), category_.data() + n, size_t(frames_ - n) * sizeof(int32_t));
 }
 
 WindowFrames reference_frames(const FrameTable& ft, int64_t start, const FeatureOptions& opt) {

@@ -58,16 +58,38 @@ struct FeatureOptions {
   double traj_min_disp = 0.05;  // m over the window, eps above
 };
 
+// One frame of the three trackers (head, left hand, right hand; kTrackerSegments order):
+// everything the input features are made of. World frame; acc = free acceleration, m/s^2.
+struct TrackerSample {
+  std::array<Vec3, 3> pos;
+  std::array<Mat3, 3> rot;
+  std::array<Vec3, 3> acc;
+};
+
 // Per-frame world-space quantities that windows read, computed once per clip in double
 // and kept as float (256 values a frame). Windows then only rotate and translate.
 class FrameTable {
  public:
   static constexpr int kStride = 256;
   explicit FrameTable(const Clip& clip);
+  // `frames` blank frames (categories -1) at `fps`, to be filled by set_trackers: the
+  // runtime's sliding window of tracker-only input (src/runtime), where only the tracker
+  // slots exist and window_features / reference_frames are all that may be read.
+  FrameTable(int64_t frames, double fps);
   int64_t frames() const { return frames_; }
   double fps() const { return fps_; }
   const float* frame(int64_t t) const { return &data_[size_t(t) * kStride]; }
   int32_t category(int64_t t) const { return category_[size_t(t)]; }
+
+  // Writes frame t's tracker slots (the tracker segments' positions and rotations, their
+  // velocities, relative rotations and accelerations, the projected head's velocity and
+  // yaw change, the head yaw) from this frame's sample and the previous frame's (null at
+  // the start of a sequence: zero velocities). The one implementation of these
+  // quantities: the clip constructor calls it for every frame too.
+  void set_trackers(int64_t t, const TrackerSample& cur, const TrackerSample* prev);
+  // Moves frames [n, frames) to [0, frames - n), leaving the last n as they were (the
+  // caller overwrites them); a sliding window advances by n frames without allocating.
+  void shift(int64_t n);
 
   // Offsets inside one frame's block.
   static constexpr int kPos = 0;           // (J, 3) joint positions

@@ -120,6 +120,22 @@ File File::open(const std::string& path, bool writable) {
   return File(id, path);
 }
 
+File File::open_image(const void* data, size_t size, const std::string& name) {
+  quiet_hdf5();
+  static const unsigned char kSignature[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
+  DIVA_CHECK(data != nullptr && size >= sizeof kSignature && std::memcmp(data, kSignature, sizeof kSignature) == 0,
+             name, ": not an HDF5 file image (", size, " bytes without the HDF5 signature at the start)");
+  Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+  DIVA_CHECK(fapl >= 0, name, ": cannot create a file-access property list");
+  // Core driver without a backing store: nothing touches the disk; the library copies the
+  // image into its own buffer (no callbacks), so the caller's memory is not referenced.
+  DIVA_CHECK(H5Pset_fapl_core(fapl, 1 << 16, 0) >= 0 && H5Pset_file_image(fapl, const_cast<void*>(data), size) >= 0,
+             name, ": cannot set up HDF5's in-memory (core) driver");
+  hid_t id = H5Fopen(name.c_str(), H5F_ACC_RDONLY, fapl);
+  DIVA_CHECK(id >= 0, name, ": cannot open the in-memory HDF5 image (", size, " bytes; truncated or corrupt?)");
+  return File(id, name);
+}
+
 File::File(File&& o) noexcept : id_(o.id_), path_(std::move(o.path_)) { o.id_ = -1; }
 File& File::operator=(File&& o) noexcept {
   if (this != &o) {

@@ -23,6 +23,11 @@ class File {
   static File create(const std::string& path);
   // Opens an existing file; a missing, truncated or non-HDF5 file is a clear error.
   static File open(const std::string& path, bool writable = false);
+  // Opens, read-only, an HDF5 file held in memory (a checkpoint compiled into a binary,
+  // say) through HDF5's core driver; the image is copied, so `data` may go away after the
+  // call. `name` stands for the path in messages. A buffer that is not an HDF5 file is a
+  // clear error.
+  static File open_image(const void* data, size_t size, const std::string& name);
   File(File&&) noexcept;
   File& operator=(File&&) noexcept;
   ~File();

@@ -1,0 +1,118 @@
+/* DivaTrack runtime, C interface (for engines that bind C: Unity's P/Invoke, Unreal, ...).
+ *
+ * A thin layer over diva::Tracker (runtime/tracker.h, which documents the behaviour:
+ * start-up, held samples, resampling, time jumps). Every function returns DIVA_OK or an
+ * error code; diva_last_error() then gives the message (per thread, valid until the next
+ * call on that thread). No function lets a C++ exception cross into C.
+ *
+ * Conventions: world frame right-handed, Y up, metres; quaternions (w, x, y, z),
+ * body -> world; free accelerations in m/s^2, gravity removed, world frame. Devices in
+ * the order head, left hand, right hand. Joints in Xsens MVN segment order
+ * (diva_joint_name). All structs are plain data with doubles, laid out as declared.
+ */
+#ifndef DIVA_C_H
+#define DIVA_C_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define DIVA_NUM_JOINTS 23
+#define DIVA_NUM_DEVICES 3
+
+typedef enum diva_status {
+  DIVA_OK = 0,
+  DIVA_ERR_INVALID_ARGUMENT = 1, /* a null pointer, a bad option or skeleton */
+  DIVA_ERR_LOAD = 2,             /* the checkpoint could not be read or is not a model */
+  DIVA_ERR_CALIBRATION = 3,      /* the calibration model or poses were unusable */
+  DIVA_ERR_INTERNAL = 4          /* anything else (out of memory, ...) */
+} diva_status;
+
+/* Bits of diva_pose.status (the same values as diva::TrackerStatus). */
+#define DIVA_WARMING_UP 0x1u
+#define DIVA_HELD_HEAD 0x2u
+#define DIVA_HELD_LEFT_HAND 0x4u
+#define DIVA_HELD_RIGHT_HAND 0x8u
+#define DIVA_RESTARTED 0x10u
+#define DIVA_REPEATED 0x20u
+#define DIVA_NO_TRACKING 0x40u
+#define DIVA_MODEL_FALLBACK 0x80u
+#define DIVA_IGNORED 0x100u
+
+typedef struct diva_device_sample {
+  double position[3];
+  double rotation[4];     /* w, x, y, z */
+  double acceleration[3];
+  int valid;              /* 0: missing */
+} diva_device_sample;
+
+typedef struct diva_frame {
+  double time;            /* seconds */
+  diva_device_sample device[DIVA_NUM_DEVICES];
+} diva_frame;
+
+typedef struct diva_joint {
+  double position[3];
+  double rotation[4];     /* w, x, y, z */
+} diva_joint;
+
+typedef struct diva_pose {
+  double time;
+  diva_joint joint[DIVA_NUM_JOINTS];
+  double contact[2];      /* left, right */
+  uint32_t status;
+  int ticks;
+} diva_pose;
+
+typedef struct diva_calibration_poses {
+  diva_device_sample pose[6][DIVA_NUM_DEVICES];
+} diva_calibration_poses;
+
+typedef struct diva_options {
+  int sample_z;           /* 0: z = 0; 1: z ~ N(0, I) seeded */
+  uint64_t seed;
+  int threads;            /* 1 serial, 2 two P-Models in parallel, 0 leave as is */
+  double fps;             /* model rate */
+  double max_gap;         /* s */
+  int max_forwards_per_push;
+} diva_options;
+
+typedef struct diva_tracker diva_tracker; /* opaque */
+
+/* The defaults (those of diva::TrackerOptions). */
+void diva_default_options(diva_options* out);
+
+/* options may be NULL (defaults). On success *out is a new tracker; on failure NULL. */
+diva_status diva_create_from_file(const char* checkpoint_path, const diva_options* options, diva_tracker** out);
+diva_status diva_create_from_memory(const void* data, size_t size, const diva_options* options, diva_tracker** out);
+/* Frees the tracker; NULL is fine. */
+void diva_destroy(diva_tracker* tracker);
+
+diva_status diva_calibrate_from_file(diva_tracker* tracker, const diva_calibration_poses* poses,
+                                     const char* calib_checkpoint_path);
+diva_status diva_calibrate_from_memory(diva_tracker* tracker, const diva_calibration_poses* poses,
+                                       const void* data, size_t size);
+/* offsets: 23 x 3 row-major, metres, parent frame (row 0 ignored: the pelvis). */
+diva_status diva_set_skeleton(diva_tracker* tracker, const double* offsets);
+diva_status diva_get_skeleton(const diva_tracker* tracker, double* offsets);
+
+/* One frame in, the pose of the newest model tick out (never NaN; see status bits). */
+diva_status diva_push(diva_tracker* tracker, const diva_frame* frame, diva_pose* out);
+diva_status diva_reset(diva_tracker* tracker);
+
+/* Training steps behind the loaded weights (0: untrained random weights). */
+diva_status diva_model_step(const diva_tracker* tracker, int64_t* step);
+
+/* The message of the last failed call on this thread ("" when none). */
+const char* diva_last_error(void);
+/* Xsens segment name of joint j ("" when out of range). */
+const char* diva_joint_name(int j);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DIVA_C_H */

@@ -1,0 +1,522 @@
+#include "runtime/tracker.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <exception>
+
+#include "data/features.h"
+#include "data/synth.h"
+#include "model/reconstruct.h"
+#include "nn/checkpoint.h"
+#include "nn/gemm.h"
+#include "nn/hdf5.h"
+#include "nn/rng.h"
+#include "nn/tape.h"
+#include "train/evaluate.h"
+#include "train/model_io.h"
+#include "train/report.h"
+
+namespace diva {
+
+using data::kFeatureDim;
+using data::kLowerDim;
+using data::kRawWindow;
+using data::kWindow;
+using model::Mat3;
+using model::Quat;
+using model::Vec3;
+using nn::Tensor;
+
+namespace {
+
+constexpr double kMaxPosition = 1000.0;  // m: beyond this a sample is a glitch, not a person
+constexpr double kMaxAcceleration = 1000.0;  // m/s^2 (~100 g)
+constexpr double kSnap = 0.01;  // of a period: a tick this close to a sample takes the sample
+
+bool finite3(const double* v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
+double norm3(const double* v) { return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]); }
+
+bool usable(const DeviceSample& d) {
+  if (!d.valid || !finite3(d.position) || !finite3(d.acceleration)) return false;
+  if (norm3(d.position) > kMaxPosition || norm3(d.acceleration) > kMaxAcceleration) return false;
+  double q = 0;
+  for (double c : d.rotation) {
+    if (!std::isfinite(c)) return false;
+    q += c * c;
+  }
+  return q > 1e-6;  // quat_to_matrix normalises; a (near) zero quaternion is no rotation
+}
+
+// The dataset's average subject (§3.9: 173.77 cm; the generator's unit proportions).
+model::Offsets default_skeleton() { return data::make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
+
+Quat slerp(Quat a, Quat b, double t) {
+  a.normalize();
+  b.normalize();
+  double d = a.dot(b);
+  if (d < 0) b = -b, d = -d;  // the shorter way round
+  if (d > 0.9995) return (a + t * (b - a)).normalized();
+  const double th = std::acos(std::min(d, 1.0));
+  return (std::sin((1 - t) * th) * a + std::sin(t * th) * b) / std::sin(th);
+}
+
+std::unique_ptr<model::CalibModel> load_calib_model(const h5::File& f) {
+  nn::check_checkpoint_format(f);
+  DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "CalibModel", f.path(),
+             ": not a calibration-model checkpoint (train one with divatrain calib)");
+  const train::TrainConfig cfg =
+      train::TrainConfig::from_toml(train::Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
+  nn::Rng rng(1);
+  auto m = std::make_unique<model::CalibModel>(cfg.calib.hidden, rng);
+  nn::load_checkpoint(f, *m);
+  m->eval();
+  return m;
+}
+
+void check_options(const TrackerOptions& o) {
+  DIVA_CHECK(std::isfinite(o.fps) && o.fps > 0, "Tracker: fps ", o.fps, " must be positive");
+  DIVA_CHECK(std::isfinite(o.max_gap) && o.max_gap > 0, "Tracker: max_gap ", o.max_gap, " s must be positive");
+  DIVA_CHECK(o.threads >= 0, "Tracker: threads ", o.threads, " must be >= 0");
+  DIVA_CHECK(o.max_forwards_per_push >= 1, "Tracker: max_forwards_per_push ", o.max_forwards_per_push,
+             " must be >= 1");
+}
+
+}  // namespace
+
+struct Tracker::Impl {
+  TrackerOptions opt;
+  std::string source;
+  train::LoadedFModel lm;
+  bool use_contacts = true;
+  model::Offsets skeleton = default_skeleton();
+  model::Positions neutral;  // the skeleton in its neutral pose, pelvis at the origin
+
+  // The window: 30 raw frames, the newest last. Its tracker slots are filled by the data
+  // layer's FrameTable::set_trackers, so the features are those of training.
+  data::FrameTable table{kRawWindow, 60.0};
+  bool started = false;
+  int64_t real_frames = 0;       // ticks since (re)start; < 30: padded start-up frames remain
+  data::TrackerSample tick_prev;  // the newest tick's sample (velocities of the next one)
+  // Input clock.
+  double last_time = 0;
+  data::TrackerSample last_in;   // the last accepted input sample (after holding)
+  double anchor = 0;             // tick k is at anchor + k / fps
+  int64_t next_tick = 0;
+  // Held device poses.
+  std::array<bool, 3> seen{};
+  data::TrackerSample last_good;
+
+  // Lower-body feedback (§3.5): the previous window's prediction and its frames.
+  std::vector<float> prev_proj = std::vector<float>(size_t(kWindow * kLowerDim), 0.f);
+  std::vector<float> prev_traj = std::vector<float>(size_t(kWindow * kLowerDim), 0.f);
+  data::WindowFrames prev_frames;
+  bool has_prev = false;
+  nn::Rng zrng;
+
+  Tensor xp, xt, lp, lt, D;  // (1, T, 81) x2, (1, T, 72) x2, (1, 3, 3): reused every tick
+  TrackerPose pose;          // returned by reference
+  bool has_pose = false;
+
+  void init(train::LoadedFModel loaded, const TrackerOptions& o, std::string src) {
+    check_options(o);
+    opt = o;
+    source = std::move(src);
+    lm = std::move(loaded);
+    DIVA_CHECK(lm.model->options.frames == kWindow, source, ": the model's window is ", lm.model->options.frames,
+               " frames; the runtime provides ", kWindow);
+    use_contacts = lm.config.cvae.use_contacts;
+    table = data::FrameTable(kRawWindow, opt.fps);
+    xp = Tensor::zeros({1, kWindow, kFeatureDim});
+    xt = Tensor::zeros({1, kWindow, kFeatureDim});
+    lp = Tensor::zeros({1, kWindow, kLowerDim});
+    lt = Tensor::zeros({1, kWindow, kLowerDim});
+    D = Tensor::zeros({1, 3, 3});
+    set_skeleton(default_skeleton());
+    reset();
+  }
+
+  void set_skeleton(const model::Offsets& off) {
+    for (int j = 0; j < model::kNumSegments; ++j)
+      for (int k = 0; k < 3; ++k)
+        DIVA_CHECK(std::isfinite(off(j, k)) && std::abs(off(j, k)) < 10.0, "Tracker: skeleton offset (", j, ", ", k,
+                   ") = ", off(j, k), " m is not a bone");
+    skeleton = off;
+    skeleton.row(0).setZero();
+    model::Rotations I;
+    I.fill(Mat3::Identity());
+    neutral = model::positions_from_global(Vec3::Zero(), I, skeleton);
+  }
+
+  void reset() {
+    started = false;
+    real_frames = 0;
+    seen = {};
+    has_prev = false;
+    has_pose = false;
+    zrng.reseed(opt.seed);
+    pose = TrackerPose{};
+  }
+
+  void set_threads(int n) {
+    if (n > 0 && nn::num_threads() != n) nn::set_num_threads(n);
+  }
+
+  // The device samples of a frame, unusable ones replaced by the held pose.
+  data::TrackerSample accept(const TrackerFrame& f, uint32_t& status) {
+    data::TrackerSample s;
+    for (int k = 0; k < 3; ++k) {
+      const DeviceSample& d = f.device[k];
+      const size_t i = size_t(k);
+      if (usable(d)) {
+        s.pos[i] = Vec3(d.position[0], d.position[1], d.position[2]);
+        s.rot[i] = model::quat_to_matrix(Quat(d.rotation[0], d.rotation[1], d.rotation[2], d.rotation[3]));
+        s.acc[i] = Vec3(d.acceleration[0], d.acceleration[1], d.acceleration[2]);
+        last_good.pos[i] = s.pos[i];
+        last_good.rot[i] = s.rot[i];
+        seen[i] = true;
+        continue;
+      }
+      status |= kHeldHead << k;
+      s.acc[i] = Vec3::Zero();  // a held device does not accelerate
+      if (seen[i]) {
+        s.pos[i] = last_good.pos[i];
+        s.rot[i] = last_good.rot[i];
+      }
+    }
+    // A hand never seen hangs beside the head as in the neutral pose, turned with its yaw.
+    if (seen[0])
+      for (int k = 1; k < 3; ++k)
+        if (!seen[size_t(k)]) {
+          const Mat3 R = model::rot_y(model::yaw_of(s.rot[0]));
+          s.pos[size_t(k)] = s.pos[0] + R * (neutral[size_t(model::kTrackerSegments[size_t(k)])] - neutral[model::Head]);
+          s.rot[size_t(k)] = R;
+        }
+    return s;
+  }
+
+  // Starts (or restarts) the history at this sample: 29 still frames of it before it.
+  void start(const data::TrackerSample& s, double t) {
+    data::TrackerSample pad = s;
+    for (auto& a : pad.acc) a.setZero();
+    for (int64_t r = 0; r + 1 < kRawWindow; ++r) table.set_trackers(r, pad, r ? &pad : nullptr);
+    table.set_trackers(kRawWindow - 1, s, &pad);
+    tick_prev = s;
+    real_frames = 1;
+    has_prev = false;
+    started = true;
+    anchor = t;
+    next_tick = 1;
+    last_time = t;
+    last_in = s;
+  }
+
+  void append(const data::TrackerSample& s) {
+    table.shift(1);
+    table.set_trackers(kRawWindow - 1, s, &tick_prev);
+    tick_prev = s;
+    ++real_frames;
+  }
+
+  data::TrackerSample interpolate(const data::TrackerSample& a, const data::TrackerSample& b, double w) const {
+    data::TrackerSample s;
+    for (size_t k = 0; k < 3; ++k) {
+      s.pos[k] = (1 - w) * a.pos[k] + w * b.pos[k];
+      s.acc[k] = (1 - w) * a.acc[k] + w * b.acc[k];
+      s.rot[k] = model::quat_to_matrix(slerp(model::matrix_to_quat(a.rot[k]), model::matrix_to_quat(b.rot[k]), w));
+    }
+    return s;
+  }
+
+  // The network on the current window; false when its output cannot be used.
+  bool run_window(double tick_time) {
+    model::FModel& m = *lm.model;
+    if (real_frames == kRawWindow) has_prev = false;  // the protocol's first window (evaluate_online)
+    const bool warm = real_frames < kRawWindow;
+    const data::WindowFrames wf = data::reference_frames(table, 0);
+    data::window_features(table, 0, wf.proj, xp.data<float>());
+    data::window_features(table, 0, wf.traj, xt.data<float>());
+    float* pp = lp.data<float>();
+    float* pt = lt.data<float>();
+    if (has_prev) {
+      train::reexpress_lower(prev_proj.data(), prev_frames.proj, wf.proj, pp, kWindow);
+      train::reexpress_lower(prev_traj.data(), prev_frames.traj, wf.traj, pt, kWindow);
+    } else {  // no history: as if all of it were dropped (§3.5)
+      std::fill(pp, pp + kWindow * kLowerDim, 0.f);
+      std::fill(pt, pt + kWindow * kLowerDim, 0.f);
+    }
+    const Mat3 M = data::traj_to_proj(wf);
+    for (int r = 0; r < 3; ++r)
+      for (int k = 0; k < 3; ++k) D.data<float>()[r * 3 + k] = float(M(r, k));
+
+    model::FModelInputs in;
+    in.proj.x = xp;
+    in.traj.x = xt;
+    in.proj.prev_lower = lp;
+    in.traj.prev_lower = lt;
+    in.proj.use_contacts = in.traj.use_contacts = use_contacts;
+    // Start-up windows are not the protocol's: they take the mean (z = 0) and draw nothing,
+    // so seeded draws line up with evaluate_online's from the first real window on.
+    const bool draw = opt.sample_z && !warm;
+    in.proj.zero_z = in.traj.zero_z = !draw;
+    if (draw) {
+      in.proj.noise.eps = nn::randn({1, m.options.latent}, zrng);
+      in.traj.noise.eps = nn::randn({1, m.options.latent}, zrng);
+    }
+    in.traj_to_proj = D;
+    model::FModelOut out = forward(in);
+
+    const float* full = out.full.data<float>() + (kWindow - 1) * data::kFullDim;
+    const float* cb = out.contact.data<float>() + (kWindow - 1) * 2;
+    const float* lower_p = out.proj.lower.data<float>();
+    const float* lower_t = out.traj.lower.data<float>();
+    auto finite = [](const float* p, int n) {
+      for (int i = 0; i < n; ++i)
+        if (!std::isfinite(p[i])) return false;
+      return true;
+    };
+    if (!finite(full, data::kFullDim) || !finite(cb, 2) || !finite(lower_p, kWindow * kLowerDim) ||
+        !finite(lower_t, kWindow * kLowerDim))
+      return false;
+    const float* xl = xp.data<float>() + (kWindow - 1) * kFeatureDim;
+    const model::Pose pb = model::reconstruct_pose(full, Vec3(xl[0], xl[1], xl[2]), skeleton);
+    const Mat3 R = wf.proj.rotation();
+    TrackerPose p;
+    p.time = tick_time;
+    for (int j = 0; j < model::kNumSegments; ++j) {
+      const Vec3 pos = R * pb.pos[size_t(j)] + wf.proj.origin;
+      const Quat q = model::matrix_to_quat(R * pb.rot[size_t(j)]);
+      for (int k = 0; k < 3; ++k) p.joint[j].position[k] = pos[k];
+      for (int k = 0; k < 4; ++k) p.joint[j].rotation[k] = q[k];
+      if (!finite3(p.joint[j].position) || !std::isfinite(q.sum())) return false;
+    }
+    p.contact[0] = cb[0];
+    p.contact[1] = cb[1];
+    std::copy(lower_p, lower_p + kWindow * kLowerDim, prev_proj.begin());
+    std::copy(lower_t, lower_t + kWindow * kLowerDim, prev_traj.begin());
+    prev_frames = wf;
+    has_prev = true;
+    p.status = warm ? uint32_t(kWarmingUp) : 0u;
+    pose = p;
+    has_pose = true;
+    return true;
+  }
+
+  // FModel::forward, with the two P-Models on two threads when asked: they share nothing
+  // until the B-Model (§3.7), so at batch 1 this beats splitting each small product.
+  model::FModelOut forward(const model::FModelInputs& in) {
+    model::FModel& m = *lm.model;
+    nn::NoGrad no_grad;
+    const int nt = opt.threads;
+    if (nt < 2) {
+      set_threads(nt);
+      return m.forward(in, nullptr);
+    }
+    model::FModelOut out;
+    model::PModelInputs pin = in.proj, tin = in.traj;
+    pin.x = m.normalize_proj(in.proj.x);
+    tin.x = m.normalize_traj(in.traj.x);
+    std::exception_ptr err[2];
+#pragma omp parallel num_threads(2)
+    {
+      const int i = omp_get_thread_num();
+      // NoGrad and the tape are per thread; products inside a parallel region run serial.
+      nn::NoGrad ng;
+      try {
+        if (i == 0) out.proj = m.proj->forward(pin, nullptr);
+        if (i == 1 || omp_get_num_threads() == 1) out.traj = m.traj->forward(tin, nullptr);
+      } catch (...) {
+        err[i] = std::current_exception();
+      }
+    }
+    for (auto& e : err)
+      if (e) std::rethrow_exception(e);
+    set_threads(nt);
+    const Tensor traj_in_proj = model::rotate_pose(out.traj.pose(), in.traj_to_proj);
+    model::BModel::Out b = m.blend->forward(pin.x, out.proj.pose(), traj_in_proj, nullptr);
+    out.full = b.full;
+    out.contact = b.contact;
+    return out;
+  }
+
+  // The skeleton standing at the origin (no head seen), or under the head when there is one.
+  void neutral_pose(const Vec3* head, double t) {
+    Vec3 root(0, 0, 0);
+    if (head) {
+      root = *head - neutral[model::Head];
+    } else {
+      double lowest = 0;
+      for (const Vec3& p : neutral) lowest = std::min(lowest, p.y());
+      root.y() = -lowest;
+    }
+    pose.time = t;
+    for (int j = 0; j < model::kNumSegments; ++j) {
+      for (int k = 0; k < 3; ++k) pose.joint[j].position[k] = neutral[size_t(j)][k] + root[k];
+      pose.joint[j].rotation[0] = 1;
+      pose.joint[j].rotation[1] = pose.joint[j].rotation[2] = pose.joint[j].rotation[3] = 0;
+    }
+    pose.contact[0] = pose.contact[1] = 0;
+  }
+
+  const TrackerPose& push(const TrackerFrame& f) {
+    uint32_t status = 0;
+    if (!std::isfinite(f.time)) return repeat(kIgnored);
+    const data::TrackerSample s = accept(f, status);
+    if (!seen[0]) {
+      neutral_pose(nullptr, f.time);
+      pose.status = status | kNoTracking;
+      pose.ticks = 0;
+      has_pose = false;
+      return pose;
+    }
+    const double period = 1.0 / opt.fps, tol = kSnap * period;
+    // The ticks this frame reaches, and where each lies between the last sample and this one.
+    int ticks = 0;
+    int64_t first_tick = 0;
+    if (!started || f.time < last_time - 1e-9 || f.time - last_time > opt.max_gap) {
+      if (started) status |= kRestarted;
+      start(s, f.time);
+      ticks = -1;  // the start tick is this sample; the window is already filled
+    } else {
+      first_tick = next_tick;
+      while (anchor + double(next_tick) * period <= f.time + tol) ++next_tick;
+      ticks = int(next_tick - first_tick);
+    }
+    bool ok = true;
+    if (ticks == -1) {
+      ok = run_guarded(f.time);
+      ticks = 1;
+    } else if (ticks > 0) {
+      for (int64_t k = first_tick; k < next_tick; ++k) {
+        const double tau = anchor + double(k) * period;
+        const double w = std::abs(tau - f.time) <= tol ? 1.0 : std::clamp((tau - last_time) / (f.time - last_time), 0.0, 1.0);
+        append(w == 1.0 ? s : interpolate(last_in, s, w));
+        if (next_tick - k > opt.max_forwards_per_push) {
+          has_prev = false;  // the feedback would skip ticks: restart it (§3.5's dropout)
+          continue;
+        }
+        ok = run_guarded(tau);
+      }
+    }
+    last_time = f.time;
+    last_in = s;
+    if (ticks == 0) return repeat(status);
+    if (!ok) {
+      has_prev = false;
+      if (!has_pose) neutral_pose(&s.pos[0], f.time);
+      status |= kModelFallback;
+    }
+    pose.status = (ok ? (pose.status & kWarmingUp) : (real_frames < kRawWindow ? uint32_t(kWarmingUp) : 0u)) | status;
+    pose.ticks = ticks;
+    return pose;
+  }
+
+  bool run_guarded(double t) {
+    try {
+      return run_window(t);
+    } catch (const std::exception&) {
+      return false;  // e.g. degenerate 6D columns from a diverged model: never crash live
+    }
+  }
+
+  const TrackerPose& repeat(uint32_t status) {
+    if (!has_pose) neutral_pose(seen[0] ? &last_good.pos[0] : nullptr, pose.time);
+    pose.status = (pose.status & (kWarmingUp | kNoTracking)) | status | kRepeated;
+    pose.ticks = 0;
+    return pose;
+  }
+};
+
+Tracker::Tracker(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Tracker::Tracker(Tracker&&) noexcept = default;
+Tracker& Tracker::operator=(Tracker&&) noexcept = default;
+Tracker::~Tracker() = default;
+
+Tracker Tracker::from_file(const std::string& checkpoint, const TrackerOptions& opt) {
+  auto impl = std::make_unique<Impl>();
+  impl->init(train::load_fmodel(h5::File::open(checkpoint)), opt, checkpoint);
+  return Tracker(std::move(impl));
+}
+
+Tracker Tracker::from_memory(const void* data, size_t size, const TrackerOptions& opt, const std::string& name) {
+  auto impl = std::make_unique<Impl>();
+  impl->init(train::load_fmodel(h5::File::open_image(data, size, name)), opt, name);
+  return Tracker(std::move(impl));
+}
+
+namespace {
+model::Offsets calibrated(const CalibrationPoses& poses, const model::CalibModel& calib) {
+  // The poses as a clip's calibration block, so the calibration model sees exactly the
+  // inputs it was trained on (data::calibration_sample via train::predict_skeleton).
+  data::Clip c;
+  c.name = "calibration";
+  const int J = model::kNumSegments;
+  c.calib_positions.assign(size_t(data::kNumCalibrationPoses * J * 3), 0.0);
+  c.calib_orientations.assign(size_t(data::kNumCalibrationPoses * J * 4), 0.0);
+  for (int p = 0; p < data::kNumCalibrationPoses; ++p)
+    for (int k = 0; k < 3; ++k) {
+      const DeviceSample& d = poses.pose[p][k];
+      DIVA_CHECK(usable(d), "calibrate: pose ", p, " (", data::calibration_pose_names()[size_t(p)], "), ",
+                 model::tracker_names()[size_t(k)], ": missing or non-finite sample");
+      const int seg = model::kTrackerSegments[size_t(k)];
+      for (int i = 0; i < 3; ++i) c.calib_positions[size_t((p * J + seg) * 3 + i)] = d.position[i];
+      for (int i = 0; i < 4; ++i) c.calib_orientations[size_t((p * J + seg) * 4 + i)] = d.rotation[i];
+    }
+  return train::predict_skeleton(calib, c);
+}
+}  // namespace
+
+void Tracker::calibrate(const CalibrationPoses& poses, const std::string& calib_checkpoint) {
+  impl_->set_skeleton(calibrated(poses, *load_calib_model(h5::File::open(calib_checkpoint))));
+}
+
+void Tracker::calibrate(const CalibrationPoses& poses, const void* image, size_t size, const std::string& name) {
+  impl_->set_skeleton(calibrated(poses, *load_calib_model(h5::File::open_image(image, size, name))));
+}
+
+void Tracker::set_skeleton(const double offsets[kTrackerJoints][3]) {
+  model::Offsets o;
+  for (int j = 0; j < kTrackerJoints; ++j)
+    for (int k = 0; k < 3; ++k) o(j, k) = offsets[j][k];
+  impl_->set_skeleton(o);
+}
+
+void Tracker::skeleton(double offsets[kTrackerJoints][3]) const {
+  for (int j = 0; j < kTrackerJoints; ++j)
+    for (int k = 0; k < 3; ++k) offsets[j][k] = impl_->skeleton(j, k);
+}
+
+const TrackerPose& Tracker::push(const TrackerFrame& frame) {
+  try {
+    return impl_->push(frame);
+  } catch (const std::exception&) {
+    // Only resource exhaustion gets here (bad input is handled above): keep going.
+    impl_->has_prev = false;
+    return impl_->repeat(kModelFallback);
+  }
+}
+
+void Tracker::reset() { impl_->reset(); }
+
+TrackerInfo Tracker::info() const {
+  TrackerInfo i;
+  i.source = impl_->source;
+  i.config_name = impl_->lm.config.name;
+  i.step = impl_->lm.step;
+  i.parameters = impl_->lm.model->num_parameters();
+  i.dim = impl_->lm.model->options.dim;
+  i.layers = impl_->lm.model->options.layers;
+  i.heads = impl_->lm.model->options.heads;
+  return i;
+}
+
+const TrackerOptions& Tracker::options() const { return impl_->opt; }
+
+const char* Tracker::joint_name(int j) {
+  if (j < 0 || j >= kTrackerJoints) return "";
+  return model::segment_names()[size_t(j)].data();
+}
+
+}  // namespace diva

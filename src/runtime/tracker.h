@@ -1,0 +1,157 @@
+#pragma once
+// diva::Tracker: live DivaTrack inference (paper §3.7, §4.5; DESIGN.md §8). Three tracked
+// devices (head, left hand, right hand: pose + free acceleration) in, one full-body pose
+// (23 world-space segment transforms) and two foot-contact probabilities out, per frame.
+//
+// This header is the whole public surface; it needs nothing but the C++ standard library
+// (the networks, Eigen and HDF5 stay behind the pimpl). src/runtime/diva_c.h wraps it for C.
+//
+// Conventions: world frame right-handed, Y up, metres, ground at y = 0; quaternions
+// (w, x, y, z), body -> world; free accelerations in m/s^2 with gravity removed, in the
+// world frame. Segment order and names are Xsens MVN's (joint_name()).
+//
+// What push() does with imperfect input (all of it documented in docs/RUNTIME.md):
+// - Start-up: the first frame is taken to have been held still for the 29 frames before
+//   it, so the very first push returns a pose; poses are flagged kWarmingUp until the
+//   window holds 30 real frames. At that frame the lower-body feedback restarts from zero,
+//   as the online protocol's first window does, so from then on push() returns what
+//   train::evaluate_online (divaeval) returns for the same clip.
+// - A tracker sample that is missing (valid = 0), non-finite, a zero quaternion, or
+//   beyond physical bounds (|p| > 1 km, |a| > 1000 m/s^2) is replaced by that tracker's
+//   last good pose with zero acceleration (kHeld* flags). A hand never seen yet hangs at
+//   the side of the head in the skeleton's neutral pose; without any head sample yet
+//   there is nothing to place a body under: the neutral pose at the origin (kNoTracking).
+// - Time: the network runs on a fixed clock at the model's rate (TrackerOptions::fps).
+//   Input at another rate, or with jitter or dropped frames, is resampled onto it (linear
+//   positions and accelerations, slerp rotations between the two samples around each
+//   tick); a tick within 1 % of a period of a sample takes the sample as it is, so input
+//   at the model's rate goes through untouched. A gap longer than max_gap, or a timestamp
+//   that goes backwards, restarts the history from that frame (kRestarted); a
+//   non-finite timestamp makes the frame ignored (kIgnored). A push that reaches no new
+//   tick returns the previous pose (kRepeated).
+// - Every returned number is finite: if the network's output is unusable the previous
+//   pose is held and the feedback restarts (kModelFallback).
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+namespace diva {
+
+constexpr int kTrackerJoints = 23;
+constexpr int kTrackerDevices = 3;  // head, left hand, right hand
+
+struct DeviceSample {
+  double position[3] = {0, 0, 0};          // m, world
+  double rotation[4] = {1, 0, 0, 0};       // quaternion w, x, y, z, body -> world
+  double acceleration[3] = {0, 0, 0};      // free acceleration, m/s^2, world
+  int valid = 1;                           // 0: the sample is missing (dropped)
+};
+
+struct TrackerFrame {
+  double time = 0;                          // seconds, any origin, increasing
+  DeviceSample device[kTrackerDevices];     // head, left hand, right hand
+};
+
+struct JointTransform {
+  double position[3];  // m, world
+  double rotation[4];  // unit quaternion w, x, y, z (w >= 0), segment -> world
+};
+
+enum TrackerStatus : uint32_t {
+  kWarmingUp = 1u << 0,      // the window still holds padded start-up frames
+  kHeldHead = 1u << 1,       // that device's sample was unusable and was held
+  kHeldLeftHand = 1u << 2,
+  kHeldRightHand = 1u << 3,
+  kRestarted = 1u << 4,      // a time jump restarted the history at this frame
+  kRepeated = 1u << 5,       // no new model tick since the last push: the previous pose
+  kNoTracking = 1u << 6,     // no head sample yet: neutral pose at the origin
+  kModelFallback = 1u << 7,  // the network's output was unusable: previous pose held
+  kIgnored = 1u << 8,        // non-finite timestamp: the frame was ignored
+};
+
+struct TrackerPose {
+  double time = 0;                        // the model tick this pose is for (input clock)
+  JointTransform joint[kTrackerJoints];   // segment order of joint_name()
+  double contact[2] = {0, 0};             // left foot, right foot: probability of contact
+  uint32_t status = 0;                    // TrackerStatus bits
+  int ticks = 0;                          // model frames this push advanced (0, 1, ...)
+};
+
+// The six calibration poses of §3.3 (Fig. 4 order: T-pose, A-pose, I-pose, elbows bent
+// up, elbows bent down, 90 degree bow), each the three devices' poses.
+struct CalibrationPoses {
+  DeviceSample pose[6][kTrackerDevices];
+};
+
+struct TrackerOptions {
+  bool sample_z = false;      // z ~ N(0, I) from `seed` (one draw per stream per tick); else z = 0
+  uint64_t seed = 1;
+  // 1: serial. 2 (or more): the two P-Models run concurrently, one per thread, and the
+  // B-Model's products use the threads. 0: leave the process's OpenMP / BLAS settings.
+  int threads = 1;
+  double fps = 60.0;          // the model's rate: that of its training data (§3.9: 60 Hz)
+  double max_gap = 0.25;      // s: a longer gap, or time going backwards, restarts
+  // Ticks one push may run the network for. A push that spans more ticks (input slower
+  // than the model, or a gap) runs it for the last ones only; the earlier ticks still
+  // enter the window, and the lower-body feedback restarts from zero (as if dropped, in
+  // distribution after §3.5's 90 % dropout).
+  int max_forwards_per_push = 2;
+};
+
+struct TrackerInfo {
+  std::string source;         // checkpoint path or image name
+  std::string config_name;    // the training config's name (paper, quick, ...)
+  int64_t step = 0;           // training steps behind the weights; 0: untrained
+  int64_t parameters = 0;
+  int64_t dim = 0, layers = 0, heads = 0;
+  bool untrained() const { return step == 0; }
+};
+
+class Tracker {
+ public:
+  // From an F-Model checkpoint (divatrain's last.h5 / best.h5) or its bytes in memory
+  // (diva::embedded_weights()). Throws std::runtime_error (diva::Error) with the reason.
+  static Tracker from_file(const std::string& checkpoint, const TrackerOptions& opt = {});
+  static Tracker from_memory(const void* data, size_t size, const TrackerOptions& opt = {},
+                             const std::string& name = "embedded checkpoint");
+  Tracker(Tracker&&) noexcept;
+  Tracker& operator=(Tracker&&) noexcept;
+  ~Tracker();
+
+  // Skeleton: bone offsets (23 x 3, metres, parent frame, row 0 = pelvis = 0), from the
+  // calibration model (§3.3; a `divatrain calib` checkpoint, file or image) and the six
+  // poses, or given. Until either is called: a subject of the dataset's mean height
+  // (173.77 cm, §3.9) with the synthetic generator's average proportions.
+  void calibrate(const CalibrationPoses& poses, const std::string& calib_checkpoint);
+  void calibrate(const CalibrationPoses& poses, const void* calib_image, size_t size,
+                 const std::string& name = "calibration image");
+  void set_skeleton(const double offsets[kTrackerJoints][3]);
+  void skeleton(double offsets[kTrackerJoints][3]) const;
+
+  // One input frame -> the pose of the newest model tick. Never throws, never returns a
+  // non-finite number; see the header comment for what it does with imperfect input.
+  const TrackerPose& push(const TrackerFrame& frame);
+  // Forgets the history (the next push starts up again); keeps weights and skeleton.
+  void reset();
+
+  TrackerInfo info() const;
+  const TrackerOptions& options() const;
+  static const char* joint_name(int j);  // Xsens segment name, e.g. "RightUpperLeg"
+
+ private:
+  struct Impl;
+  explicit Tracker(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// The checkpoint compiled into this binary by the CMake function diva_embed_weights()
+// (cmake/DivaEmbed.cmake); defined only in targets that call it.
+struct EmbeddedWeights {
+  const void* data;
+  size_t size;
+  const char* name;  // the checkpoint's file name at build time
+};
+EmbeddedWeights embedded_weights();
+
+}  // namespace diva

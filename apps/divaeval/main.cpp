@@ -30,6 +30,8 @@ int main(int argc, char** argv) {
   app.add_flag("--sample-z", sample_z, "z ~ N(0, I) (seeded) instead of z = 0");
   app.add_option("--seed", seed, "seed for --sample-z");
   app.add_flag("--no-contacts", no_contacts, "feed zero contacts to the L-Model (Table 6 ablation)");
+  bool no_feedback = false;
+  app.add_flag("--no-feedback", no_feedback, "never feed the predicted lower body back (zero history)");
   app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   try {
@@ -46,6 +48,7 @@ int main(int argc, char** argv) {
     req.sample_z = sample_z;
     req.seed = seed;
     req.use_contacts = !no_contacts;
+    req.feedback = !no_feedback;
     req.mean_pose = lm.mean_pose;
     diva::train::LoadedCalib lc;
     if (!calib.empty()) {

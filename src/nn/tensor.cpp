@@ -7,6 +7,8 @@
 #include <mutex>
 #include <ostream>
 
+#include <unistd.h>
+
 namespace diva::nn {
 
 const char* dtype_name(DType d) { return d == DType::F32 ? "float32" : "float64"; }
@@ -71,7 +73,13 @@ struct Pool {
   std::mutex mu;
   std::multimap<size_t, void*> free_blocks;
   PoolStats stats;
-  static constexpr size_t kMaxCached = size_t(6) << 30;  // 6 GiB
+  // Up to half the machine's memory stays cached: a paper-size training step (B = 256)
+  // frees and re-allocates several GiB of activations, and every block returned to the
+  // system would be page-faulted in again on the next step.
+  const size_t max_cached = [] {
+    const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGE_SIZE);
+    return pages > 0 && page > 0 ? size_t(pages) * size_t(page) / 2 : size_t(4) << 30;
+  }();
 
   void* get(size_t bytes) {
     {
@@ -95,7 +103,7 @@ struct Pool {
   void put(void* p, size_t bytes) {
     std::lock_guard<std::mutex> lk(mu);
     stats.live_bytes -= bytes;
-    if (stats.cached_bytes + bytes > kMaxCached) {
+    if (stats.cached_bytes + bytes > max_cached) {
       std::free(p);
       return;
     }

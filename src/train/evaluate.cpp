@@ -95,7 +95,7 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   model.eval();
   nn::Rng zrng(opt.seed);
   const int64_t T = kWindow, latent = model.options.latent;
-  std::vector<float> gt_proj(size_t(T * kFullDim)), gt_traj(size_t(T * kFullDim)), contacts(size_t(T * 2));
+  std::vector<float> gt_proj(size_t(T * kFullDim)), contacts(size_t(T * 2));
   int done = 0;
   for (int64_t s = 0; s < longest; ++s) {
     std::vector<int> active;
@@ -114,7 +114,7 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       data::window_features(*tr.table, s, wf.traj, xt.data<float>() + a * T * kFeatureDim);
       float* pp = lp.data<float>() + a * T * kLowerDim;
       float* pt = lt.data<float>() + a * T * kLowerDim;
-      if (tr.has_prev) {
+      if (tr.has_prev && opt.feedback) {
         reexpress_lower(tr.prev_proj.data(), tr.prev_frames.proj, wf.proj, pp, int(T));
         reexpress_lower(tr.prev_traj.data(), tr.prev_frames.traj, wf.traj, pt, int(T));
       } else {  // no history at the start: as if all of it were dropped (§3.5)
@@ -143,7 +143,6 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       Track& tr = tracks[size_t(active[size_t(a)])];
       const data::WindowFrames& wf = frames[size_t(a)];
       data::window_targets(*tr.table, s, wf.proj, gt_proj.data(), nullptr);
-      data::window_targets(*tr.table, s, wf.traj, gt_traj.data(), nullptr);
       data::window_contacts(*tr.table, s, contacts.data());
       const float* last_x_proj = xp.data<float>() + (a * T + T - 1) * kFeatureDim;
       const float* last_x_traj = xt.data<float>() + (a * T + T - 1) * kFeatureDim;
@@ -152,33 +151,35 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       const float* cg = contacts.data() + (T - 1) * 2;
       const int local_cat = tr.table->category(s + T);
       const int cat = local_cat >= 0 && local_cat < int(tr.category_map.size()) ? tr.category_map[size_t(local_cat)] : -1;
-      const model::Pose gtp = model::pose_from_vector(gt_proj.data() + (T - 1) * kFullDim);
-      const model::Pose gtt = model::pose_from_vector(gt_traj.data() + (T - 1) * kFullDim);
-      if (s == 0)
-        for (MetricAccumulator* acc : {&res.blend, &res.proj, &res.traj, &res.baseline}) acc->begin_sequence();
+      // Metrics compare world-space poses: position and rotation errors are the same in any
+      // frame, but velocities and jitter must not difference across the per-window frames.
+      auto world = [](const model::Pose& p, const data::RefFrame& f) {
+        model::Pose w = p;
+        const model::Mat3 R = f.rotation();
+        for (int j = 0; j < model::kNumSegments; ++j) {
+          w.pos[size_t(j)] = R * p.pos[size_t(j)] + f.origin;
+          w.rot[size_t(j)] = R * p.rot[size_t(j)];
+        }
+        return w;
+      };
+      const model::Pose gt = world(model::pose_from_vector(gt_proj.data() + (T - 1) * kFullDim), wf.proj);
+      const int seq = active[size_t(a)];
 
       const float* full = out.full.data<float>() + (a * T + T - 1) * kFullDim;
       const float* cb = out.contact.data<float>() + (a * T + T - 1) * 2;
-      const model::Pose pb = model::reconstruct_pose(full, head_proj, tr.skeleton);
-      res.blend.add(pb, gtp, cb, cg, cat);
+      const model::Pose pb = world(model::reconstruct_pose(full, head_proj, tr.skeleton), wf.proj);
+      res.blend.add(pb, gt, cb, cg, cat, seq);
       float fp[kFullDim], ft[kFullDim];
       last_frame_full(out.proj.upper.data<float>() + a * T * kUpperDim, out.proj.lower.data<float>() + a * T * kLowerDim, fp);
       last_frame_full(out.traj.upper.data<float>() + a * T * kUpperDim, out.traj.lower.data<float>() + a * T * kLowerDim, ft);
-      res.proj.add(model::reconstruct_pose(fp, head_proj, tr.skeleton), gtp,
-                   out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat);
-      res.traj.add(model::reconstruct_pose(ft, head_traj, tr.skeleton), gtt,
-                   out.traj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat);
+      res.proj.add(world(model::reconstruct_pose(fp, head_proj, tr.skeleton), wf.proj), gt,
+                   out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
+      res.traj.add(world(model::reconstruct_pose(ft, head_traj, tr.skeleton), wf.traj), gt,
+                   out.traj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
       if (!opt.mean_pose.empty())
-        res.baseline.add(model::reconstruct_pose(opt.mean_pose.data(), head_proj, tr.skeleton), gtp, nullptr, nullptr, cat);
-      if (opt.on_frame) {
-        model::Pose world = pb;
-        const model::Mat3 R = wf.proj.rotation();
-        for (int j = 0; j < model::kNumSegments; ++j) {
-          world.pos[size_t(j)] = R * pb.pos[size_t(j)] + wf.proj.origin;
-          world.rot[size_t(j)] = R * pb.rot[size_t(j)];
-        }
-        opt.on_frame(active[size_t(a)], s + T, world, cb);
-      }
+        res.baseline.add(world(model::reconstruct_pose(opt.mean_pose.data(), head_proj, tr.skeleton), wf.proj), gt,
+                         nullptr, nullptr, cat, seq);
+      if (opt.on_frame) opt.on_frame(active[size_t(a)], s + T, pb, cb);
       ++res.frames;
       std::copy(out.proj.lower.data<float>() + a * T * kLowerDim, out.proj.lower.data<float>() + (a + 1) * T * kLowerDim,
                 tr.prev_proj.begin());

@@ -20,6 +20,7 @@ struct OnlineOptions {
   bool sample_z = false;    // z ~ N(0, I) from `seed`, or z = 0
   uint64_t seed = 1;
   bool use_contacts = true; // the Table 6 ablation feeds zero contacts to the L-Model
+  bool feedback = true;     // false: the previous lower body is always zero (no history)
   // Skeleton per clip for the reconstruction; empty: each clip's own (ground truth).
   std::vector<model::Offsets> skeletons;
   // A mean pose (207, in R_proj) for the trivial baseline; empty: no baseline.

@@ -13,10 +13,7 @@ std::vector<std::pair<std::string, double>> Metrics::named() const {
           {"MLJRE", mljre}, {"MPJVE", mpjve}, {"Jitter", jitter}, {"JitterGT", jitter_gt}};
 }
 
-void MetricAccumulator::begin_sequence() {
-  hist_pred_.clear();
-  hist_gt_.clear();
-}
+void MetricAccumulator::begin_sequence(int seq) { hist_.erase(seq); }
 
 void MetricAccumulator::Sums::finish(Metrics& m) const {
   const double f = double(std::max<int64_t>(frames, 1));
@@ -65,7 +62,7 @@ void MetricAccumulator::add_to(Sums& s, const model::Pose& pred, const model::Po
 }
 
 void MetricAccumulator::add(const model::Pose& pred, const model::Pose& gt, const float* cp, const float* cg,
-                            int category) {
+                            int category, int seq) {
   add_to(all_, pred, gt, cp, cg);
   Sums* cs = category >= 0 ? &cat_[category] : nullptr;
   if (cs) add_to(*cs, pred, gt, cp, cg);
@@ -73,12 +70,15 @@ void MetricAccumulator::add(const model::Pose& pred, const model::Pose& gt, cons
     seg_p_[size_t(j)] += (pred.pos[size_t(j)] - gt.pos[size_t(j)]).norm() * 100.0;
     seg_r_[size_t(j)] += model::rotation_angle_between(pred.rot[size_t(j)], gt.rot[size_t(j)]) * 180.0 / M_PI;
   }
-  hist_pred_.push_back(pred.pos);
-  hist_gt_.push_back(gt.pos);
-  if (hist_pred_.size() > 4) {
-    hist_pred_.erase(hist_pred_.begin());
-    hist_gt_.erase(hist_gt_.begin());
+  History& h = hist_[seq];
+  h.pred.push_back(pred.pos);
+  h.gt.push_back(gt.pos);
+  if (h.pred.size() > 4) {
+    h.pred.erase(h.pred.begin());
+    h.gt.erase(h.gt.begin());
   }
+  const std::vector<model::Positions>& hist_pred_ = h.pred;
+  const std::vector<model::Positions>& hist_gt_ = h.gt;
   const size_t n = hist_pred_.size();
   auto for_sums = [&](auto&& f) {
     f(all_);

@@ -27,16 +27,18 @@ struct Metrics {
   std::vector<std::pair<std::string, double>> named() const;
 };
 
-// Accumulates per-frame errors of one sequence at a time (velocity and jitter need the
-// frame before), overall, per category and per segment.
+// Accumulates per-frame errors overall, per category and per segment. Velocity and jitter
+// need the frames before: each sequence (clip) keeps its own history, so frames of several
+// clips may arrive interleaved.
 class MetricAccumulator {
  public:
   explicit MetricAccumulator(double fps) : fps_(fps) {}
-  // Starts a new sequence (clip): velocity/jitter history is cleared.
-  void begin_sequence();
-  // contact_pred: 2 probabilities, contact_gt: 2 labels; category < 0: none.
+  // Starts sequence `seq` afresh: its velocity/jitter history is cleared.
+  void begin_sequence(int seq = 0);
+  // contact_pred: 2 probabilities, contact_gt: 2 labels (either may be null); category < 0:
+  // none; seq: the sequence the frame belongs to, frames of a sequence in time order.
   void add(const model::Pose& pred, const model::Pose& gt, const float* contact_pred, const float* contact_gt,
-           int category = -1);
+           int category = -1, int seq = 0);
   Metrics result() const;
   std::map<int, Metrics> by_category() const;
   // Mean position (cm) and rotation (deg) error of each segment.
@@ -55,7 +57,10 @@ class MetricAccumulator {
   std::map<int, Sums> cat_;
   std::vector<double> seg_p_ = std::vector<double>(model::kNumSegments, 0.0);
   std::vector<double> seg_r_ = std::vector<double>(model::kNumSegments, 0.0);
-  std::vector<model::Positions> hist_pred_, hist_gt_;  // last three frames
+  struct History {
+    std::vector<model::Positions> pred, gt;  // the last four frames
+  };
+  std::map<int, History> hist_;
 };
 
 }  // namespace diva::train

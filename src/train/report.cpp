@@ -33,6 +33,7 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   oo.sample_z = req.sample_z;
   oo.seed = req.seed;
   oo.use_contacts = req.use_contacts;
+  oo.feedback = req.feedback;
   oo.mean_pose = req.mean_pose;
   if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
   OnlineResult res = evaluate_online(model, clips, oo);

@@ -34,6 +34,7 @@ struct EvalRequest {
   bool sample_z = false;
   uint64_t seed = 1;
   bool use_contacts = true;
+  bool feedback = true;
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;

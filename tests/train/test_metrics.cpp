@@ -63,3 +63,16 @@ TEST_CASE("metrics: velocity error and jitter", "[metrics]") {
   acc.add(rest(), gt, nullptr, nullptr);
   CHECK(acc.result().mpjve == Approx((1 + 7 + 19 + 37) * 10.0 / 4));
 }
+
+TEST_CASE("metrics: interleaved sequences keep separate velocity histories", "[metrics]") {
+  // Two static sequences far apart, frames interleaved: no velocity error at all.
+  MetricAccumulator acc(60.0);
+  Pose a = rest(), b = rest();
+  for (auto& p : b.pos) p += Vec3(5, 0, 0);
+  for (int t = 0; t < 6; ++t) {
+    acc.add(a, a, nullptr, nullptr, -1, 0);
+    acc.add(b, b, nullptr, nullptr, -1, 1);
+  }
+  CHECK(acc.result().mpjve == Approx(0.0));
+  CHECK(acc.result().jitter_gt == Approx(0.0));
+}

@@ -147,6 +147,10 @@ if(DIVA_BUILD_TESTS)
   endforeach()
 endif()
 
+if(TARGET bench_latency)
+  target_compile_definitions(bench_latency PRIVATE DIVA_BENCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+endif()
+
 # The runtime tests: the untrained fixtures generated above, an embedded copy of one, and
 # the C API driven by a C program (tests/runtime/c_api_test.c, also linked into
 # test_runtime, where a Catch test calls it without its main()).

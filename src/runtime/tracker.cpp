@@ -310,7 +310,7 @@ struct Tracker::Impl {
     model::FModel& m = *lm.model;
     nn::NoGrad no_grad;
     const int nt = opt.threads;
-    if (nt < 2) {
+    if (nt < 2 || !opt.parallel_streams) {
       set_threads(nt);
       return m.forward(in, nullptr);
     }

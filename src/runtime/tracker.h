@@ -10,7 +10,7 @@
 // (w, x, y, z), body -> world; free accelerations in m/s^2 with gravity removed, in the
 // world frame. Segment order and names are Xsens MVN's (joint_name()).
 //
-// What push() does with imperfect input (all of it documented in docs/RUNTIME.md):
+// What push() does with imperfect input:
 // - Start-up: the first frame is taken to have been held still for the 29 frames before
 //   it, so the very first push returns a pose; poses are flagged kWarmingUp until the
 //   window holds 30 real frames. At that frame the lower-body feedback restarts from zero,
@@ -90,6 +90,9 @@ struct TrackerOptions {
   // 1: serial. 2 (or more): the two P-Models run concurrently, one per thread, and the
   // B-Model's products use the threads. 0: leave the process's OpenMP / BLAS settings.
   int threads = 1;
+  // With threads >= 2: the P-Models concurrently (true), or one after the other with
+  // threaded products (false; bench_latency compares the two).
+  bool parallel_streams = true;
   double fps = 60.0;          // the model's rate: that of its training data (§3.9: 60 Hz)
   double max_gap = 0.25;      // s: a longer gap, or time going backwards, restarts
   // Ticks one push may run the network for. A push that spans more ticks (input slower

@@ -1,0 +1,400 @@
+// diva::Tracker: the online protocol's results, the same features as training, start-up,
+// held samples, time jumps, resampling, fuzzed input, embedded weights, calibration.
+#include <catch2/catch.hpp>
+
+#include <cstring>
+#include <fstream>
+#include <iterator>
+
+#include "data/features.h"
+#include "model/reconstruct.h"
+#include "nn/hdf5.h"
+#include "runtime/motion_io.h"
+#include "runtime/runtime_fixtures.h"
+#include "train/evaluate.h"
+#include "train/model_io.h"
+#include "train/report.h"
+
+using namespace diva;
+using diva::test::runtime_clip;
+using diva::test::untrained_checkpoint;
+
+namespace {
+
+struct RefFrame {
+  model::Pose world;
+  float contact[2];
+};
+
+// evaluate_online's world-space pose of every predicted frame of one clip.
+std::vector<RefFrame> reference(const data::Clip& clip, bool sample_z, uint64_t seed) {
+  train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+  std::vector<RefFrame> out(size_t(clip.frames));
+  train::OnlineOptions oo;
+  oo.sample_z = sample_z;
+  oo.seed = seed;
+  oo.on_frame = [&](int, int64_t frame, const model::Pose& world, const float* c) {
+    out[size_t(frame)].world = world;
+    out[size_t(frame)].contact[0] = c[0];
+    out[size_t(frame)].contact[1] = c[1];
+  };
+  train::evaluate_online(*lm.model, {&clip}, oo);
+  return out;
+}
+
+// Largest differences of a tracker run to the reference over frames 29 .. end.
+struct Diff {
+  double pos = 0, rot = 0, contact = 0;
+};
+Diff compare(const std::vector<TrackerPose>& got, const std::vector<RefFrame>& ref) {
+  Diff d;
+  for (size_t t = data::kWindow; t < got.size(); ++t) {
+    for (int j = 0; j < model::kNumSegments; ++j) {
+      const JointTransform& g = got[t].joint[j];
+      const model::Vec3& p = ref[t].world.pos[size_t(j)];
+      for (int k = 0; k < 3; ++k) d.pos = std::max(d.pos, std::abs(g.position[k] - p[k]));
+      const model::Mat3 R = model::quat_to_matrix(model::Quat(g.rotation[0], g.rotation[1], g.rotation[2], g.rotation[3]));
+      d.rot = std::max(d.rot, (R - ref[t].world.rot[size_t(j)]).cwiseAbs().maxCoeff());
+    }
+    for (int k = 0; k < 2; ++k) d.contact = std::max(d.contact, std::abs(got[t].contact[k] - double(ref[t].contact[k])));
+  }
+  return d;
+}
+
+std::vector<TrackerPose> run(Tracker& tr, const std::vector<TrackerFrame>& frames) {
+  std::vector<TrackerPose> out;
+  for (const TrackerFrame& f : frames) out.push_back(tr.push(f));
+  return out;
+}
+
+Tracker make(const TrackerOptions& o = {}) {
+  Tracker t = Tracker::from_file(untrained_checkpoint(), o);
+  double off[kTrackerJoints][3];
+  for (int j = 0; j < kTrackerJoints; ++j)
+    for (int k = 0; k < 3; ++k) off[j][k] = runtime_clip().offsets(j, k);
+  t.set_skeleton(off);  // evaluate_online reconstructs with the clip's own skeleton
+  return t;
+}
+
+bool same_pose(const TrackerPose& a, const TrackerPose& b) {
+  return std::memcmp(a.joint, b.joint, sizeof a.joint) == 0 && a.contact[0] == b.contact[0] &&
+         a.contact[1] == b.contact[1];
+}
+
+}  // namespace
+
+TEST_CASE("runtime: tracker-only frame tables give the training features bit for bit", "[runtime]") {
+  const data::Clip& clip = runtime_clip();
+  const data::FrameTable full(clip);
+  data::FrameTable win(data::kRawWindow, clip.fps);
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
+  data::TrackerSample prev, cur;
+  std::vector<float> a(data::kWindow * data::kFeatureDim), b(a.size());
+  int compared = 0;
+  for (int64_t t = 0; t < clip.frames; ++t) {
+    for (int k = 0; k < 3; ++k) {
+      const DeviceSample& d = frames[size_t(t)].device[k];
+      cur.pos[size_t(k)] = model::Vec3(d.position[0], d.position[1], d.position[2]);
+      cur.rot[size_t(k)] = model::quat_to_matrix(model::Quat(d.rotation[0], d.rotation[1], d.rotation[2], d.rotation[3]));
+      cur.acc[size_t(k)] = model::Vec3(d.acceleration[0], d.acceleration[1], d.acceleration[2]);
+    }
+    const int64_t row = std::min<int64_t>(t, data::kRawWindow - 1);
+    if (t >= data::kRawWindow) win.shift(1);
+    win.set_trackers(row, cur, t > 0 ? &prev : nullptr);
+    prev = cur;
+    if (t + 1 < data::kRawWindow) continue;
+    const int64_t s = t + 1 - data::kRawWindow;
+    const data::WindowFrames fa = data::reference_frames(full, s), fb = data::reference_frames(win, 0);
+    REQUIRE(fa.proj.yaw == fb.proj.yaw);
+    REQUIRE(fa.traj.yaw == fb.traj.yaw);
+    REQUIRE(fa.proj.origin == fb.proj.origin);
+    for (const auto& [ra, rb] : {std::pair(fa.proj, fb.proj), std::pair(fa.traj, fb.traj)}) {
+      data::window_features(full, s, ra, a.data());
+      data::window_features(win, 0, rb, b.data());
+      REQUIRE(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+    }
+    ++compared;
+  }
+  CHECK(compared == clip.frames - data::kRawWindow + 1);
+}
+
+TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seeded z, 1 and 2 threads)", "[runtime]") {
+  const data::Clip& clip = runtime_clip();
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
+  for (const bool sample_z : {false, true}) {
+    const std::vector<RefFrame> ref = reference(clip, sample_z, 7);
+    for (const int threads : {1, 2}) {
+      TrackerOptions o;
+      o.sample_z = sample_z;
+      o.seed = 7;
+      o.threads = threads;
+      Tracker tr = make(o);
+      const std::vector<TrackerPose> got = run(tr, frames);
+      const Diff d = compare(got, ref);
+      INFO("sample_z " << sample_z << " threads " << threads << ": max |dp| " << d.pos << " m, |dR| " << d.rot
+                       << ", |dc| " << d.contact);
+      CHECK(d.pos < 1e-4);
+      CHECK(d.rot < 1e-4);
+      CHECK(d.contact < 1e-4);
+      for (size_t t = 0; t < got.size(); ++t) {
+        REQUIRE(got[t].ticks == 1);
+        REQUIRE(bool(got[t].status & kWarmingUp) == (t < size_t(data::kWindow)));
+        REQUIRE((got[t].status & ~uint32_t(kWarmingUp)) == 0);
+      }
+    }
+  }
+}
+
+TEST_CASE("runtime: start-up poses are sane: finite, head at the tracker, bones of the skeleton", "[runtime]") {
+  const data::Clip& clip = runtime_clip();
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
+  Tracker tr = make();
+  for (int t = 0; t < 40; ++t) {
+    const TrackerPose& p = tr.push(frames[size_t(t)]);
+    INFO("frame " << t);
+    REQUIRE(diva::test::pose_finite(p));
+    REQUIRE(p.ticks == 1);
+    CHECK(p.time == Approx(frames[size_t(t)].time));
+    for (int k = 0; k < 3; ++k)
+      CHECK(p.joint[model::Head].position[k] == Approx(frames[size_t(t)].device[0].position[k]).margin(1e-4));
+    for (int j = 1; j < model::kNumSegments; ++j) {
+      const int par = model::segment_parents()[size_t(j)];
+      double l = 0;
+      for (int k = 0; k < 3; ++k) l += std::pow(p.joint[j].position[k] - p.joint[par].position[k], 2);
+      CHECK(std::sqrt(l) == Approx(clip.offsets.row(j).norm()).margin(1e-5));
+      CHECK(diva::test::quat_norm(p.joint[j]) == Approx(1.0).margin(1e-9));
+    }
+  }
+}
+
+TEST_CASE("runtime: missing devices are held, the head never leaves its last good place", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  Tracker tr = make();
+  for (int t = 0; t < 50; ++t) tr.push(frames[size_t(t)]);
+  TrackerFrame f = frames[50];
+  f.device[1].valid = 0;                 // left hand dropped
+  f.device[2].position[1] = std::nan("");  // right hand NaN
+  f.device[0].rotation[0] = f.device[0].rotation[1] = f.device[0].rotation[2] = f.device[0].rotation[3] = 0;  // head: zero quaternion
+  const TrackerPose p = tr.push(f);
+  CHECK((p.status & (kHeldHead | kHeldLeftHand | kHeldRightHand)) == (kHeldHead | kHeldLeftHand | kHeldRightHand));
+  CHECK(diva::test::pose_finite(p));
+  for (int k = 0; k < 3; ++k) CHECK(p.joint[model::Head].position[k] == Approx(frames[49].device[0].position[k]).margin(1e-4));
+  // Back to good samples: no flags left.
+  const TrackerPose q = tr.push(frames[51]);
+  CHECK((q.status & ~uint32_t(kWarmingUp)) == 0);
+  for (int k = 0; k < 3; ++k) CHECK(q.joint[model::Head].position[k] == Approx(frames[51].device[0].position[k]).margin(1e-4));
+
+  // No head at all yet: the neutral pose standing at the origin, flagged.
+  Tracker fresh = make();
+  TrackerFrame nohead = frames[0];
+  nohead.device[0].valid = 0;
+  const TrackerPose n = fresh.push(nohead);
+  CHECK((n.status & kNoTracking) != 0);
+  CHECK(diva::test::pose_finite(n));
+  double lowest = 1e9;
+  for (const JointTransform& j : n.joint) lowest = std::min(lowest, j.position[1]);
+  CHECK(lowest == Approx(0.0).margin(1e-9));
+  // Hands never seen: placed beside the head, the pose is finite.
+  TrackerFrame nohands = frames[0];
+  nohands.device[1].valid = nohands.device[2].valid = 0;
+  const TrackerPose h = fresh.push(nohands);
+  CHECK((h.status & kNoTracking) == 0);
+  CHECK(diva::test::pose_finite(h));
+}
+
+TEST_CASE("runtime: a time jump restarts the history exactly like a fresh tracker", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  const size_t half = 100;
+  std::vector<TrackerFrame> second(frames.begin() + long(half), frames.end());
+  for (TrackerFrame& f : second) f.time += 10.0;  // ten seconds later
+  Tracker a = make();
+  for (size_t t = 0; t < half; ++t) a.push(frames[t]);
+  Tracker b = make();
+  for (size_t t = 0; t < second.size(); ++t) {
+    const TrackerPose pa = a.push(second[t]);
+    const TrackerPose pb = b.push(second[t]);
+    INFO("frame " << t);
+    REQUIRE(same_pose(pa, pb));
+    CHECK(bool(pa.status & kRestarted) == (t == 0));
+  }
+  // Backwards in time restarts too; reset() is a restart without the flag.
+  const TrackerPose back = a.push(frames[5]);
+  CHECK((back.status & kRestarted) != 0);
+  CHECK((back.status & kWarmingUp) != 0);
+  a.reset();
+  b.reset();
+  CHECK(same_pose(a.push(frames[3]), b.push(frames[3])));
+  CHECK((a.push(frames[4]).status & kRestarted) == 0);
+}
+
+TEST_CASE("runtime: other input rates are resampled onto the model's clock", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  Tracker base = make();
+  const std::vector<TrackerPose> ref = run(base, frames);
+
+  SECTION("120 Hz: every other push reaches a tick, and the ticks see the 60 Hz samples exactly") {
+    Tracker tr = make();
+    for (size_t t = 0; t + 1 < frames.size(); ++t) {
+      const TrackerPose p = tr.push(frames[t]);
+      REQUIRE(same_pose(p, ref[t]));
+      REQUIRE(p.ticks == 1);
+      TrackerFrame mid = frames[t];  // halfway to the next frame
+      mid.time = 0.5 * (frames[t].time + frames[t + 1].time);
+      for (int k = 0; k < 3; ++k)
+        for (int i = 0; i < 3; ++i) mid.device[k].position[i] = 0.5 * (frames[t].device[k].position[i] + frames[t + 1].device[k].position[i]);
+      const TrackerPose q = tr.push(mid);
+      REQUIRE(q.ticks == 0);
+      REQUIRE((q.status & kRepeated) != 0);
+      REQUIRE(same_pose(q, ref[t]));
+    }
+  }
+  SECTION("30 Hz: two ticks a push, the skipped one interpolated") {
+    Tracker tr = make();
+    for (size_t t = 0; t < frames.size(); t += 2) {
+      const TrackerPose p = tr.push(frames[t]);
+      REQUIRE(p.ticks == (t == 0 ? 1 : 2));
+      REQUIRE(diva::test::pose_finite(p));
+      REQUIRE(p.time == Approx(frames[t].time));
+      REQUIRE((p.status & (kRestarted | kRepeated)) == 0);
+    }
+  }
+  SECTION("a dropped frame at 60 Hz is filled in, a gap beyond max_gap restarts") {
+    Tracker tr = make();
+    for (size_t t = 0; t < 60; ++t) tr.push(frames[t]);
+    const TrackerPose p = tr.push(frames[61]);
+    CHECK(p.ticks == 2);
+    CHECK((p.status & kRestarted) == 0);
+    const TrackerPose q = tr.push(frames[61 + 20]);  // 0.33 s > max_gap 0.25 s
+    CHECK((q.status & kRestarted) != 0);
+    CHECK(q.ticks == 1);
+  }
+  SECTION("input at 50 Hz with jitter gives finite poses at the model's ticks") {
+    Tracker tr = make();
+    nn::Rng rng(3);
+    int ticks = 0;
+    for (size_t t = 0; t < 150; ++t) {
+      TrackerFrame f = frames[t];
+      f.time = double(t) / 50.0 + 0.002 * (rng.uniform() - 0.5);
+      const TrackerPose p = tr.push(f);
+      REQUIRE(diva::test::pose_finite(p));
+      REQUIRE((p.status & kRestarted) == 0);
+      ticks += p.ticks;
+    }
+    // 150 frames at 50 Hz span 2.98 s: 60 Hz ticks from 0 to 2.98 s.
+    CHECK(std::abs(ticks - 179) <= 1);
+  }
+}
+
+TEST_CASE("runtime: fuzzed input never gives a NaN or an exception", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  nn::Rng rng(99);
+  for (const int threads : {1, 2}) {
+    TrackerOptions o;
+    o.threads = threads;
+    o.sample_z = threads == 2;
+    Tracker tr = make(o);
+    double time = 0;
+    uint32_t seen = 0;
+    for (int i = 0; i < 400; ++i) {
+      TrackerFrame f = frames[size_t(i) % frames.size()];
+      time += 1.0 / 60.0;
+      const double r = rng.uniform();
+      if (r < 0.03) time -= 0.5;              // backwards
+      else if (r < 0.06) time += 2.0;         // forwards jump
+      else if (r < 0.09) time += 0.0;         // (duplicate below)
+      f.time = r < 0.02 ? std::nan("") : (r > 0.06 && r < 0.09 ? time - 1.0 / 60.0 : time);
+      for (int k = 0; k < 3; ++k) {
+        DeviceSample& d = f.device[k];
+        const double u = rng.uniform();
+        if (u < 0.05) d.valid = 0;
+        else if (u < 0.10) d.position[int(rng.uniform() * 3) % 3] = std::nan("");
+        else if (u < 0.13) d.rotation[0] = d.rotation[1] = d.rotation[2] = d.rotation[3] = 0;
+        else if (u < 0.16) d.acceleration[1] = 1e30;
+        else if (u < 0.18) d.position[0] = -1e300;
+        else if (u < 0.20) d.rotation[2] = std::numeric_limits<double>::infinity();
+        else if (u < 0.25) d.rotation[0] *= 3.0;  // unnormalised: fine, normalised
+      }
+      const TrackerPose& p = tr.push(f);
+      INFO("push " << i << " status " << p.status);
+      REQUIRE(diva::test::pose_finite(p));
+      for (const JointTransform& j : p.joint) REQUIRE(diva::test::quat_norm(j) == Approx(1.0).margin(1e-6));
+      REQUIRE(p.contact[0] >= 0.0);
+      REQUIRE(p.contact[0] <= 1.0);
+      seen |= p.status;
+    }
+    // The fuzz reached every kind of imperfect input.
+    for (const uint32_t flag : {uint32_t(kHeldHead), uint32_t(kHeldLeftHand), uint32_t(kHeldRightHand),
+                                uint32_t(kRestarted), uint32_t(kRepeated), uint32_t(kIgnored), uint32_t(kWarmingUp)})
+      CHECK((seen & flag) != 0);
+  }
+}
+
+TEST_CASE("runtime: embedded weights give the same tracker as the checkpoint file, bit for bit", "[runtime]") {
+  const EmbeddedWeights w = embedded_weights();
+  std::ifstream f(diva::test::embedded_checkpoint_file(), std::ios::binary);
+  const std::vector<char> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  REQUIRE(bytes.size() == w.size);
+  REQUIRE(std::memcmp(bytes.data(), w.data, w.size) == 0);
+  CHECK(std::string(w.name) == "untrained_ci.h5");
+
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  TrackerOptions o;
+  o.sample_z = true;
+  Tracker a = Tracker::from_memory(w.data, w.size, o);
+  Tracker b = Tracker::from_file(untrained_checkpoint(), o);
+  CHECK(a.info().untrained());
+  CHECK(a.info().parameters == b.info().parameters);
+  CHECK(a.info().config_name == "ci");
+  for (size_t t = 0; t < 80; ++t) REQUIRE(same_pose(a.push(frames[t]), b.push(frames[t])));
+}
+
+TEST_CASE("runtime: calibration predicts the skeleton train::predict_skeleton does", "[runtime]") {
+  const data::Clip& clip = runtime_clip();
+  REQUIRE(clip.has_calibration());
+  CalibrationPoses poses;
+  const int J = model::kNumSegments;
+  for (int i = 0; i < 6; ++i)
+    for (int k = 0; k < 3; ++k) {
+      const int seg = model::kTrackerSegments[size_t(k)];
+      for (int d = 0; d < 3; ++d) poses.pose[i][k].position[d] = clip.calib_positions[size_t((i * J + seg) * 3 + d)];
+      for (int d = 0; d < 4; ++d) poses.pose[i][k].rotation[d] = clip.calib_orientations[size_t((i * J + seg) * 4 + d)];
+    }
+  const train::LoadedCalib lc = train::load_calib(diva::test::untrained_calib());
+  const model::Offsets want = train::predict_skeleton(*lc.model, clip);
+  Tracker tr = make();
+  tr.calibrate(poses, diva::test::untrained_calib());
+  double got[kTrackerJoints][3];
+  tr.skeleton(got);
+  for (int j = 1; j < kTrackerJoints; ++j)
+    for (int k = 0; k < 3; ++k) REQUIRE(got[j][k] == want(j, k));
+  // From an image: the same.
+  std::ifstream f(diva::test::untrained_calib(), std::ios::binary);
+  const std::vector<char> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  Tracker tr2 = make();
+  tr2.calibrate(poses, bytes.data(), bytes.size());
+  double got2[kTrackerJoints][3];
+  tr2.skeleton(got2);
+  CHECK(std::memcmp(got, got2, sizeof got) == 0);
+  // Bad poses and wrong checkpoints are errors that say why.
+  CalibrationPoses bad = poses;
+  bad.pose[2][1].position[0] = std::nan("");
+  CHECK_THROWS_WITH(tr.calibrate(bad, diva::test::untrained_calib()), Catch::Contains("i_pose"));
+  CHECK_THROWS_WITH(tr.calibrate(poses, untrained_checkpoint()), Catch::Contains("not a calibration-model"));
+}
+
+TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear errors", "[runtime]") {
+  CHECK_THROWS_WITH(Tracker::from_file("/nonexistent/model.h5"), Catch::Contains("no such file"));
+  const char junk[] = "definitely not HDF5";
+  CHECK_THROWS_WITH(Tracker::from_memory(junk, sizeof junk), Catch::Contains("not an HDF5 file image"));
+  CHECK_THROWS_WITH(Tracker::from_file(diva::test::untrained_calib()), Catch::Contains("not an F-Model"));
+  TrackerOptions o;
+  o.fps = 0;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps"));
+  Tracker tr = make();
+  double off[kTrackerJoints][3] = {};
+  off[3][1] = std::nan("");
+  CHECK_THROWS_WITH(tr.set_skeleton(off), Catch::Contains("skeleton offset"));
+  CHECK(std::string(Tracker::joint_name(0)) == "Pelvis");
+  CHECK(std::string(Tracker::joint_name(22)) == "LeftToe");
+  CHECK(std::string(Tracker::joint_name(23)).empty());
+}

@@ -13,6 +13,7 @@
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
 #include "nn/hdf5.h"
+#include "nn/ops/shape.h"
 #include "nn/rng.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
@@ -76,6 +77,46 @@ std::unique_ptr<model::CalibModel> load_calib_model(const h5::File& f) {
   return m;
 }
 
+// The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
+// Conv1d 1) over h (T, d): live inference returns only the newest frame of the B-Model,
+// and the last output frame reads only the last k/2 + 1 input frames, so this is 1/T of
+// the decoder's work and half its first weights (~10 % of a paper-size push). The same
+// arithmetic as ConvDecoder::forward in eval mode, summed in another order.
+void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t T, int64_t d, float* out) {
+  const nn::Conv1d& c1 = *dec.conv1;
+  const nn::Conv1d& c2 = *dec.conv2;
+  const nn::BatchNorm1d& bn = *dec.bn;
+  const int64_t H = c1.options.out, K = c1.options.kernel, P = c1.options.padding, O = c2.options.out;
+  DIVA_CHECK(c1.options.in == d && c2.options.in == H && c2.options.kernel == 1, "decoder_last_frame: shapes");
+  const float* w1 = c1.weight.data<float>();  // (H, d, K)
+  const float* w2 = c2.weight.data<float>();  // (O, H, 1)
+  const float* rm = bn.running_mean.data<float>();
+  const float* rv = bn.running_var.data<float>();
+  const int64_t t = T - 1, k0 = std::max<int64_t>(0, P - t), k1 = std::min<int64_t>(K, T - t + P);
+  float act[1024];
+  std::vector<float> big;
+  float* a = act;
+  if (H > 1024) big.resize(size_t(H)), a = big.data();
+  for (int64_t o = 0; o < H; ++o) {
+    double acc = c1.bias.defined() ? double(c1.bias.data<float>()[o]) : 0.0;
+    for (int64_t i = 0; i < d; ++i) {
+      const float* w = w1 + (o * d + i) * K;
+      float s = 0;
+      for (int64_t k = k0; k < k1; ++k) s += w[k] * h[(t - P + k) * d + i];
+      acc += double(s);
+    }
+    double y = (acc - double(rm[o])) / std::sqrt(double(rv[o]) + bn.options.eps);
+    if (bn.weight.defined()) y = y * double(bn.weight.data<float>()[o]);
+    if (bn.bias.defined()) y += double(bn.bias.data<float>()[o]);
+    a[o] = float(std::tanh(y));
+  }
+  for (int64_t c = 0; c < O; ++c) {
+    double acc = c2.bias.defined() ? double(c2.bias.data<float>()[c]) : 0.0;
+    for (int64_t o = 0; o < H; ++o) acc += double(w2[c * H + o]) * double(a[o]);
+    out[c] = float(acc);
+  }
+}
+
 void check_options(const TrackerOptions& o) {
   DIVA_CHECK(std::isfinite(o.fps) && o.fps > 0, "Tracker: fps ", o.fps, " must be positive");
   DIVA_CHECK(std::isfinite(o.max_gap) && o.max_gap > 0, "Tracker: max_gap ", o.max_gap, " s must be positive");
@@ -87,6 +128,13 @@ void check_options(const TrackerOptions& o) {
 }  // namespace
 
 struct Tracker::Impl {
+  // The network's outputs of one tick: both P-Models (whole window, for the feedback)
+  // and the blended pose of the newest frame.
+  struct Forward {
+    model::PModelOut proj, traj;
+    float full[data::kFullDim];
+    float contact[2];
+  };
   TrackerOptions opt;
   std::string source;
   train::LoadedFModel lm;
@@ -117,6 +165,7 @@ struct Tracker::Impl {
   nn::Rng zrng;
 
   Tensor xp, xt, lp, lt, D;  // (1, T, 81) x2, (1, T, 72) x2, (1, 3, 3): reused every tick
+  Forward fwd;               // the network's outputs of the newest tick
   TrackerPose pose;          // returned by reference
   bool has_pose = false;
 
@@ -266,10 +315,11 @@ struct Tracker::Impl {
       in.traj.noise.eps = nn::randn({1, m.options.latent}, zrng);
     }
     in.traj_to_proj = D;
-    model::FModelOut out = forward(in);
+    forward(in, fwd);
 
-    const float* full = out.full.data<float>() + (kWindow - 1) * data::kFullDim;
-    const float* cb = out.contact.data<float>() + (kWindow - 1) * 2;
+    const Forward& out = fwd;
+    const float* full = out.full;
+    const float* cb = out.contact;
     const float* lower_p = out.proj.lower.data<float>();
     const float* lower_t = out.traj.lower.data<float>();
     auto finite = [](const float* p, int n) {
@@ -304,41 +354,50 @@ struct Tracker::Impl {
     return true;
   }
 
-  // FModel::forward, with the two P-Models on two threads when asked: they share nothing
-  // until the B-Model (§3.7), so at batch 1 this beats splitting each small product.
-  model::FModelOut forward(const model::FModelInputs& in) {
+  // FModel::forward at inference, for the newest frame: the two P-Models (on two threads
+  // when asked: they share nothing until the B-Model, §3.7, so at batch 1 this beats
+  // splitting each small product), then the B-Model's encoder and the last frame of its
+  // decoders. Fills full (207) and contact (2) of the last frame.
+  void forward(const model::FModelInputs& in, Forward& out) {
     model::FModel& m = *lm.model;
     nn::NoGrad no_grad;
     const int nt = opt.threads;
-    if (nt < 2 || !opt.parallel_streams) {
-      set_threads(nt);
-      return m.forward(in, nullptr);
-    }
-    model::FModelOut out;
     model::PModelInputs pin = in.proj, tin = in.traj;
     pin.x = m.normalize_proj(in.proj.x);
     tin.x = m.normalize_traj(in.traj.x);
-    std::exception_ptr err[2];
+    if (nt < 2 || !opt.parallel_streams) {
+      set_threads(nt);
+      out.proj = m.proj->forward(pin, nullptr);
+      out.traj = m.traj->forward(tin, nullptr);
+    } else {
+      std::exception_ptr err[2];
 #pragma omp parallel num_threads(2)
-    {
-      const int i = omp_get_thread_num();
-      // NoGrad and the tape are per thread; products inside a parallel region run serial.
-      nn::NoGrad ng;
-      try {
-        if (i == 0) out.proj = m.proj->forward(pin, nullptr);
-        if (i == 1 || omp_get_num_threads() == 1) out.traj = m.traj->forward(tin, nullptr);
-      } catch (...) {
-        err[i] = std::current_exception();
+      {
+        const int i = omp_get_thread_num();
+        // NoGrad and the tape are per thread; products inside a parallel region run serial.
+        nn::NoGrad ng;
+        try {
+          if (i == 0) out.proj = m.proj->forward(pin, nullptr);
+          if (i == 1 || omp_get_num_threads() == 1) out.traj = m.traj->forward(tin, nullptr);
+        } catch (...) {
+          err[i] = std::current_exception();
+        }
       }
+      for (auto& e : err)
+        if (e) std::rethrow_exception(e);
+      set_threads(nt);
     }
-    for (auto& e : err)
-      if (e) std::rethrow_exception(e);
-    set_threads(nt);
+    const model::BModel& b = *m.blend;
     const Tensor traj_in_proj = model::rotate_pose(out.traj.pose(), in.traj_to_proj);
-    model::BModel::Out b = m.blend->forward(pin.x, out.proj.pose(), traj_in_proj, nullptr);
-    out.full = b.full;
-    out.contact = b.contact;
-    return out;
+    const Tensor tokens = nn::ops::concat({b.pos->forward(b.embed_x->forward(pin.x)),
+                                           b.pos->forward(b.embed_proj->forward(out.proj.pose())),
+                                           b.pos->forward(b.embed_traj->forward(traj_in_proj))},
+                                          1);  // (1, 3T, d) as BModel::forward
+    const Tensor h = b.encoder->forward(tokens, Tensor(), nullptr);  // the decoders read the first T
+    const int64_t d = h.size(2);
+    decoder_last_frame(*b.full_dec, h.data<float>(), kWindow, d, out.full);
+    decoder_last_frame(*b.contact_dec, h.data<float>(), kWindow, d, out.contact);
+    for (float& c : out.contact) c = float(1.0 / (1.0 + std::exp(-double(c))));
   }
 
   // The skeleton standing at the origin (no head seen), or under the head when there is one.

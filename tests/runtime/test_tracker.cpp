@@ -2,9 +2,12 @@
 // held samples, time jumps, resampling, fuzzed input, embedded weights, calibration.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <iterator>
+#include <limits>
 
 #include "data/features.h"
 #include "model/reconstruct.h"
@@ -397,4 +400,37 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
   CHECK(std::string(Tracker::joint_name(0)) == "Pelvis");
   CHECK(std::string(Tracker::joint_name(22)) == "LeftToe");
   CHECK(std::string(Tracker::joint_name(23)).empty());
+}
+
+// Needs a trained model, so it is hidden from the default run: give the checkpoint in
+// DIVA_TRAINED_CHECKPOINT and the tag, e.g.
+//   DIVA_TRAINED_CHECKPOINT=runs/quick/best.h5 test_runtime "[trained]"
+TEST_CASE("runtime: with a trained model, imperfect input still gives standing poses", "[.trained]") {
+  const char* path = std::getenv("DIVA_TRAINED_CHECKPOINT");
+  REQUIRE(path != nullptr);  // this test is only run on purpose
+  Tracker tr = Tracker::from_file(path);
+  double off[kTrackerJoints][3];
+  for (int j = 0; j < kTrackerJoints; ++j)
+    for (int k = 0; k < 3; ++k) off[j][k] = runtime_clip().offsets(j, k);
+  tr.set_skeleton(off);
+  std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  nn::Rng rng(4);
+  std::vector<double> lowest;
+  for (size_t t = 0; t < frames.size(); ++t) {
+    TrackerFrame f = frames[t];
+    if (t == 120) f.time += 1.0;  // a jump: restart
+    if (t > 120) f.time += 1.0;
+    for (int k = 0; k < 3; ++k)
+      if (rng.uniform() < (k == 0 ? 0.03 : 0.1)) f.device[k].position[k % 3] = std::nan("");
+    const TrackerPose& p = tr.push(f);
+    REQUIRE(diva::test::pose_finite(p));
+    double low = 1e9;
+    for (int j : {model::LeftFoot, model::RightFoot, model::LeftToe, model::RightToe}) low = std::min(low, p.joint[j].position[1]);
+    lowest.push_back(low);
+  }
+  std::sort(lowest.begin(), lowest.end());
+  const double median = lowest[lowest.size() / 2];
+  INFO("lowest foot point: median " << median << " m, 5 % " << lowest[lowest.size() / 20] << " m");
+  CHECK(median > -0.05);
+  CHECK(median < 0.10);
 }

@@ -87,7 +87,7 @@ class LModel : public nn::Module {
 // The noise of one CVAE call, passed in so tests and parity fixtures can hold it fixed.
 struct CvaeNoise {
   nn::Tensor eps;        // (B, latent): N(0, I) for reparameterisation or prior sampling
-  nn::Tensor prev_keep;  // (B, T, 72) 0/1 keep mask for the previous lower body; undefined: keep all
+  nn::Tensor prev_keep;  // (B, T, 72) or (B, 1, 1) 0/1 keep mask for the previous lower body; undefined: keep all
   double prev_drop = 0;  // its drop probability (kept entries are scaled by 1 / (1 - p))
   nn::Tensor flip;       // (B, T, 2) 0/1: flip the ground-truth contact label; undefined: none
 };

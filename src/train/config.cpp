@@ -58,6 +58,7 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
 
   CvaeConfig& v = c.cvae;
   v.prev_dropout = t.get_double("cvae.prev_dropout", v.prev_dropout);
+  v.prev_dropout_mode = t.get_string("cvae.prev_dropout_mode", v.prev_dropout_mode);
   v.contact_flip = t.get_double("cvae.contact_flip", v.contact_flip);
   v.upper_source = parse_source(t, "cvae.upper_source", v.upper_source);
   v.contact_source = parse_source(t, "cvae.contact_source", v.contact_source);
@@ -137,6 +138,8 @@ void TrainConfig::validate() const {
                       {"loss.consist", loss.consist}, {"loss.kl", loss.kl}})
     require(v >= 0, k, "must be >= 0");
   require(cvae.prev_dropout >= 0 && cvae.prev_dropout < 1, "cvae.prev_dropout", "must be in [0, 1)");
+  require(cvae.prev_dropout_mode == "element" || cvae.prev_dropout_mode == "sample", "cvae.prev_dropout_mode",
+          "must be \"element\" or \"sample\"");
   require(cvae.contact_flip >= 0 && cvae.contact_flip <= 1, "cvae.contact_flip", "must be in [0, 1]");
   require(optim.optimizer == "adam" || optim.optimizer == "adamw", "optim.optimizer", "must be \"adam\" or \"adamw\"");
   require(optim.lr > 0, "optim.lr", "must be positive");
@@ -173,7 +176,8 @@ std::string TrainConfig::to_toml() const {
     << "\ndec_hidden = " << net.dec_hidden << "\ndec_kernel = " << net.dec_kernel << "\nnorm_first = " << b(net.norm_first)
     << "\n\n[loss]\npose = " << loss.pose << "\nvel = " << loss.vel << "\ncontact = " << loss.contact
     << "\nconsist = " << loss.consist << "\nkl = " << loss.kl
-    << "\n\n[cvae]\nprev_dropout = " << cvae.prev_dropout << "\ncontact_flip = " << cvae.contact_flip
+    << "\n\n[cvae]\nprev_dropout = " << cvae.prev_dropout << "\nprev_dropout_mode = " << str(cvae.prev_dropout_mode)
+    << "\ncontact_flip = " << cvae.contact_flip
     << "\nupper_source = " << str(source_name(cvae.upper_source))
     << "\ncontact_source = " << str(source_name(cvae.contact_source)) << "\nuse_contacts = " << b(cvae.use_contacts)
     << "\nsample_z = " << b(cvae.sample_z)

@@ -27,6 +27,11 @@ struct DataConfig {
 
 struct CvaeConfig {
   double prev_dropout = 0.9;   // §3.5
+  // "element": inverted dropout per value, as nn.Dropout (kept values x 1/(1-p));
+  // "sample": the whole previous-window lower body of a sample is dropped (zeroed) with
+  // probability p and otherwise kept as is, so what the model sees at inference (a full,
+  // unscaled history) also occurs in training.
+  std::string prev_dropout_mode = "element";
   double contact_flip = 0.1;   // §3.5
   model::ConditionSource upper_source = model::ConditionSource::Predicted;
   model::ConditionSource contact_source = model::ConditionSource::GroundTruth;

@@ -275,8 +275,11 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       p.contact_source = cfg.cvae.contact_source;
       p.use_contacts = cfg.cvae.use_contacts;
       p.noise.eps = nn::randn({B, latent}, noise);
-      p.noise.prev_drop = cfg.cvae.prev_dropout;
-      if (cfg.cvae.prev_dropout > 0) p.noise.prev_keep = bernoulli_mask({B, T, model::kLowerDim}, 1.0 - cfg.cvae.prev_dropout, noise);
+      const bool per_sample = cfg.cvae.prev_dropout_mode == "sample";
+      p.noise.prev_drop = per_sample ? 0.0 : cfg.cvae.prev_dropout;  // a sample-level keep is not rescaled
+      if (cfg.cvae.prev_dropout > 0)
+        p.noise.prev_keep = bernoulli_mask(per_sample ? nn::Shape{B, 1, 1} : nn::Shape{B, T, model::kLowerDim},
+                                           1.0 - cfg.cvae.prev_dropout, noise);
       if (cfg.cvae.contact_flip > 0) p.noise.flip = bernoulli_mask({B, T, 2}, cfg.cvae.contact_flip, noise);
     };
     stream(in.proj, batch.x_proj, batch.y_proj, batch.y_prev_lower_proj);

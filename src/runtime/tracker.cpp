@@ -64,18 +64,6 @@ Quat slerp(Quat a, Quat b, double t) {
   return (std::sin((1 - t) * th) * a + std::sin(t * th) * b) / std::sin(th);
 }
 
-std::unique_ptr<model::CalibModel> load_calib_model(const h5::File& f) {
-  nn::check_checkpoint_format(f);
-  DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "CalibModel", f.path(),
-             ": not a calibration-model checkpoint (train one with divatrain calib)");
-  const train::TrainConfig cfg =
-      train::TrainConfig::from_toml(train::Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
-  nn::Rng rng(1);
-  auto m = std::make_unique<model::CalibModel>(cfg.calib.hidden, rng);
-  nn::load_checkpoint(f, *m);
-  m->eval();
-  return m;
-}
 
 // The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
 // Conv1d 1) over h (T, d): live inference returns only the newest frame of the B-Model,
@@ -528,11 +516,11 @@ model::Offsets calibrated(const CalibrationPoses& poses, const model::CalibModel
 }  // namespace
 
 void Tracker::calibrate(const CalibrationPoses& poses, const std::string& calib_checkpoint) {
-  impl_->set_skeleton(calibrated(poses, *load_calib_model(h5::File::open(calib_checkpoint))));
+  impl_->set_skeleton(calibrated(poses, *train::load_calib(h5::File::open(calib_checkpoint)).model));
 }
 
 void Tracker::calibrate(const CalibrationPoses& poses, const void* image, size_t size, const std::string& name) {
-  impl_->set_skeleton(calibrated(poses, *load_calib_model(h5::File::open_image(image, size, name))));
+  impl_->set_skeleton(calibrated(poses, *train::load_calib(h5::File::open_image(image, size, name)).model));
 }
 
 void Tracker::set_skeleton(const double offsets[kTrackerJoints][3]) {

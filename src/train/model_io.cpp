@@ -21,13 +21,14 @@ LoadedFModel load_fmodel(const h5::File& f) {
 
 LoadedFModel load_fmodel(const std::string& path) { return load_fmodel(h5::File::open(path)); }
 
-LoadedCalib load_calib(const std::string& path) {
-  h5::File f = h5::File::open(path);
+LoadedCalib load_calib(const std::string& path) { return load_calib(h5::File::open(path)); }
+
+LoadedCalib load_calib(const h5::File& f) {
   nn::check_checkpoint_format(f);
-  DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "CalibModel", path,
+  DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "CalibModel", f.path(),
              ": not a calibration-model checkpoint (train one with divatrain calib)");
   LoadedCalib out;
-  out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), path + " (stored config)"));
+  out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
   nn::Rng rng(1);
   out.model = std::make_unique<model::CalibModel>(out.config.calib.hidden, rng);
   nn::load_checkpoint(f, *out.model);

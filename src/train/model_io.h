@@ -25,6 +25,7 @@ struct LoadedCalib {
   std::unique_ptr<model::CalibModel> model;
   TrainConfig config;
 };
+LoadedCalib load_calib(const h5::File& f);
 LoadedCalib load_calib(const std::string& path);
 
 }  // namespace diva::train

@@ -17,6 +17,7 @@
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/nn.h"
+#include "support/helpers.h"
 
 using namespace diva;
 using namespace diva::model;
@@ -24,27 +25,11 @@ using nn::DType;
 using nn::Tensor;
 namespace ops = nn::ops;
 
+using diva::test::rel_err;
+
 namespace {
 
 std::string fixture_path() { return std::string(DIVA_SOURCE_DIR) + "/tests/fixtures/fmodel_tiny.h5"; }
-
-// max |a - b| / max |b| (exact zero reference: absolute), as tests/nn/test_parity.cpp.
-double rel_err(const Tensor& a, const Tensor& b) {
-  REQUIRE(a.defined());
-  REQUIRE(a.shape() == b.shape());
-  double num = 0, den = 0;
-  for (int64_t i = 0; i < a.numel(); ++i) {
-    num = std::max(num, std::abs(a.get(i) - b.get(i)));
-    den = std::max(den, std::abs(b.get(i)));
-  }
-  return den > 0 ? num / den : num;
-}
-
-std::string slashed(const std::string& d) {
-  std::string s = d;
-  std::replace(s.begin(), s.end(), '.', '/');
-  return s;
-}
 
 NetOptions options_of(const h5::File& f) {
   NetOptions o;
@@ -163,7 +148,7 @@ void check_parity(DType dt, double tol, Worst& worst) {
   for (auto& [pname, p] : m.named_parameters()) {
     INFO("parameter " << pname);
     REQUIRE(p.grad().defined());
-    const Tensor want = rd("grads/" + slashed(pname));
+    const Tensor want = rd("grads/" + diva::nn::name_to_path(pname));
     const std::string bias_before_bn = "_dec.conv1.bias";
     if (pname.size() > bias_before_bn.size() &&
         pname.compare(pname.size() - bias_before_bn.size(), bias_before_bn.size(), bias_before_bn) == 0) {
@@ -172,7 +157,7 @@ void check_parity(DType dt, double tol, Worst& worst) {
       // PyTorch's float64), so a relative error means nothing. Both must be zero on the
       // scale of the same conv's weight gradient.
       const std::string wname = pname.substr(0, pname.size() - 4) + "weight";
-      const double scale = max_abs(f.read_tensor("grads/" + slashed(wname), DType::F64));
+      const double scale = max_abs(f.read_tensor("grads/" + diva::nn::name_to_path(wname), DType::F64));
       const double e = std::max(max_abs(p.grad()), max_abs(want)) / scale;
       worst.add("zero grads (conv bias before BatchNorm, vs weight grad)", e);
       INFO("|grad| / max |grad " << wname << "| = " << e);
@@ -186,7 +171,7 @@ void check_parity(DType dt, double tol, Worst& worst) {
   cmp("input grads", "d total / d proj x", in.proj.x.grad(), rd("grad_inputs/proj/x"));
   cmp("input grads", "d total / d traj x", in.traj.x.grad(), rd("grad_inputs/traj/x"));
   for (auto& [bname, b] : m.named_buffers())
-    cmp("buffers after", "buffer " + bname, b, rd("after/" + slashed(bname)));
+    cmp("buffers after", "buffer " + bname, b, rd("after/" + diva::nn::name_to_path(bname)));
 }
 
 }  // namespace

@@ -5,21 +5,15 @@
 #include "nn/nn.h"
 #include "nn/ops/conv.h"
 #include "support/gradcheck.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
 using V = std::vector<Tensor>;
 
 namespace {
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const diva::Error& e) {
-    return e.what();
-  }
-  return "";
-}
-
 struct ConvCase {
   int64_t B, C, T, O, K, P;
   bool bias;

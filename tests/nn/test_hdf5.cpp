@@ -6,6 +6,9 @@
 #include <fstream>
 
 #include "nn/hdf5.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva;
 
@@ -14,14 +17,6 @@ std::string tmp_path(const std::string& name) {
   auto dir = std::filesystem::temp_directory_path() / "diva_tests";
   std::filesystem::create_directories(dir);
   return (dir / name).string();
-}
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
 }
 }  // namespace
 

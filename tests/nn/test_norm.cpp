@@ -6,6 +6,9 @@
 
 #include "nn/nn.h"
 #include "support/gradcheck.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
@@ -15,14 +18,6 @@ using V = std::vector<Tensor>;
 namespace {
 Tensor vec64(std::vector<double> v, const Shape& s) { return Tensor::from_vector(v, s); }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const diva::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 }  // namespace
 
 TEST_CASE("layer_norm: hand-computed values with and without the affine part", "[norm]") {

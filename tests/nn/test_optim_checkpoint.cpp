@@ -7,6 +7,9 @@
 #include "nn/checkpoint.h"
 #include "nn/nn.h"
 #include "nn/transformer.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva;
 using namespace diva::nn;
@@ -16,14 +19,6 @@ std::string tmp(const std::string& name) {
   auto dir = std::filesystem::temp_directory_path() / "diva_tests";
   std::filesystem::create_directories(dir);
   return (dir / name).string();
-}
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
 }
 struct Net : Module {
   std::shared_ptr<TransformerEncoderLayer> enc;

@@ -9,31 +9,16 @@
 #include "nn/nn.h"
 #include "nn/transformer.h"
 #include "support/gradcheck.h"
+#include "support/helpers.h"
 
 using namespace diva;
 using namespace diva::nn;
 
+using diva::test::rel_err;
+
 namespace {
 
 std::string fixture(const std::string& name) { return std::string(DIVA_SOURCE_DIR) + "/tests/fixtures/" + name; }
-
-// max |a - b| / max |b| (exact zero reference: absolute).
-double rel_err(const Tensor& a, const Tensor& b) {
-  REQUIRE(a.shape() == b.shape());
-  double num = 0, den = 0;
-  for (int64_t i = 0; i < a.numel(); ++i) {
-    num = std::max(num, std::abs(a.get(i) - b.get(i)));
-    den = std::max(den, std::abs(b.get(i)));
-  }
-  return den > 0 ? num / den : num;
-}
-
-std::string slashed(const std::string& d) {
-  std::string s = d;
-  for (char& c : s)
-    if (c == '.') c = '/';
-  return s;
-}
 
 using Forward = std::function<Tensor(Module&, const Tensor& x, const Tensor& mask)>;
 
@@ -60,13 +45,13 @@ void check_fixture(const std::string& name, Module& m, const Forward& fwd, DType
   CHECK(e_in < tol);
   for (auto& [pname, p] : m.named_parameters()) {
     REQUIRE(p.grad().defined());
-    const double e = rel_err(p.grad(), f.read_tensor("grads/" + slashed(pname), dt));
+    const double e = rel_err(p.grad(), f.read_tensor("grads/" + diva::nn::name_to_path(pname), dt));
     INFO("grad " << pname << " rel err " << e);
     CHECK(e < tol);
   }
   if (f.exists("after"))
     for (auto& [bname, b] : m.named_buffers()) {
-      const double e = rel_err(b, f.read_tensor("after/" + slashed(bname), dt));
+      const double e = rel_err(b, f.read_tensor("after/" + diva::nn::name_to_path(bname), dt));
       INFO("buffer " << bname << " after the call, rel err " << e);
       CHECK(e < tol);
     }

@@ -7,6 +7,9 @@
 #include "nn/nn.h"
 #include "nn/ops/rotation.h"
 #include "support/gradcheck.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
@@ -14,15 +17,6 @@ using V = std::vector<Tensor>;
 
 namespace {
 Tensor vec64(std::vector<double> v, const Shape& s) { return Tensor::from_vector(v, s); }
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const diva::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 double det3(const Tensor& R, int64_t n) {
   auto m = [&](int i, int j) { return R.get(n * 9 + i * 3 + j); };

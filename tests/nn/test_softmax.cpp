@@ -7,6 +7,9 @@
 
 #include "nn/nn.h"
 #include "support/gradcheck.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
@@ -15,14 +18,6 @@ using V = std::vector<Tensor>;
 namespace {
 const double kInf = std::numeric_limits<double>::infinity();
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const diva::Error& e) {
-    return e.what();
-  }
-  return "";
-}
 }  // namespace
 
 TEST_CASE("softmax: hand-computed values, rows sum to 1, large logits stay finite", "[softmax]") {

@@ -3,20 +3,12 @@
 #include <catch2/catch.hpp>
 
 #include "train/config.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva;
 using namespace diva::train;
-
-namespace {
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
-}  // namespace
 
 TEST_CASE("toml: tables, scalars, arrays, comments", "[config]") {
   Toml t = Toml::parse(R"(

@@ -12,6 +12,9 @@
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "train/trainer.h"
+#include "support/helpers.h"
+
+using diva::test::error_of;
 
 using namespace diva;
 using namespace diva::train;
@@ -39,15 +42,6 @@ TrainerOptions quiet() {
   o.log = [](const std::string&) {};
   o.progress = false;
   return o;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
 }
 
 }  // namespace

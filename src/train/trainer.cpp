@@ -167,7 +167,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
                           to_tensor(ns.std_traj, {81}));
     mean_pose = mean_last_frame_pose(train_clips, cfg.data.norm_windows, cfg.train.seed + 5);
   }
-  log("model: FModel " + std::to_string(net.num_parameters()) + " parameters (" + nn::blas_info() + ")");
+  log("model: " + nn::blas_info() + "\n" + net.summary(2));
 
   data::BatchSampler sampler(ds, cfg.train.batch, cfg.train.seed + 7);
   sampler.skip(step);

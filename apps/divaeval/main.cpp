@@ -30,7 +30,9 @@ int main(int argc, char** argv) {
   app.add_flag("--sample-z", sample_z, "z ~ N(0, I) (seeded) instead of z = 0");
   app.add_option("--seed", seed, "seed for --sample-z");
   app.add_flag("--no-contacts", no_contacts, "feed zero contacts to the L-Model (Table 6 ablation)");
-  bool no_feedback = false;
+  bool no_feedback = false, oracle_contacts = false;
+  app.add_flag("--oracle-contacts", oracle_contacts,
+               "condition the L-Model on ground-truth contacts instead of predicted ones (Table 6 upper bound)");
   app.add_flag("--no-feedback", no_feedback, "never feed the predicted lower body back (zero history)");
   app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
@@ -49,6 +51,11 @@ int main(int argc, char** argv) {
     req.seed = seed;
     req.use_contacts = !no_contacts;
     req.feedback = !no_feedback;
+    req.oracle_contacts = oracle_contacts;
+    req.features.accel = lm.config.data.accel;
+    if (lm.model->is_baseline() && (oracle_contacts || no_contacts))
+      throw diva::Error("--oracle-contacts and --no-contacts need a DivaTrack model; " + ckpt +
+                        " is the AvatarPoser-style baseline, which has no L-Model");
     req.mean_pose = lm.mean_pose;
     diva::train::LoadedCalib lc;
     if (!calib.empty()) {

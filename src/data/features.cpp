@@ -133,10 +133,27 @@ inline void rot_point(double c, double s, double ox, double oz, const float* p, 
 
 }  // namespace
 
-void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x) {
+const char* accel_source_name(AccelSource a) {
+  switch (a) {
+    case AccelSource::Imu: return "imu";
+    case AccelSource::FiniteDiff: return "finite_diff";
+    case AccelSource::None: return "none";
+  }
+  return "?";
+}
+
+AccelSource parse_accel_source(const std::string& s) {
+  for (AccelSource a : {AccelSource::Imu, AccelSource::FiniteDiff, AccelSource::None})
+    if (s == accel_source_name(a)) return a;
+  DIVA_FAIL("acceleration source '", s, "' is not one of imu, finite_diff, none");
+}
+
+void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x, const FeatureOptions& opt) {
   const double c = std::cos(ref.yaw), s = std::sin(ref.yaw), ox = ref.origin.x(), oz = ref.origin.z();
+  const float fps = float(ft.fps());
   for (int t = 0; t < kWindow; ++t) {
     const float* f = ft.frame(start + 1 + t);
+    const float* f_prev = ft.frame(start + t);
     float* o = x + t * kFeatureDim;
     for (int k = 0; k < 3; ++k) {
       const int seg = kTrackerSegments[k];
@@ -146,7 +163,17 @@ void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, f
       rot_dir(c, s, f + FrameTable::kRot + seg * 6 + 3, q + 6);
       rot_dir(c, s, f + FrameTable::kTrkVel + k * 3, q + 9);
       for (int d = 0; d < 6; ++d) q[12 + d] = f[FrameTable::kTrkDRot + k * 6 + d];
-      rot_dir(c, s, f + FrameTable::kTrkAcc + k * 3, q + 18);
+      switch (opt.accel) {
+        case AccelSource::Imu: rot_dir(c, s, f + FrameTable::kTrkAcc + k * 3, q + 18); break;
+        case AccelSource::FiniteDiff: {
+          float a[3];
+          for (int d = 0; d < 3; ++d)
+            a[d] = (f[FrameTable::kTrkVel + k * 3 + d] - f_prev[FrameTable::kTrkVel + k * 3 + d]) * fps;
+          rot_dir(c, s, a, q + 18);
+          break;
+        }
+        case AccelSource::None: q[18] = q[19] = q[20] = 0.0f; break;
+      }
     }
     float* hp = o + 3 * kTrackerDim;
     const float head_ground[3] = {f[FrameTable::kPos + model::Head * 3], 0.0f, f[FrameTable::kPos + model::Head * 3 + 2]};

@@ -26,6 +26,7 @@
 // d = 0. (No continuous direction field can extend d/|d| over the whole disc, so one
 // singular point remains, at d = -0.38 eps f_proj; there we return f_proj.)
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "data/clip.h"
@@ -54,8 +55,18 @@ struct RefFrame {
   Vec3 dir_to_local(const Vec3& v) const;   // directions, velocities
 };
 
+// Where the acceleration channels of the input come from (the Table 7 ablation).
+enum class AccelSource {
+  Imu,         // the IMU free acceleration (the paper's input)
+  FiniteDiff,  // finite difference of the tracker's linear velocity, (v_t - v_{t-1}) fps
+  None,        // zero
+};
+const char* accel_source_name(AccelSource a);  // "imu", "finite_diff", "none"
+AccelSource parse_accel_source(const std::string& s);  // throws naming the accepted values
+
 struct FeatureOptions {
   double traj_min_disp = 0.05;  // m over the window, eps above
+  AccelSource accel = AccelSource::Imu;
 };
 
 // One frame of the three trackers (head, left hand, right hand; kTrackerSegments order):
@@ -118,8 +129,10 @@ WindowFrames reference_frames(const FrameTable& ft, int64_t start, const Feature
 
 // x: (T, 81), y: (T, 207), y_prev_lower: (T, 72) the lower body one frame earlier (raw
 // frames start .. start + 28, the L-model's previous-window condition, §3.5), expressed
-// in the same frame; contacts: (T, 2). Any output pointer may be null.
-void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x);
+// in the same frame; contacts: (T, 2). Any output pointer may be null. opt.accel picks the
+// acceleration channels.
+void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x,
+                     const FeatureOptions& opt = {});
 void window_targets(const FrameTable& ft, int64_t start, const RefFrame& ref, float* y, float* y_prev_lower);
 void window_contacts(const FrameTable& ft, int64_t start, float* contacts);
 

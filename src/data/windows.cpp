@@ -71,8 +71,8 @@ void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStat
     const WindowRef& w = windows_[size_t(idx[i])];
     const FrameTable& ft = *tables_[size_t(w.clip)];
     const WindowFrames rf = reference_frames(ft, w.start, opt_.features);
-    window_features(ft, w.start, rf.proj, xp + i * kWindow * kFeatureDim);
-    window_features(ft, w.start, rf.traj, xt + i * kWindow * kFeatureDim);
+    window_features(ft, w.start, rf.proj, xp + i * kWindow * kFeatureDim, opt_.features);
+    window_features(ft, w.start, rf.traj, xt + i * kWindow * kFeatureDim, opt_.features);
     window_targets(ft, w.start, rf.proj, yp + i * kWindow * kFullDim, lp + i * kWindow * kLowerDim);
     window_targets(ft, w.start, rf.traj, yt + i * kWindow * kFullDim, lt + i * kWindow * kLowerDim);
     window_contacts(ft, w.start, ct + i * kWindow * kContactDim);

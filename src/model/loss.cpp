@@ -75,31 +75,37 @@ LossTerms fmodel_loss(const FModelOut& out, const LossTargets& t, const LossWeig
   LossTerms L;
   auto add = [&](const char* name, const Tensor& v) { L.terms.emplace_back(name, v); };
   const Tensor full_gt = ops::concat({t.upper_proj, t.lower_proj}, 2);
-  add("upper_proj", ops::l1_loss(out.proj.upper, t.upper_proj));
-  add("lower_proj", ops::l1_loss(out.proj.lower, t.lower_proj));
-  add("upper_traj", ops::l1_loss(out.traj.upper, t.upper_traj));
-  add("lower_traj", ops::l1_loss(out.traj.lower, t.lower_traj));
-  add("full", ops::l1_loss(out.full, full_gt));
-  add("vel_upper_proj", vel_loss(out.proj.upper, t.upper_proj));
-  add("vel_lower_proj", vel_loss(out.proj.lower, t.lower_proj));
-  add("vel_upper_traj", vel_loss(out.traj.upper, t.upper_traj));
-  add("vel_lower_traj", vel_loss(out.traj.lower, t.lower_traj));
-  add("vel_full", vel_loss(out.full, full_gt));
-  add("contact_proj", ops::bce_loss(out.proj.contact, t.contact));
-  add("contact_traj", ops::bce_loss(out.traj.contact, t.contact));
-  add("contact_blend", ops::bce_loss(out.contact, t.contact));
-  {
-    // Foot velocity from FK of the blended pose, weighted by the blended contact (EDGE).
-    Tensor rot, root;
-    split_full_pose(out.full, rot, root);
-    Tensor feet = ops::index_select(fk_positions(rot, root, t.offsets), 2, {LeftFoot, RightFoot});  // (B, T, 2, 3)
-    const int64_t T = feet.size(1);
-    Tensor dv = ops::sub(ops::slice(feet, 1, 1, T), ops::slice(feet, 1, 0, T - 1));               // (B, T-1, 2, 3)
-    Tensor c = ops::unsqueeze(ops::slice(out.contact, 1, 1, T), 3);                               // (B, T-1, 2, 1)
-    add("consist", ops::mean(ops::square(ops::mul(dv, c))));
+  if (!out.proj.upper.defined()) {
+    // The AvatarPoser-style baseline: the full-body regression terms only.
+    add("full", ops::l1_loss(out.full, full_gt));
+    add("vel_full", vel_loss(out.full, full_gt));
+  } else {
+    add("upper_proj", ops::l1_loss(out.proj.upper, t.upper_proj));
+    add("lower_proj", ops::l1_loss(out.proj.lower, t.lower_proj));
+    add("upper_traj", ops::l1_loss(out.traj.upper, t.upper_traj));
+    add("lower_traj", ops::l1_loss(out.traj.lower, t.lower_traj));
+    add("full", ops::l1_loss(out.full, full_gt));
+    add("vel_upper_proj", vel_loss(out.proj.upper, t.upper_proj));
+    add("vel_lower_proj", vel_loss(out.proj.lower, t.lower_proj));
+    add("vel_upper_traj", vel_loss(out.traj.upper, t.upper_traj));
+    add("vel_lower_traj", vel_loss(out.traj.lower, t.lower_traj));
+    add("vel_full", vel_loss(out.full, full_gt));
+    add("contact_proj", ops::bce_loss(out.proj.contact, t.contact));
+    add("contact_traj", ops::bce_loss(out.traj.contact, t.contact));
+    add("contact_blend", ops::bce_loss(out.contact, t.contact));
+    {
+      // Foot velocity from FK of the blended pose, weighted by the blended contact (EDGE).
+      Tensor rot, root;
+      split_full_pose(out.full, rot, root);
+      Tensor feet = ops::index_select(fk_positions(rot, root, t.offsets), 2, {LeftFoot, RightFoot});  // (B, T, 2, 3)
+      const int64_t T = feet.size(1);
+      Tensor dv = ops::sub(ops::slice(feet, 1, 1, T), ops::slice(feet, 1, 0, T - 1));               // (B, T-1, 2, 3)
+      Tensor c = ops::unsqueeze(ops::slice(out.contact, 1, 1, T), 3);                               // (B, T-1, 2, 1)
+      add("consist", ops::mean(ops::square(ops::mul(dv, c))));
+    }
+    if (out.proj.mu.defined()) add("kl_proj", ops::kl_normal(out.proj.mu, out.proj.logvar));
+    if (out.traj.mu.defined()) add("kl_traj", ops::kl_normal(out.traj.mu, out.traj.logvar));
   }
-  if (out.proj.mu.defined()) add("kl_proj", ops::kl_normal(out.proj.mu, out.proj.logvar));
-  if (out.traj.mu.defined()) add("kl_traj", ops::kl_normal(out.traj.mu, out.traj.logvar));
 
   auto weight = [&](const std::string& n) {
     if (n.rfind("vel_", 0) == 0) return w.vel;

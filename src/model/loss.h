@@ -5,6 +5,7 @@
 //   contact (BCE):  contact_proj, contact_traj, contact_blend
 //   consistency:    consist   (foot velocity from FK, weighted by the blended contact)
 //   KL:             kl_proj, kl_traj
+// The AvatarPoser-style baseline (no P-Models) has only full and vel_full.
 // L1 and L2 terms are means over their elements; a velocity term compares frame-to-frame
 // differences; KL is the batch mean of each sample's summed KL.
 #include <string>

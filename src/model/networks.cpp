@@ -13,6 +13,14 @@ using nn::Rng;
 using nn::Tensor;
 namespace ops = nn::ops;
 
+const char* arch_name(Arch a) { return a == Arch::AvatarPoser ? "avatarposer" : "divatrack"; }
+
+Arch parse_arch(const std::string& s) {
+  if (s == "divatrack") return Arch::DivaTrack;
+  if (s == "avatarposer") return Arch::AvatarPoser;
+  DIVA_FAIL("architecture '", s, "' is not one of divatrack, avatarposer");
+}
+
 nn::EncoderOptions NetOptions::encoder() const {
   nn::EncoderOptions e;
   e.layer = {dim, heads, ff, dropout, 1e-5, norm_first};
@@ -125,7 +133,10 @@ PModelOut PModel::forward(const PModelInputs& in, Rng* rng) {
     c_upper = in.gt_upper;
   }
   Tensor c_contact = out.contact;
-  if (training && in.contact_source == ConditionSource::GroundTruth) {
+  if (!training && in.oracle_contacts) {
+    check_btc(in.gt_contact, T, kContactDim, "PModel", "oracle contacts");
+    c_contact = in.gt_contact;
+  } else if (training && in.contact_source == ConditionSource::GroundTruth) {
     check_btc(in.gt_contact, T, kContactDim, "PModel", "ground-truth contacts");
     c_contact = in.gt_contact;
     if (in.noise.flip.defined()) {
@@ -178,6 +189,21 @@ BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor&
   return {full_dec->forward(h), ops::sigmoid(contact_dec->forward(h))};
 }
 
+RegressionModel::RegressionModel(const NetOptions& o, Rng& rng) : Module("RegressionModel") {
+  embed = register_module("embed", std::make_shared<nn::Linear>(nn::LinearOptions{kInputDim, o.dim, true}, rng));
+  pos = register_module("pos", std::make_shared<nn::PositionalEncoding>(o.dim, o.frames));
+  encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
+  head1 = register_module("head1", std::make_shared<nn::Linear>(nn::LinearOptions{o.dim, o.dim, true}, rng));
+  head2 = register_module("head2", std::make_shared<nn::Linear>(nn::LinearOptions{o.dim, kFullDim, true}, rng));
+}
+
+// x: (B, T, 81) -> (B, T, 207)
+Tensor RegressionModel::forward(const Tensor& x, Rng* rng) {
+  check_btc(x, pos->max_len, kInputDim, "RegressionModel", "input");
+  Tensor h = encoder->forward(pos->forward(embed->forward(x)), Tensor(), rng);
+  return head2->forward(ops::linear_relu(h, head1->weight, head1->bias));
+}
+
 // pose: (B, T, 209), R: (B, 3, 3) -> (B, T, 209)
 Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
   DIVA_CHECK(pose.dim() == 3 && pose.size(2) == kCondDim, "rotate_pose: pose ", pose.shape(), " is not (B, T, 209)");
@@ -191,9 +217,13 @@ Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
 }
 
 FModel::FModel(const NetOptions& o, Rng& rng) : Module("FModel"), options(o) {
-  proj = register_module("proj", std::make_shared<PModel>(o, rng));
-  traj = register_module("traj", std::make_shared<PModel>(o, rng));
-  blend = register_module("blend", std::make_shared<BModel>(o, rng));
+  if (o.arch == Arch::AvatarPoser) {
+    regress = register_module("regress", std::make_shared<RegressionModel>(o, rng));
+  } else {
+    proj = register_module("proj", std::make_shared<PModel>(o, rng));
+    traj = register_module("traj", std::make_shared<PModel>(o, rng));
+    blend = register_module("blend", std::make_shared<BModel>(o, rng));
+  }
   mean_proj = register_buffer("mean_proj", Tensor::zeros({kInputDim}));
   std_proj = register_buffer("std_proj", Tensor::ones({kInputDim}));
   mean_traj = register_buffer("mean_traj", Tensor::zeros({kInputDim}));
@@ -219,6 +249,10 @@ void FModel::set_normalization(const Tensor& mp, const Tensor& sp, const Tensor&
 
 FModelOut FModel::forward(const FModelInputs& in, Rng* rng) {
   FModelOut out;
+  if (regress) {
+    out.full = regress->forward(normalize_proj(in.proj.x), rng);
+    return out;
+  }
   PModelInputs pin = in.proj, tin = in.traj;
   pin.x = normalize_proj(in.proj.x);
   tin.x = normalize_traj(in.traj.x);

@@ -11,6 +11,7 @@
 // Rotations are global segment orientations expressed in the window's reference frame; the
 // 6D is the first two columns of the rotation matrix, [c0.xyz, c1.xyz].
 #include <memory>
+#include <string>
 
 #include "nn/layers.h"
 #include "nn/transformer.h"
@@ -25,7 +26,15 @@ constexpr int64_t kFullDim = 207;
 constexpr int64_t kContactDim = 2;
 constexpr int64_t kCondDim = kUpperDim + kLowerDim + kContactDim;  // 209
 
+// Which network a config builds: the DivaTrack F-Model (§3.7), or an AvatarPoser-style
+// baseline (one transformer encoder over the R_proj input regressing the full body, no
+// CVAE, contacts or blending; the paper's Table 2 comparison).
+enum class Arch { DivaTrack, AvatarPoser };
+const char* arch_name(Arch a);            // "divatrack", "avatarposer"
+Arch parse_arch(const std::string& s);  // throws naming the accepted values
+
 struct NetOptions {
+  Arch arch = Arch::DivaTrack;
   int64_t frames = 29;      // T = l + 1 (§3.1)
   int64_t dim = 256;        // d
   int64_t heads = 8;
@@ -105,6 +114,7 @@ struct PModelInputs {
   ConditionSource upper_source = ConditionSource::Predicted;
   ConditionSource contact_source = ConditionSource::GroundTruth;
   bool use_contacts = true;  // false: the contact part of C is zero (Table 6 ablation)
+  bool oracle_contacts = false;  // inference: condition on gt_contact instead (Table 6 upper bound)
   bool zero_z = false;       // inference: z = 0 instead of eps
   CvaeNoise noise;
 };
@@ -142,6 +152,18 @@ class BModel : public nn::Module {
   std::shared_ptr<ConvDecoder> full_dec, contact_dec;
 };
 
+// AvatarPoser-style baseline: x (B, T, 81) in R_proj -> Linear(81 -> d) -> positional
+// encoding -> transformer encoder -> per-frame MLP (d -> d, ReLU, d -> 207): the full body
+// in R_proj, without contacts.
+class RegressionModel : public nn::Module {
+ public:
+  RegressionModel(const NetOptions& o, nn::Rng& rng);
+  nn::Tensor forward(const nn::Tensor& x, nn::Rng* rng);
+  std::shared_ptr<nn::Linear> embed, head1, head2;
+  std::shared_ptr<nn::PositionalEncoding> pos;
+  std::shared_ptr<nn::TransformerEncoder> encoder;
+};
+
 // Re-expresses a (B, T, 209) pose from one reference frame in another that shares its
 // origin: R (B, 3, 3) maps the source frame's axes into the target's. Positions and both
 // 6D columns of every segment rotate; contacts are unchanged.
@@ -153,13 +175,15 @@ struct FModelInputs {
 };
 
 struct FModelOut {
-  PModelOut proj, traj;
-  nn::Tensor full, contact;  // blended, in R_proj: (B, T, 207), (B, T, 2)
+  PModelOut proj, traj;      // undefined tensors for the AvatarPoser baseline
+  nn::Tensor full, contact;  // blended, in R_proj: (B, T, 207), (B, T, 2); the baseline has no contact
 };
 
 // F-Model (§3.7): two P-Models with their own weights (R_proj, R_traj) + the B-Model.
 // Holds the input normalisation statistics of each stream as buffers, so they are saved
-// with the weights; forward() takes raw features and normalises them.
+// with the weights; forward() takes raw features and normalises them. With
+// options.arch == AvatarPoser it holds only the baseline `regress` (proj, traj and blend
+// are null) and forward() fills only `full` from in.proj.x.
 class FModel : public nn::Module {
  public:
   FModel(const NetOptions& o, nn::Rng& rng);
@@ -172,6 +196,8 @@ class FModel : public nn::Module {
                          const nn::Tensor& std_traj);
   std::shared_ptr<PModel> proj, traj;
   std::shared_ptr<BModel> blend;
+  std::shared_ptr<RegressionModel> regress;
+  bool is_baseline() const { return options.arch == Arch::AvatarPoser; }
   nn::Tensor mean_proj, std_proj, mean_traj, std_traj;  // (81) buffers
   NetOptions options;
 };

@@ -127,6 +127,7 @@ struct Tracker::Impl {
   std::string source;
   train::LoadedFModel lm;
   bool use_contacts = true;
+  data::FeatureOptions features;  // the checkpoint's acceleration source
   model::Offsets skeleton = default_skeleton();
   model::Positions neutral;  // the skeleton in its neutral pose, pelvis at the origin
 
@@ -164,7 +165,10 @@ struct Tracker::Impl {
     lm = std::move(loaded);
     DIVA_CHECK(lm.model->options.frames == kWindow, source, ": the model's window is ", lm.model->options.frames,
                " frames; the runtime provides ", kWindow);
+    DIVA_CHECK(!lm.model->is_baseline(), source, ": model.arch is avatarposer; the runtime runs DivaTrack models "
+               "(evaluate the baseline with divaeval)");
     use_contacts = lm.config.cvae.use_contacts;
+    features.accel = lm.config.data.accel;
     table = data::FrameTable(kRawWindow, opt.fps);
     xp = Tensor::zeros({1, kWindow, kFeatureDim});
     xt = Tensor::zeros({1, kWindow, kFeatureDim});
@@ -273,8 +277,8 @@ struct Tracker::Impl {
     if (real_frames == kRawWindow) has_prev = false;  // the protocol's first window (evaluate_online)
     const bool warm = real_frames < kRawWindow;
     const data::WindowFrames wf = data::reference_frames(table, 0);
-    data::window_features(table, 0, wf.proj, xp.data<float>());
-    data::window_features(table, 0, wf.traj, xt.data<float>());
+    data::window_features(table, 0, wf.proj, xp.data<float>(), features);
+    data::window_features(table, 0, wf.traj, xt.data<float>(), features);
     float* pp = lp.data<float>();
     float* pt = lt.data<float>();
     if (has_prev) {

@@ -48,6 +48,14 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   n.dec_hidden = t.get_int("model.dec_hidden", n.dec_hidden);
   n.dec_kernel = t.get_int("model.dec_kernel", n.dec_kernel);
   n.norm_first = t.get_bool("model.norm_first", n.norm_first);
+  {
+    const std::string a = t.get_string("model.arch", model::arch_name(n.arch));
+    try {
+      n.arch = model::parse_arch(a);
+    } catch (const Error& e) {
+      DIVA_FAIL(t.source(), ": key 'model.arch': ", e.what());
+    }
+  }
 
   model::LossWeights& w = c.loss;
   w.pose = t.get_double("loss.pose", w.pose);
@@ -104,6 +112,14 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   d.gen_clip_seconds = t.get_double("data.gen_clip_seconds", d.gen_clip_seconds);
   d.stride = int(t.get_int("data.stride", d.stride));
   d.norm_windows = t.get_int("data.norm_windows", d.norm_windows);
+  {
+    const std::string a = t.get_string("data.accel", data::accel_source_name(d.accel));
+    try {
+      d.accel = data::parse_accel_source(a);
+    } catch (const Error& e) {
+      DIVA_FAIL(t.source(), ": key 'data.accel': ", e.what());
+    }
+  }
 
   c.eval.val_clips = int(t.get_int("eval.val_clips", c.eval.val_clips));
   c.eval.val_max_frames = t.get_int("eval.val_max_frames", c.eval.val_max_frames);
@@ -174,6 +190,7 @@ std::string TrainConfig::to_toml() const {
     << "frames = " << net.frames << "\ndim = " << net.dim << "\nheads = " << net.heads << "\nlayers = " << net.layers
     << "\nff = " << net.ff << "\ndropout = " << net.dropout << "\nlatent = " << net.latent
     << "\ndec_hidden = " << net.dec_hidden << "\ndec_kernel = " << net.dec_kernel << "\nnorm_first = " << b(net.norm_first)
+    << "\narch = " << str(model::arch_name(net.arch))
     << "\n\n[loss]\npose = " << loss.pose << "\nvel = " << loss.vel << "\ncontact = " << loss.contact
     << "\nconsist = " << loss.consist << "\nkl = " << loss.kl
     << "\n\n[cvae]\nprev_dropout = " << cvae.prev_dropout << "\nprev_dropout_mode = " << str(cvae.prev_dropout_mode)
@@ -193,7 +210,7 @@ std::string TrainConfig::to_toml() const {
     << "\ngen_subjects = " << data.gen_subjects << "\ngen_test_subjects = " << data.gen_test_subjects
     << "\ngen_val_subjects = " << data.gen_val_subjects << "\ngen_hours = " << data.gen_hours
     << "\ngen_clip_seconds = " << data.gen_clip_seconds << "\nstride = " << data.stride
-    << "\nnorm_windows = " << data.norm_windows
+    << "\nnorm_windows = " << data.norm_windows << "\naccel = " << str(data::accel_source_name(data.accel))
     << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
     << "\n\n[calib]\nhidden = " << calib.hidden << "\nsteps = " << calib.steps << "\nbatch = " << calib.batch
     << "\nlr = " << calib.lr << "\n";

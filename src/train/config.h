@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <string>
 
+#include "data/features.h"
 #include "model/loss.h"
 #include "model/networks.h"
 #include "nn/optim.h"
@@ -23,6 +24,9 @@ struct DataConfig {
   double gen_clip_seconds = 60;
   int stride = 1;              // raw frames between training windows
   int64_t norm_windows = 20000;
+  // Acceleration input channels (Table 7): the IMU's, finite differences, or none. Part of
+  // the model: evaluation and the runtime build the features the same way.
+  data::AccelSource accel = data::AccelSource::Imu;
 };
 
 struct CvaeConfig {

@@ -95,6 +95,7 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   model.eval();
   nn::Rng zrng(opt.seed);
   const int64_t T = kWindow, latent = model.options.latent;
+  const bool streams = !model.is_baseline();  // the AvatarPoser baseline has no P-Models
   std::vector<float> gt_proj(size_t(T * kFullDim)), contacts(size_t(T * 2));
   int done = 0;
   for (int64_t s = 0; s < longest; ++s) {
@@ -105,13 +106,15 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
     Tensor xp = Tensor::empty({A, T, kFeatureDim}), xt = Tensor::empty({A, T, kFeatureDim});
     Tensor lp = Tensor::empty({A, T, kLowerDim}), lt = Tensor::empty({A, T, kLowerDim});
     Tensor D = Tensor::empty({A, 3, 3});
+    Tensor gc = opt.oracle_contacts ? Tensor::empty({A, T, 2}) : Tensor();
     std::vector<data::WindowFrames> frames(static_cast<size_t>(A));
     for (int64_t a = 0; a < A; ++a) {
       Track& tr = tracks[size_t(active[size_t(a)])];
       frames[size_t(a)] = data::reference_frames(*tr.table, s);
       const data::WindowFrames& wf = frames[size_t(a)];
-      data::window_features(*tr.table, s, wf.proj, xp.data<float>() + a * T * kFeatureDim);
-      data::window_features(*tr.table, s, wf.traj, xt.data<float>() + a * T * kFeatureDim);
+      data::window_features(*tr.table, s, wf.proj, xp.data<float>() + a * T * kFeatureDim, opt.features);
+      data::window_features(*tr.table, s, wf.traj, xt.data<float>() + a * T * kFeatureDim, opt.features);
+      if (gc.defined()) data::window_contacts(*tr.table, s, gc.data<float>() + a * T * 2);
       float* pp = lp.data<float>() + a * T * kLowerDim;
       float* pt = lt.data<float>() + a * T * kLowerDim;
       if (tr.has_prev && opt.feedback) {
@@ -131,6 +134,8 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
     in.proj.prev_lower = lp;
     in.traj.prev_lower = lt;
     in.proj.use_contacts = in.traj.use_contacts = opt.use_contacts;
+    in.proj.oracle_contacts = in.traj.oracle_contacts = opt.oracle_contacts;
+    in.proj.gt_contact = in.traj.gt_contact = gc;
     in.proj.zero_z = in.traj.zero_z = !opt.sample_z;
     if (opt.sample_z) {
       in.proj.noise.eps = nn::randn({A, latent}, zrng);
@@ -166,9 +171,19 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       const int seq = active[size_t(a)];
 
       const float* full = out.full.data<float>() + (a * T + T - 1) * kFullDim;
-      const float* cb = out.contact.data<float>() + (a * T + T - 1) * 2;
+      const float* cb = out.contact.defined() ? out.contact.data<float>() + (a * T + T - 1) * 2 : nullptr;
       const model::Pose pb = world(model::reconstruct_pose(full, head_proj, tr.skeleton), wf.proj);
-      res.blend.add(pb, gt, cb, cg, cat, seq);
+      res.blend.add(pb, gt, cb, cb ? cg : nullptr, cat, seq);
+      if (opt.on_frame) opt.on_frame(active[size_t(a)], s + T, pb, cb);
+      ++res.frames;
+      if (!opt.mean_pose.empty())
+        res.baseline.add(world(model::reconstruct_pose(opt.mean_pose.data(), head_proj, tr.skeleton), wf.proj), gt,
+                         nullptr, nullptr, cat, seq);
+      if (s + 1 == tr.windows) {
+        ++done;
+        if (opt.on_clip_done) opt.on_clip_done(done, int(tracks.size()));
+      }
+      if (!streams) continue;
       float fp[kFullDim], ft[kFullDim];
       last_frame_full(out.proj.upper.data<float>() + a * T * kUpperDim, out.proj.lower.data<float>() + a * T * kLowerDim, fp);
       last_frame_full(out.traj.upper.data<float>() + a * T * kUpperDim, out.traj.lower.data<float>() + a * T * kLowerDim, ft);
@@ -176,21 +191,12 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
                    out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
       res.traj.add(world(model::reconstruct_pose(ft, head_traj, tr.skeleton), wf.traj), gt,
                    out.traj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
-      if (!opt.mean_pose.empty())
-        res.baseline.add(world(model::reconstruct_pose(opt.mean_pose.data(), head_proj, tr.skeleton), wf.proj), gt,
-                         nullptr, nullptr, cat, seq);
-      if (opt.on_frame) opt.on_frame(active[size_t(a)], s + T, pb, cb);
-      ++res.frames;
       std::copy(out.proj.lower.data<float>() + a * T * kLowerDim, out.proj.lower.data<float>() + (a + 1) * T * kLowerDim,
                 tr.prev_proj.begin());
       std::copy(out.traj.lower.data<float>() + a * T * kLowerDim, out.traj.lower.data<float>() + (a + 1) * T * kLowerDim,
                 tr.prev_traj.begin());
       tr.prev_frames = wf;
       tr.has_prev = true;
-      if (s + 1 == tr.windows) {
-        ++done;
-        if (opt.on_clip_done) opt.on_clip_done(done, int(tracks.size()));
-      }
     }
   }
   return res;

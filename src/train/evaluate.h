@@ -21,6 +21,8 @@ struct OnlineOptions {
   uint64_t seed = 1;
   bool use_contacts = true; // the Table 6 ablation feeds zero contacts to the L-Model
   bool feedback = true;     // false: the previous lower body is always zero (no history)
+  bool oracle_contacts = false;  // condition the L-Model on ground-truth contacts (Table 6)
+  data::FeatureOptions features;  // must match the training features (the config's data.accel)
   // Skeleton per clip for the reconstruction; empty: each clip's own (ground truth).
   std::vector<model::Offsets> skeletons;
   // A mean pose (207, in R_proj) for the trivial baseline; empty: no baseline.
@@ -32,7 +34,7 @@ struct OnlineOptions {
 
 struct OnlineResult {
   std::vector<std::string> category_names;  // indices used by the accumulators
-  MetricAccumulator blend{60}, proj{60}, traj{60}, baseline{60};
+  MetricAccumulator blend{60}, proj{60}, traj{60}, baseline{60};  // proj, traj: empty for the baseline arch
   int64_t frames = 0;
 };
 

@@ -26,7 +26,7 @@ void MetricAccumulator::Sums::finish(Metrics& m) const {
   m.mujre = u_r / (f * (kNumUpper - 1));
   m.mljpe = l_p / (f * model::kNumLower);
   m.mljre = l_r / (f * model::kNumLower);
-  m.contact_acc = contact_n > 0 ? 100.0 * contact_ok / contact_n : 0.0;
+  m.contact_acc = contact_n > 0 ? 100.0 * contact_ok / contact_n : NAN;  // no contacts predicted
   m.mpjve = vel_n ? vel / double(vel_n * kNumSegments) : 0.0;
   m.jitter = jit_n ? jit / double(jit_n * kNumSegments) : 0.0;
   m.jitter_gt = jit_n ? jit_gt / double(jit_n * kNumSegments) : 0.0;

@@ -5,7 +5,8 @@
 //   MJPE / MJRE     the 22 other segments
 //   MUJPE / MUJRE   upper body without the pelvis (14 segments: L5 .. LeftHand)
 //   MLJPE / MLJRE   lower body (8 segments)
-//   contact_acc     % of (frame, foot) where (p > 0.5) equals the label
+//   contact_acc     % of (frame, foot) where (p > 0.5) equals the label; NaN when no
+//                   contacts were predicted (mean pose, AvatarPoser baseline)
 //   MPJVE           all 23 segments, |v_pred - v_gt| with v = finite difference x fps
 //   jitter          all 23 segments, mean |third difference| x fps^3 of the prediction
 //                   (jitter_gt: the same of the ground truth, for reference)

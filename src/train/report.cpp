@@ -28,12 +28,16 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   EvalReport r;
   r.clips = int(clips.size());
   r.sample_z = req.sample_z;
+  r.model_label = model.is_baseline() ? "AvatarPoser-style" : "DivaTrack";
+  r.oracle_contacts = req.oracle_contacts;
   OnlineOptions oo;
   oo.max_frames = req.max_frames;
   oo.sample_z = req.sample_z;
   oo.seed = req.seed;
   oo.use_contacts = req.use_contacts;
   oo.feedback = req.feedback;
+  oo.oracle_contacts = req.oracle_contacts;
+  oo.features = req.features;
   oo.mean_pose = req.mean_pose;
   if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
   OnlineResult res = evaluate_online(model, clips, oo);
@@ -74,7 +78,10 @@ std::string row(const std::string& label, const Metrics& m, const std::vector<st
     bool want = false;
     for (const auto& c : cols) want = want || c == n;
     if (!want) continue;
-    std::snprintf(buf, sizeof buf, " %8.2f", v);
+    if (std::isfinite(v))
+      std::snprintf(buf, sizeof buf, " %8.2f", v);
+    else
+      std::snprintf(buf, sizeof buf, " %8s", "-");
     s += buf;
   }
   return s + "\n";
@@ -95,12 +102,13 @@ std::string header(const std::vector<std::string>& cols) {
 
 std::string format_report(const EvalReport& r) {
   std::ostringstream o;
-  o << "DivaTrack evaluation: " << r.clips << " clips, " << r.frames << " frames (" << r.split
-    << "), online protocol, " << (r.sample_z ? "z ~ N(0, I) seeded" : "z = 0") << "\n\n";
+  o << r.model_label << " evaluation: " << r.clips << " clips, " << r.frames << " frames (" << r.split
+    << "), online protocol, " << (r.sample_z ? "z ~ N(0, I) seeded" : "z = 0")
+    << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "") << "\n\n";
   const std::vector<std::string> t2 = {"MPPE", "MPRE", "MJPE", "MJRE", "ContAcc", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
   o << "Table 2 layout (cm, deg, %):\n" << header(t2);
-  o << row("DivaTrack", r.blend, t2);
-  if (r.has_calibrated) o << row("DivaTrack* (calibrated)", r.calibrated, t2);
+  o << row(r.model_label, r.blend, t2);
+  if (r.has_calibrated) o << row(r.model_label + "* (calibrated)", r.calibrated, t2);
   if (r.baseline.frames) o << row("mean pose (baseline)", r.baseline, t2);
   if (r.has_calibrated) {
     char buf[96];
@@ -109,7 +117,8 @@ std::string format_report(const EvalReport& r) {
   }
   const std::vector<std::string> t5 = {"MPPE", "MJPE", "ContAcc", "MPJVE", "Jitter"};
   o << "\nTable 5 layout: reference frames (cm, %, cm/s, 10^2 m/s^3):\n" << header(t5);
-  o << row("R_proj", r.proj, t5) << row("R_traj", r.traj, t5) << row("R_proj,traj (blend)", r.blend, t5);
+  if (r.proj.frames) o << row("R_proj", r.proj, t5) << row("R_traj", r.traj, t5);
+  o << row(r.proj.frames ? std::string("R_proj,traj (blend)") : r.model_label, r.blend, t5);
   char jb[96];
   std::snprintf(jb, sizeof jb, "(ground-truth jitter %.2f)\n", r.blend.jitter_gt);
   o << jb;
@@ -137,7 +146,13 @@ std::string json_metrics(const Metrics& m) {
   std::ostringstream o;
   o.precision(6);
   o << "{\"frames\": " << m.frames;
-  for (const auto& [n, v] : m.named()) o << ", \"" << n << "\": " << (std::isfinite(v) ? v : 0.0);
+  for (const auto& [n, v] : m.named()) {
+    o << ", \"" << n << "\": ";
+    if (std::isfinite(v))
+      o << v;
+    else
+      o << "null";
+  }
   return o.str() + "}";
 }
 std::string json_str(const std::string& s) {
@@ -154,7 +169,8 @@ void write_report_json(const std::string& path, const EvalReport& r) {
   std::ofstream f(path);
   DIVA_CHECK(f.good(), path, ": cannot write the JSON report");
   f << "{\n  \"checkpoint\": " << json_str(r.checkpoint) << ",\n  \"data\": " << json_str(r.data_dir)
-    << ",\n  \"split\": " << json_str(r.split) << ",\n  \"clips\": " << r.clips << ",\n  \"frames\": " << r.frames
+    << ",\n  \"split\": " << json_str(r.split) << ",\n  \"model\": " << json_str(r.model_label)
+    << ",\n  \"oracle_contacts\": " << (r.oracle_contacts ? "true" : "false") << ",\n  \"clips\": " << r.clips << ",\n  \"frames\": " << r.frames
     << ",\n  \"units\": {\"position\": \"cm\", \"rotation\": \"deg\", \"contact\": \"%\", \"velocity\": \"cm/s\", "
        "\"jitter\": \"1e2 m/s^3\"},\n  \"blend\": " << json_metrics(r.blend)
     << ",\n  \"proj\": " << json_metrics(r.proj) << ",\n  \"traj\": " << json_metrics(r.traj)
@@ -187,8 +203,10 @@ void write_report_csv(const std::string& path, const EvalReport& r) {
     f << "\n";
   };
   line("overall", "blend", r.blend);
-  line("overall", "proj", r.proj);
-  line("overall", "traj", r.traj);
+  if (r.proj.frames) {
+    line("overall", "proj", r.proj);
+    line("overall", "traj", r.traj);
+  }
   if (r.baseline.frames) line("overall", "baseline_mean_pose", r.baseline);
   if (r.has_calibrated) line("overall", "calibrated", r.calibrated);
   for (const auto& [c, m] : r.by_category)

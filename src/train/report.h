@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "data/clip.h"
+#include "data/features.h"
 #include "model/networks.h"
 #include "train/metrics.h"
 
@@ -17,6 +18,8 @@ namespace diva::train {
 
 struct EvalReport {
   std::string checkpoint, data_dir, split;
+  std::string model_label = "DivaTrack";  // "AvatarPoser-style" for the baseline arch
+  bool oracle_contacts = false;
   int clips = 0;
   bool sample_z = false;
   int64_t frames = 0;
@@ -35,6 +38,8 @@ struct EvalRequest {
   uint64_t seed = 1;
   bool use_contacts = true;
   bool feedback = true;
+  bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
+  data::FeatureOptions features;  // the checkpoint's (config data.accel)
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;

@@ -3,6 +3,7 @@
 #include <cctype>
 #include <cerrno>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -141,12 +142,28 @@ Toml Toml::parse(const std::string& text, const std::string& source) {
   return t;
 }
 
-Toml Toml::load(const std::string& path) {
+Toml Toml::load(const std::string& path) { return load(path, 0); }
+
+Toml Toml::load(const std::string& path, int depth) {
   std::ifstream f(path);
   DIVA_CHECK(f.good(), path, ": cannot open config file");
   std::stringstream ss;
   ss << f.rdbuf();
-  return parse(ss.str(), path);
+  Toml t = parse(ss.str(), path);
+  auto it = t.values_.find("base");
+  if (it == t.values_.end()) return t;
+  // `base = "file.toml"` (relative to this file): start from that config, then apply ours.
+  DIVA_CHECK(depth < 8, path, ": 'base' chain is deeper than 8 files (a cycle?)");
+  const Value& v = it->second;
+  DIVA_CHECK(!v.is_array && std::holds_alternative<std::string>(v.items[0]), path, ": line ", v.line,
+             ": 'base' must be a \"string\" naming the config this one extends");
+  const std::string base_path =
+      (std::filesystem::path(path).parent_path() / std::get<std::string>(v.items[0])).lexically_normal().string();
+  Toml merged = load(base_path, depth + 1);
+  t.values_.erase(it);
+  for (auto& [k, val] : t.values_) merged.values_[k] = val;
+  merged.source_ = path + " (base " + base_path + ")";
+  return merged;
 }
 
 void Toml::set_from_string(const std::string& assignment) {

@@ -24,6 +24,8 @@ class Toml {
   };
 
   static Toml parse(const std::string& text, const std::string& source);
+  // A file may start from another: `base = "other.toml"` (a path relative to the file)
+  // loads that config first and then applies this file's keys over it.
   static Toml load(const std::string& path);
 
   bool has(const std::string& key) const { return values_.count(key) > 0; }  // "train.steps"
@@ -44,6 +46,7 @@ class Toml {
   void set_from_string(const std::string& assignment);
 
  private:
+  static Toml load(const std::string& path, int depth);
   const Value* find(const std::string& key, const char* type) const;
   [[noreturn]] void type_error(const std::string& key, const Value& v, const char* type) const;
   std::string source_;

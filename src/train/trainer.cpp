@@ -128,6 +128,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   }
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;
+  wo.features.accel = cfg.data.accel;
   data::WindowDataset ds(train_clips, wo);
   DIVA_CHECK(ds.size() >= cfg.train.batch, "training set has ", ds.size(), " windows, fewer than one batch of ",
              cfg.train.batch);
@@ -212,6 +213,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     oo.seed = cfg.train.seed + 11;
     oo.mean_pose = mean_pose;
     oo.use_contacts = cfg.cvae.use_contacts;
+    oo.features.accel = cfg.data.accel;
     OnlineResult r = evaluate_online(net, val_set, oo);
     net.train();
     sum.has_val = true;
@@ -304,6 +306,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
                                   {"contact_blend", fo.contact}, {"full", fo.full}, {"upper_proj", fo.proj.upper},
                                   {"upper_traj", fo.traj.upper}, {"lower_proj", fo.proj.lower},
                                   {"lower_traj", fo.traj.lower}}) {
+      if (!t.defined()) continue;  // the baseline has no P-Model outputs or contacts
       const float* d = t.data<float>();
       for (int64_t i = 0; i < t.numel(); ++i)
         if (!std::isfinite(d[i])) diverged(std::string("the network output feeding loss term '") + term + "'", d[i]);

@@ -252,3 +252,52 @@ TEST_CASE("windows: mixed frame rates are refused", "[windows]") {
   b.fps = 120;
   CHECK_THROWS_WITH(WindowDataset({a, b}), Catch::Contains("Hz"));
 }
+
+TEST_CASE("features: the acceleration source (IMU, finite differences, none)", "[features]") {
+  const Clip& c = walk_clip();
+  FrameTable ft(c);
+  const int64_t start = 40;
+  const WindowFrames w = reference_frames(ft, start);
+  std::vector<float> imu(kWindow * kFeatureDim), fd(imu.size()), none(imu.size());
+  FeatureOptions o;
+  window_features(ft, start, w.traj, imu.data(), o);
+  o.accel = AccelSource::FiniteDiff;
+  window_features(ft, start, w.traj, fd.data(), o);
+  o.accel = AccelSource::None;
+  window_features(ft, start, w.traj, none.data(), o);
+  const Mat3 Rt = w.traj.rotation().transpose();
+  for (int t = 0; t < kWindow; ++t)
+    for (int k = 0; k < 3; ++k) {
+      const int a = t * kFeatureDim + k * kTrackerDim + 18;
+      // Finite differences of the velocity channel itself (which the window carries at
+      // offset 9), so the two agree in any reference frame.
+      const int64_t raw = start + 1 + t;
+      const Vec3 p0 = c.pos(raw - 2, kTrackerSegments[k]), p1 = c.pos(raw - 1, kTrackerSegments[k]),
+                 p2 = c.pos(raw, kTrackerSegments[k]);
+      const Vec3 expect = Rt * ((p2 - 2 * p1 + p0) * c.fps * c.fps);
+      for (int d = 0; d < 3; ++d) {
+        CHECK(fd[size_t(a + d)] == Approx(expect[d]).margin(2e-2 * (1 + std::abs(expect[d]))));
+        CHECK(none[size_t(a + d)] == 0.0f);
+      }
+      // Every other channel is the same in all three.
+      for (int i = 0; i < kFeatureDim; ++i) {
+        const bool acc = i < 3 * kTrackerDim && i % kTrackerDim >= 18;
+        if (acc) continue;
+        CHECK(fd[size_t(t * kFeatureDim + i)] == imu[size_t(t * kFeatureDim + i)]);
+        CHECK(none[size_t(t * kFeatureDim + i)] == imu[size_t(t * kFeatureDim + i)]);
+      }
+    }
+  // The IMU's free acceleration and the second difference of the positions describe the
+  // same motion: on a smooth synthetic clip they agree closely on average.
+  double num = 0, den = 0;
+  for (int t = 0; t < kWindow; ++t)
+    for (int k = 0; k < 3; ++k)
+      for (int d = 0; d < 3; ++d) {
+        const size_t i = size_t(t * kFeatureDim + k * kTrackerDim + 18 + d);
+        num += std::abs(fd[i] - imu[i]);
+        den += std::abs(imu[i]);
+      }
+  CHECK(num < 0.5 * den);
+  CHECK(std::string(accel_source_name(parse_accel_source("finite_diff"))) == "finite_diff");
+  CHECK_THROWS_WITH(parse_accel_source("fd"), Catch::Contains("imu, finite_diff, none"));
+}

@@ -8,6 +8,7 @@
 #include "model/skeleton.h"
 #include "nn/nn.h"
 #include "support/gradcheck.h"
+#include "support/helpers.h"
 
 using namespace diva;
 using namespace diva::model;
@@ -306,4 +307,71 @@ TEST_CASE("loss: every term of Eq. 1 is present, finite and weighted", "[loss]")
   }
   CHECK(L.total.item() == Approx(total).epsilon(1e-12));
   CHECK_THROWS_AS(L.value("nope"), Error);
+}
+
+TEST_CASE("baseline: the AvatarPoser-style regression model, its gradient and its loss", "[networks][grad][baseline]") {
+  NetOptions o = tiny();
+  o.arch = Arch::AvatarPoser;
+  nn::Rng rng(6);
+  FModel f(o, rng);
+  f.to(nn::DType::F64);
+  REQUIRE(f.is_baseline());
+  CHECK(!f.proj);
+  CHECK(!f.traj);
+  CHECK(!f.blend);
+  REQUIRE(f.regress);
+  // Only the regression network's parameters exist (nothing of the P- or B-Models).
+  for (const auto& [n, p] : f.named_parameters()) CHECK(n.rfind("regress.", 0) == 0);
+  Batch b = make_batch(o, 2, 60);
+  FModelOut out = f.forward(b.in, nullptr);
+  CHECK(out.full.shape() == nn::Shape{2, 5, kFullDim});
+  CHECK(!out.contact.defined());
+  CHECK(!out.proj.upper.defined());
+  LossTerms L = fmodel_loss(out, b.t, LossWeights{});
+  REQUIRE(L.terms.size() == 2);
+  CHECK(L.terms[0].first == "full");
+  CHECK(L.terms[1].first == "vel_full");
+  CHECK(L.total.item() == Approx(L.terms[0].second.item() + 0.1 * L.terms[1].second.item()).epsilon(1e-12));
+
+  // The R_traj input plays no part.
+  FModelInputs other = b.in;
+  other.traj.x = rand({2, 5, kInputDim}, 77);
+  CHECK(diva::test::max_abs_diff(f.forward(other, nullptr).full, out.full) == 0.0);
+
+  diva::test::GradCheckOptions gco;
+  gco.max_checks_per_input = 6;
+  V in{diva::test::rand64({2, 5, kInputDim}, 61)};
+  params_into(*f.regress, in);
+  CHECK_GRAD("RegressionModel", [&](const V& v) { return f.regress->forward(v[0], nullptr); }, in, gco);
+  CHECK(std::string(arch_name(parse_arch("avatarposer"))) == "avatarposer");
+  CHECK_THROWS_WITH(parse_arch("avatar"), Catch::Contains("divatrack, avatarposer"));
+}
+
+TEST_CASE("PModel: oracle contacts replace the predicted ones in the L-Model's condition", "[networks]") {
+  const NetOptions o = tiny();
+  nn::Rng rng(7);
+  PModel m(o, rng);
+  m.to(nn::DType::F64);
+  m.eval();
+  nn::NoGrad ng;
+  PModelInputs in;
+  in.x = rand({2, 5, kInputDim}, 70);
+  in.prev_lower = rand({2, 5, kLowerDim}, 71, 0.3);
+  in.zero_z = true;
+  const PModelOut pred = m.forward(in, nullptr);
+  // Oracle contacts equal to the predicted ones: the same lower body, bit for bit.
+  PModelInputs same = in;
+  same.oracle_contacts = true;
+  same.gt_contact = pred.contact;
+  CHECK(diva::test::max_abs_diff(m.forward(same, nullptr).lower, pred.lower) == 0.0);
+  // Different contacts change the lower body; the upper body and contacts are the UC-Model's.
+  PModelInputs flipped = same;
+  flipped.gt_contact = ops::add_scalar(ops::neg(pred.contact), 1.0);
+  const PModelOut o2 = m.forward(flipped, nullptr);
+  CHECK(diva::test::max_abs_diff(o2.lower, pred.lower) > 1e-6);
+  CHECK(diva::test::max_abs_diff(o2.upper, pred.upper) == 0.0);
+  // Missing oracle contacts are an error naming the input.
+  PModelInputs missing = in;
+  missing.oracle_contacts = true;
+  CHECK_THROWS_WITH(m.forward(missing, nullptr), Catch::Contains("oracle contacts"));
 }

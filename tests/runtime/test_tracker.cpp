@@ -5,12 +5,14 @@
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <limits>
 
 #include "data/features.h"
 #include "model/reconstruct.h"
+#include "nn/checkpoint.h"
 #include "nn/hdf5.h"
 #include "runtime/motion_io.h"
 #include "runtime/runtime_fixtures.h"
@@ -390,6 +392,19 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
   const char junk[] = "definitely not HDF5";
   CHECK_THROWS_WITH(Tracker::from_memory(junk, sizeof junk), Catch::Contains("not an HDF5 file image"));
   CHECK_THROWS_WITH(Tracker::from_file(diva::test::untrained_calib()), Catch::Contains("not an F-Model"));
+  {
+    // The AvatarPoser-style baseline is for divaeval only: the runtime names the reason.
+    train::TrainConfig cfg = train::TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
+    cfg.net.arch = model::Arch::AvatarPoser;
+    nn::Rng rng(1);
+    model::FModel m(cfg.net, rng);
+    nn::CheckpointInfo info;
+    info.config = cfg.to_toml();
+    const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_baseline.h5").string();
+    nn::save_checkpoint(path, m, nullptr, info);
+    CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("model.arch is avatarposer"));
+    std::filesystem::remove(path);
+  }
   TrackerOptions o;
   o.fps = 0;
   CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps"));

@@ -32,4 +32,12 @@ inline double rel_err(const nn::Tensor& a, const nn::Tensor& b) {
   return den > 0 ? num / den : num;
 }
 
+// max |a - b| over all elements (shapes must agree).
+inline double max_abs_diff(const nn::Tensor& a, const nn::Tensor& b) {
+  DIVA_CHECK(a.shape() == b.shape(), "max_abs_diff: shapes ", a.shape(), " and ", b.shape());
+  double m = 0;
+  for (int64_t i = 0; i < a.numel(); ++i) m = std::max(m, std::abs(a.get(i) - b.get(i)));
+  return m;
+}
+
 }  // namespace diva::test

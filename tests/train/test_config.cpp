@@ -2,6 +2,9 @@
 // key, the file and the line.
 #include <catch2/catch.hpp>
 
+#include <filesystem>
+#include <fstream>
+
 #include "train/config.h"
 #include "support/helpers.h"
 
@@ -82,9 +85,59 @@ TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[confi
 }
 
 TEST_CASE("config: the shipped configs load", "[config]") {
-  for (const char* f : {"paper.toml", "quick.toml", "ci.toml"}) {
+  for (const char* f : {"paper.toml", "quick.toml", "ci.toml", "shipped.toml", "ablation.toml", "ablations/blend.toml",
+                        "ablations/no_contacts.toml", "ablations/accel_none.toml", "ablations/accel_fd.toml",
+                        "ablations/avatarposer.toml"}) {
     INFO(f);
     TrainConfig c = TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/" + f);
     CHECK(c.train.steps > 0);
   }
+}
+
+TEST_CASE("config: model.arch and data.accel select the ablations and round-trip", "[config]") {
+  TrainConfig c = TrainConfig::from_toml(Toml::parse("[model]\narch = \"avatarposer\"\n[data]\naccel = \"finite_diff\"\n", "x"));
+  CHECK(c.net.arch == model::Arch::AvatarPoser);
+  CHECK(c.data.accel == data::AccelSource::FiniteDiff);
+  TrainConfig d = TrainConfig::from_toml(Toml::parse(c.to_toml(), "dump"));
+  CHECK(d.net.arch == model::Arch::AvatarPoser);
+  CHECK(d.data.accel == data::AccelSource::FiniteDiff);
+  const TrainConfig def = TrainConfig::from_toml(Toml::parse("", "empty"));
+  CHECK(def.net.arch == model::Arch::DivaTrack);
+  CHECK(def.data.accel == data::AccelSource::Imu);
+  const std::string a = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"poser\"\n", "b.toml")); });
+  CHECK(a.find("b.toml: key 'model.arch'") != std::string::npos);
+  CHECK(a.find("divatrack, avatarposer") != std::string::npos);
+  const std::string e = error_of([] { TrainConfig::from_toml(Toml::parse("[data]\naccel = \"fd\"\n", "b.toml")); });
+  CHECK(e.find("b.toml: key 'data.accel'") != std::string::npos);
+  CHECK(e.find("imu, finite_diff, none") != std::string::npos);
+}
+
+TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / "diva_toml_base";
+  fs::remove_all(dir);
+  fs::create_directories(dir / "sub");
+  auto write = [](const fs::path& p, const std::string& text) { std::ofstream(p) << text; };
+  write(dir / "base.toml", "name = \"base\"\n[train]\nsteps = 10\nbatch = 4\n");
+  write(dir / "sub" / "child.toml", "base = \"../base.toml\"\nname = \"child\"\n[train]\nsteps = 20\n");
+  Toml t = Toml::load((dir / "sub" / "child.toml").string());
+  CHECK(t.get_string("name", "") == "child");
+  CHECK(t.get_int("train.steps", 0) == 20);
+  CHECK(t.get_int("train.batch", 0) == 4);
+  CHECK(!t.has("base"));
+  t.check_all_used();
+  // A missing base, a base that is not a string, and a cycle are named.
+  write(dir / "missing.toml", "base = \"nope.toml\"\n");
+  CHECK(error_of([&] { Toml::load((dir / "missing.toml").string()); }).find("nope.toml: cannot open config file") !=
+        std::string::npos);
+  write(dir / "num.toml", "base = 3\n");
+  CHECK(error_of([&] { Toml::load((dir / "num.toml").string()); }).find("'base' must be a \"string\"") != std::string::npos);
+  write(dir / "loop.toml", "base = \"loop.toml\"\n");
+  CHECK(error_of([&] { Toml::load((dir / "loop.toml").string()); }).find("deeper than 8") != std::string::npos);
+  // An unknown key in the child is reported against the child file.
+  write(dir / "typo.toml", "base = \"base.toml\"\n[train]\nstpes = 1\n");
+  const std::string u = error_of([&] { TrainConfig::load((dir / "typo.toml").string()); });
+  CHECK(u.find("typo.toml") != std::string::npos);
+  CHECK(u.find("unknown key 'train.stpes'") != std::string::npos);
+  fs::remove_all(dir);
 }

@@ -2,6 +2,8 @@
 // a prediction equal to the ground truth scores zero; frame changes are exact.
 #include <catch2/catch.hpp>
 
+#include <cmath>
+
 #include "data/features.h"
 #include "data/synth.h"
 #include "model/reconstruct.h"
@@ -53,4 +55,44 @@ TEST_CASE("evaluate: re-expressing a lower body between frames is exact and inve
   const model::Vec3 w = model::rot_y(a.yaw) * p + a.origin;
   const model::Vec3 q = model::rot_y(b.yaw).transpose() * (w - b.origin);
   for (int k = 0; k < 3; ++k) CHECK(mid[size_t(k)] == Approx(q[k]).margin(1e-5));
+}
+
+TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration source", "[evaluate][baseline]") {
+  nn::Rng rng(4);
+  data::Subject subj = data::sample_subject("s01", rng);
+  data::GenClipOptions go;
+  go.seconds = 2;
+  const data::Clip clip = data::generate_clip(subj, {data::Category::Walk}, 6, go, "c");
+  model::NetOptions o;
+  o.dim = 16;
+  o.heads = 2;
+  o.layers = 1;
+  o.ff = 32;
+  o.latent = 8;
+  o.dec_hidden = 8;
+  o.dec_kernel = 9;
+  OnlineOptions oo;
+  oo.max_frames = 30;
+
+  o.arch = model::Arch::AvatarPoser;
+  model::FModel base(o, rng);
+  const OnlineResult rb = evaluate_online(base, {&clip}, oo);
+  CHECK(rb.blend.result().frames == 30);
+  CHECK(rb.proj.result().frames == 0);
+  CHECK(std::isnan(rb.blend.result().contact_acc));  // no contacts predicted
+  CHECK(std::isfinite(rb.blend.result().mjpe));
+
+  o.arch = model::Arch::DivaTrack;
+  model::FModel div(o, rng);
+  const Metrics plain = evaluate_online(div, {&clip}, oo).blend.result();
+  CHECK(plain.frames == 30);
+  CHECK(std::isfinite(plain.contact_acc));
+  OnlineOptions oracle = oo;
+  oracle.oracle_contacts = true;
+  const Metrics mo = evaluate_online(div, {&clip}, oracle).blend.result();
+  CHECK(mo.mjpe != plain.mjpe);  // the L-Model saw other contacts
+  OnlineOptions noacc = oo;
+  noacc.features.accel = data::AccelSource::None;
+  const Metrics mn = evaluate_online(div, {&clip}, noacc).blend.result();
+  CHECK(mn.mjpe != plain.mjpe);  // the inputs differ
 }

@@ -13,8 +13,17 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(DIVA_NATIVE "Compile with -march=native" ON)
 option(DIVA_SANITIZE "Build with AddressSanitizer + UBSan (use with Debug)" OFF)
-option(DIVA_BUILD_TESTS "Build the Catch2 tests" ON)
-option(DIVA_BUILD_BENCH "Build the benchmarks in bench/" ON)
+# This tree may also be a subdirectory of an application (add_subdirectory): paths are
+# relative to it, and tests and benchmarks are off unless it is the top-level project.
+set(DIVA_ROOT ${CMAKE_CURRENT_SOURCE_DIR} CACHE INTERNAL "DivaTrack source tree")
+set(DIVA_BUILD_ROOT ${CMAKE_CURRENT_BINARY_DIR} CACHE INTERNAL "DivaTrack build tree")
+if(CMAKE_CURRENT_SOURCE_DIR STREQUAL CMAKE_SOURCE_DIR)
+  set(_diva_top ON)
+else()
+  set(_diva_top OFF)
+endif()
+option(DIVA_BUILD_TESTS "Build the Catch2 tests" ${_diva_top})
+option(DIVA_BUILD_BENCH "Build the benchmarks in bench/" ${_diva_top})
 
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 set(CMAKE_CXX_FLAGS_DEBUG "-O0 -g")
@@ -47,9 +56,9 @@ message(STATUS "OpenBLAS: ${OPENBLAS_LIBRARY} (${OPENBLAS_INCLUDE_DIR})")
 
 # One library target per src/ folder; sources are globbed so each folder owns its files.
 function(diva_library name dir)
-  file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/${dir}/*.cpp)
+  file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${DIVA_ROOT}/src/${dir}/*.cpp)
   add_library(${name} STATIC ${srcs})
-  target_include_directories(${name} PUBLIC ${CMAKE_SOURCE_DIR}/src)
+  target_include_directories(${name} PUBLIC ${DIVA_ROOT}/src)
   foreach(dep ${ARGN})
     target_link_libraries(${name} PUBLIC ${dep})
   endforeach()
@@ -60,7 +69,7 @@ target_include_directories(diva_nn SYSTEM PRIVATE ${OPENBLAS_INCLUDE_DIR})
 target_include_directories(diva_nn SYSTEM PUBLIC ${HDF5_C_INCLUDE_DIRS})
 
 foreach(sub model data train)
-  file(GLOB_RECURSE _has CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/${sub}/*.cpp)
+  file(GLOB_RECURSE _has CONFIGURE_DEPENDS ${DIVA_ROOT}/src/${sub}/*.cpp)
   if(_has)
     set(DIVA_HAVE_${sub} ON)
   endif()
@@ -80,7 +89,7 @@ if(DIVA_HAVE_train)
   list(APPEND _deps diva_train)
 endif()
 # The real-time runtime (diva::Tracker, its C API): src/runtime/tracker.h and diva_c.h.
-if(DIVA_HAVE_train AND EXISTS ${CMAKE_SOURCE_DIR}/src/runtime/tracker.cpp)
+if(DIVA_HAVE_train AND EXISTS ${DIVA_ROOT}/src/runtime/tracker.cpp)
   diva_library(diva_runtime runtime ${_deps})
   list(APPEND _deps diva_runtime)
   set(DIVA_HAVE_runtime ON)
@@ -88,7 +97,7 @@ endif()
 set(DIVA_ALL_LIBS ${_deps})
 
 # Apps: apps/<name>/*.cpp -> executable <name>, linked against every library.
-file(GLOB _apps LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/*)
+file(GLOB _apps LIST_DIRECTORIES true CONFIGURE_DEPENDS ${DIVA_ROOT}/apps/*)
 foreach(app_dir ${_apps})
   if(IS_DIRECTORY ${app_dir})
     get_filename_component(app ${app_dir} NAME)
@@ -105,14 +114,14 @@ endforeach()
 
 # Checkpoints compiled into binaries: diva_embed_weights(), the untrained default model.
 if(DIVA_HAVE_runtime)
-  include(${CMAKE_SOURCE_DIR}/cmake/DivaEmbed.cmake)
+  include(${DIVA_ROOT}/cmake/DivaEmbed.cmake)
   if(TARGET divatrack)
     diva_embed_weights(divatrack ${DIVA_EMBED_SOURCE})
   endif()
 endif()
 
 if(DIVA_BUILD_BENCH)
-  file(GLOB _benches CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
+  file(GLOB _benches CONFIGURE_DEPENDS ${DIVA_ROOT}/bench/*.cpp)
   foreach(b ${_benches})
     get_filename_component(bn ${b} NAME_WE)
     add_executable(${bn} ${b})
@@ -125,14 +134,14 @@ if(DIVA_BUILD_TESTS)
   enable_testing()
   find_package(Catch2 REQUIRED)
   include(Catch)
-  file(GLOB_RECURSE _support CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/support/*.cpp)
+  file(GLOB_RECURSE _support CONFIGURE_DEPENDS ${DIVA_ROOT}/tests/support/*.cpp)
   add_library(diva_test_support STATIC ${_support})
   target_link_libraries(diva_test_support PUBLIC ${DIVA_ALL_LIBS} Catch2::Catch2)
-  target_include_directories(diva_test_support PUBLIC ${CMAKE_SOURCE_DIR}/tests ${CMAKE_SOURCE_DIR}/src)
+  target_include_directories(diva_test_support PUBLIC ${DIVA_ROOT}/tests ${DIVA_ROOT}/src)
   target_compile_definitions(diva_test_support PUBLIC
-    DIVA_SOURCE_DIR="${CMAKE_SOURCE_DIR}" DIVA_BINARY_DIR="${CMAKE_BINARY_DIR}")
+    DIVA_SOURCE_DIR="${DIVA_ROOT}" DIVA_BINARY_DIR="${DIVA_BUILD_ROOT}")
   # One test binary per tests/ folder (mirrors src/); every TEST_CASE becomes a ctest test.
-  file(GLOB _tdirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/*)
+  file(GLOB _tdirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${DIVA_ROOT}/tests/*)
   foreach(tdir ${_tdirs})
     get_filename_component(tname ${tdir} NAME)
     if(IS_DIRECTORY ${tdir} AND NOT tname STREQUAL "support" AND NOT tname STREQUAL "fixtures")
@@ -140,15 +149,24 @@ if(DIVA_BUILD_TESTS)
       if(tsrcs)
         add_executable(test_${tname} ${tsrcs})
         target_link_libraries(test_${tname} PRIVATE diva_test_support)
-        catch_discover_tests(test_${tname} WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+        catch_discover_tests(test_${tname} WORKING_DIRECTORY ${DIVA_ROOT}
           PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
       endif()
     endif()
   endforeach()
 endif()
 
+# The ablation script's miniature (scripts/ablations.sh --mini): every variant trains a few
+# steps, is evaluated, and lands in the printed tables.
+if(DIVA_BUILD_TESTS)
+  add_test(NAME ablations_mini
+    COMMAND bash ${DIVA_ROOT}/scripts/ablations.sh --mini --threads 1 --out ${DIVA_BUILD_ROOT}/ablations)
+  set_tests_properties(ablations_mini PROPERTIES ENVIRONMENT "DIVA_BIN=${DIVA_BUILD_ROOT}"
+    PASS_REGULAR_EXPRESSION "Table 7: acceleration input" FAIL_REGULAR_EXPRESSION "missing|error")
+endif()
+
 if(TARGET bench_latency)
-  target_compile_definitions(bench_latency PRIVATE DIVA_BENCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  target_compile_definitions(bench_latency PRIVATE DIVA_BENCH_SOURCE_DIR="${DIVA_ROOT}")
 endif()
 
 # The runtime tests: the untrained fixtures generated above, an embedded copy of one, and
@@ -159,9 +177,9 @@ if(DIVA_BUILD_TESTS AND DIVA_HAVE_runtime AND TARGET test_runtime)
   target_compile_definitions(test_runtime PRIVATE
     DIVA_UNTRAINED_CHECKPOINT="${DIVA_UNTRAINED_CHECKPOINT}" DIVA_UNTRAINED_CALIB="${DIVA_UNTRAINED_CALIB}")
   diva_embed_weights(test_runtime ${DIVA_UNTRAINED_CHECKPOINT})
-  add_executable(c_api_test ${CMAKE_SOURCE_DIR}/tests/runtime/c_api_test.c)
+  add_executable(c_api_test ${DIVA_ROOT}/tests/runtime/c_api_test.c)
   target_compile_definitions(c_api_test PRIVATE DIVA_C_TEST_MAIN)
-  target_include_directories(c_api_test PRIVATE ${CMAKE_SOURCE_DIR}/src)
+  target_include_directories(c_api_test PRIVATE ${DIVA_ROOT}/src)
   target_link_libraries(c_api_test PRIVATE diva_runtime)
   set_target_properties(c_api_test PROPERTIES LINKER_LANGUAGE CXX)
   add_dependencies(c_api_test diva_untrained_models)

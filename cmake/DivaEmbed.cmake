@@ -17,43 +17,43 @@
 set(DIVA_EMBED_CHECKPOINT "" CACHE FILEPATH
     "F-Model checkpoint compiled into divatrack (empty: models/divatrack.h5, else an untrained ci-size model)")
 
-add_executable(diva_embedtool ${CMAKE_SOURCE_DIR}/cmake/tools/diva_embedtool.cpp)
+add_executable(diva_embedtool ${DIVA_ROOT}/cmake/tools/diva_embedtool.cpp)
 target_link_libraries(diva_embedtool PRIVATE ${DIVA_ALL_LIBS})
 
 # Untrained, deterministic checkpoints built from the tree: the default embedded model and
 # the runtime tests' fixtures.
-set(DIVA_UNTRAINED_CHECKPOINT ${CMAKE_BINARY_DIR}/models/untrained_ci.h5)
-set(DIVA_UNTRAINED_CALIB ${CMAKE_BINARY_DIR}/models/untrained_calib.h5)
+set(DIVA_UNTRAINED_CHECKPOINT ${DIVA_BUILD_ROOT}/models/untrained_ci.h5)
+set(DIVA_UNTRAINED_CALIB ${DIVA_BUILD_ROOT}/models/untrained_calib.h5)
 add_custom_command(OUTPUT ${DIVA_UNTRAINED_CHECKPOINT}
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_BINARY_DIR}/models
-  COMMAND diva_embedtool random ${CMAKE_SOURCE_DIR}/configs/ci.toml ${DIVA_UNTRAINED_CHECKPOINT}
-  DEPENDS diva_embedtool ${CMAKE_SOURCE_DIR}/configs/ci.toml
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${DIVA_BUILD_ROOT}/models
+  COMMAND diva_embedtool random ${DIVA_ROOT}/configs/ci.toml ${DIVA_UNTRAINED_CHECKPOINT}
+  DEPENDS diva_embedtool ${DIVA_ROOT}/configs/ci.toml
   COMMENT "Generating an untrained ci-size F-Model checkpoint"
   VERBATIM)
 add_custom_command(OUTPUT ${DIVA_UNTRAINED_CALIB}
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_BINARY_DIR}/models
-  COMMAND diva_embedtool random-calib ${CMAKE_SOURCE_DIR}/configs/ci.toml ${DIVA_UNTRAINED_CALIB}
-  DEPENDS diva_embedtool ${CMAKE_SOURCE_DIR}/configs/ci.toml
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${DIVA_BUILD_ROOT}/models
+  COMMAND diva_embedtool random-calib ${DIVA_ROOT}/configs/ci.toml ${DIVA_UNTRAINED_CALIB}
+  DEPENDS diva_embedtool ${DIVA_ROOT}/configs/ci.toml
   COMMENT "Generating an untrained calibration-model checkpoint"
   VERBATIM)
 add_custom_target(diva_untrained_models DEPENDS ${DIVA_UNTRAINED_CHECKPOINT} ${DIVA_UNTRAINED_CALIB})
 
 if(DIVA_EMBED_CHECKPOINT)
-  get_filename_component(DIVA_EMBED_SOURCE ${DIVA_EMBED_CHECKPOINT} ABSOLUTE BASE_DIR ${CMAKE_SOURCE_DIR})
+  get_filename_component(DIVA_EMBED_SOURCE ${DIVA_EMBED_CHECKPOINT} ABSOLUTE BASE_DIR ${DIVA_ROOT})
   if(NOT EXISTS ${DIVA_EMBED_SOURCE})
     message(FATAL_ERROR "DIVA_EMBED_CHECKPOINT: ${DIVA_EMBED_SOURCE} does not exist")
   endif()
-elseif(EXISTS ${CMAKE_SOURCE_DIR}/models/divatrack.h5)
-  set(DIVA_EMBED_SOURCE ${CMAKE_SOURCE_DIR}/models/divatrack.h5)
+elseif(EXISTS ${DIVA_ROOT}/models/divatrack.h5)
+  set(DIVA_EMBED_SOURCE ${DIVA_ROOT}/models/divatrack.h5)
 else()
   set(DIVA_EMBED_SOURCE ${DIVA_UNTRAINED_CHECKPOINT})
 endif()
 message(STATUS "divatrack embeds: ${DIVA_EMBED_SOURCE}")
 
 function(diva_embed_weights target checkpoint)
-  get_filename_component(_src ${checkpoint} ABSOLUTE BASE_DIR ${CMAKE_SOURCE_DIR})
+  get_filename_component(_src ${checkpoint} ABSOLUTE BASE_DIR ${CMAKE_CURRENT_SOURCE_DIR})
   get_filename_component(_name ${_src} NAME_WE)
-  set(_dir ${CMAKE_BINARY_DIR}/embedded/${target})
+  set(_dir ${DIVA_BUILD_ROOT}/embedded/${target})
   set(_slim ${_dir}/${_name}.h5)
   set(_cpp ${_dir}/${_name}_weights.cpp)
   add_custom_command(OUTPUT ${_slim}

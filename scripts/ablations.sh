@@ -3,7 +3,7 @@
 # the same budget (configs/ablation.toml) and the same seeds, evaluated with divaeval on the
 # held-out test subjects, and printed side by side as the mean (and sample std) over seeds.
 #
-#   scripts/ablations.sh                  # full run: seeds 1 2, 800 steps each (~1 h on 2 cores)
+#   scripts/ablations.sh                  # full run: seeds 1 2, 1200 steps each (~2 h on one core)
 #   scripts/ablations.sh --seeds "1 2 3"  # more seeds
 #   scripts/ablations.sh --mini           # CI miniature: the ci-sized model, a few steps
 #
@@ -35,12 +35,13 @@ if [ "$mini" = 1 ]; then
   # The ci.toml model and data at a few steps: checks that every variant trains, evaluates
   # and lands in the tables; the numbers mean nothing.
   out=${out%/}-mini
+  rm -rf "$out"  # a miniature always runs from scratch
   max_frames=60
   extra+=(--set 'model.dim=16' --set 'model.heads=2' --set 'model.layers=1' --set 'model.ff=32'
           --set 'model.latent=8' --set 'model.dec_hidden=8' --set 'model.dec_kernel=9'
           --set 'train.steps=6' --set 'train.batch=16' --set 'train.val_every=6' --set 'train.log_every=3'
           --set 'train.checkpoint_every=6' --set 'eval.val_clips=1' --set 'eval.val_max_frames=40'
-          --set 'data.gen_dir="runs/data-ablation-mini"' --set 'data.gen_subjects=4' --set 'data.gen_test_subjects=1'
+          --set "data.gen_dir=\"$out/data\"" --set 'data.gen_subjects=4' --set 'data.gen_test_subjects=1'
           --set 'data.gen_val_subjects=1' --set 'data.gen_hours=0.02' --set 'data.gen_clip_seconds=18'
           --set 'data.stride=4' --set 'data.norm_windows=2000')
 fi

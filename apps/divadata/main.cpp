@@ -41,6 +41,12 @@ int main(int argc, char** argv) {
   c->add_option("--height", imp.subject_height, "subject height, m");
   c->add_option("--category", imp.category, "motion category of the clip");
 
+  std::string man_dir;
+  std::vector<std::string> man_test, man_val;
+  auto* m = app.add_subcommand("manifest", "index a folder of clips (e.g. converted recordings) as a dataset");
+  m->add_option("dir", man_dir, "folder of .h5 clips; manifest.tsv is written there")->required();
+  m->add_option("--test", man_test, "subject ids held out for test")->delimiter(',');
+  m->add_option("--val", man_val, "subject ids held out for validation")->delimiter(',');
   std::string insp;
   bool quality = false;
   auto* i = app.add_subcommand("inspect", "summarise a clip (.h5) or a dataset directory (manifest.tsv)");
@@ -60,6 +66,12 @@ int main(int argc, char** argv) {
       for (const auto& n : rep.notes) std::printf("note: %s\n", n.c_str());
       write_clip(conv_out, clip);
       std::printf("wrote %s: %lld frames at %.2f Hz\n", conv_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
+    } else if (*m) {
+      const auto entries = build_manifest(man_dir, man_test, man_val);
+      int n[3] = {0, 0, 0};
+      for (const auto& e : entries) ++n[e.split == "train" ? 0 : e.split == "val" ? 1 : 2];
+      std::printf("wrote %s/manifest.tsv: %zu clips (%d train, %d val, %d test)\n", man_dir.c_str(), entries.size(), n[0],
+                  n[1], n[2]);
     } else if (*i) {
       namespace fs = std::filesystem;
       auto show_quality = [&](const Clip& clip) {

@@ -62,12 +62,12 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume) {
     std::printf("\nvalidation (online protocol, ground-truth skeleton) at step %ld:\n", long(s.end_step));
     std::printf("  %-10s", "");
     for (const auto& [n, v] : s.val.named()) std::printf(" %8s", n.c_str());
-    std::printf("\n  %-10s", "DivaTrack");
+    std::printf("\n  %-10s", cfg.net.arch == diva::model::Arch::AvatarPoser ? "baseline" : "DivaTrack");
     for (const auto& [n, v] : s.val.named()) std::printf(" %8.2f", v);
     std::printf("\n  %-10s", "mean pose");
     for (const auto& [n, v] : s.baseline.named()) std::printf(" %8.2f", v);
-    std::printf("\n  MJPE: %.2f cm vs the mean-pose baseline's %.2f cm (%.1fx better)\n", s.val.mjpe, s.baseline.mjpe,
-                s.baseline.mjpe / std::max(s.val.mjpe, 1e-9));
+    std::printf("\n  MJPE: %.2f cm vs the mean-pose baseline's %.2f cm (the baseline's error is %.2fx ours)\n",
+                s.val.mjpe, s.baseline.mjpe, s.baseline.mjpe / std::max(s.val.mjpe, 1e-9));
   }
   std::printf("checkpoints: %s%s%s\n", s.last_checkpoint.c_str(), s.best_checkpoint.empty() ? "" : ", best: ",
               s.best_checkpoint.c_str());

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <set>
 #include <sstream>
 #include <type_traits>
 
@@ -1067,6 +1068,50 @@ std::vector<ManifestEntry> read_manifest(const std::string& path) {
     }
     out.push_back(e);
   }
+  return out;
+}
+
+std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vector<std::string>& test_subjects,
+                                          const std::vector<std::string>& val_subjects) {
+  namespace fs = std::filesystem;
+  DIVA_CHECK(fs::is_directory(dir), "build_manifest: ", dir, " is not a directory");
+  for (const std::string& t : test_subjects)
+    DIVA_CHECK(std::find(val_subjects.begin(), val_subjects.end(), t) == val_subjects.end(), "build_manifest: subject '",
+               t, "' is listed for both test and validation");
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.is_regular_file() && e.path().extension() == ".h5") files.push_back(e.path().filename().string());
+  std::sort(files.begin(), files.end());
+  DIVA_CHECK(!files.empty(), "build_manifest: ", dir, " has no .h5 clip files");
+  std::vector<ManifestEntry> out;
+  std::set<std::string> seen;
+  bool any_train = false;
+  for (const std::string& f : files) {
+    const Clip c = read_clip((fs::path(dir) / f).string());
+    DIVA_CHECK(!c.subject_id.empty(), "build_manifest: ", (fs::path(dir) / f).string(),
+               ": the clip has no subject id (convert it with divadata convert --subject ID)");
+    ManifestEntry e;
+    e.file = f;
+    e.subject = c.subject_id;
+    auto in = [&](const std::vector<std::string>& v) { return std::find(v.begin(), v.end(), c.subject_id) != v.end(); };
+    e.split = in(test_subjects) ? "test" : in(val_subjects) ? "val" : "train";
+    any_train = any_train || e.split == "train";
+    e.height_m = c.subject_height;
+    e.frames = c.frames;
+    e.fps = c.fps;
+    std::vector<bool> present(c.category_names.size(), false);  // the categories the clip's frames use
+    for (int32_t k : c.category)
+      if (k >= 0 && size_t(k) < present.size()) present[size_t(k)] = true;
+    for (size_t k = 0; k < present.size(); ++k)
+      if (present[k]) e.categories.push_back(c.category_names[k]);
+    seen.insert(c.subject_id);
+    out.push_back(e);
+  }
+  for (const auto* list : {&test_subjects, &val_subjects})
+    for (const std::string& t : *list)
+      DIVA_CHECK(seen.count(t), "build_manifest: subject '", t, "' has no clip in ", dir);
+  DIVA_CHECK(any_train, "build_manifest: every clip in ", dir, " is held out; at least one subject must train");
+  write_manifest((fs::path(dir) / "manifest.tsv").string(), out);
   return out;
 }
 

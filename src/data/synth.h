@@ -93,4 +93,12 @@ GenSummary generate_dataset(const std::string& dir, const GenOptions& opt);
 void write_manifest(const std::string& path, const std::vector<ManifestEntry>& entries);
 std::vector<ManifestEntry> read_manifest(const std::string& path);
 
+// Indexes a folder of clips (e.g. converted Xsens recordings) as a dataset: reads and
+// validates every *.h5 in `dir` (sorted by name), assigns each clip's split from its
+// subject id (test_subjects -> test, val_subjects -> val, all others -> train), writes
+// dir/manifest.tsv and returns its entries. Every clip needs a subject id; every listed
+// subject must occur; a subject cannot be in both lists; at least one clip must train.
+std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vector<std::string>& test_subjects,
+                                          const std::vector<std::string>& val_subjects);
+
 }  // namespace diva::data

@@ -113,3 +113,43 @@ TEST_CASE("synth: subjects vary in proportions, bones stay constant", "[synth]")
   const double rb = b.offsets.row(diva::model::LeftLowerLeg).norm() / b.height;
   CHECK(std::abs(ra - rb) > 1e-4);
 }
+
+TEST_CASE("manifest: a folder of recordings becomes a dataset split by subject", "[synth][manifest]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / "diva_manifest_test";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  GenClipOptions opt;
+  opt.seconds = 2;
+  const char* subjects[] = {"alice", "bob", "carol", "alice"};
+  for (int i = 0; i < 4; ++i) {
+    diva::nn::Rng r(uint64_t(40 + i));
+    Clip c = generate_clip(sample_subject(subjects[i], r), {Category::Walk}, uint64_t(i), opt, "rec");
+    write_clip((dir / ("take_" + std::to_string(i) + ".h5")).string(), c);
+  }
+  const auto entries = build_manifest(dir.string(), {"bob"}, {"carol"});
+  REQUIRE(entries.size() == 4);
+  CHECK(entries[0].file == "take_0.h5");
+  CHECK(entries[0].split == "train");
+  CHECK(entries[1].split == "test");
+  CHECK(entries[2].split == "val");
+  CHECK(entries[3].split == "train");
+  CHECK(entries[1].frames > 0);
+  CHECK(entries[1].categories == std::vector<std::string>{"walk"});
+  // The written manifest reads back the same.
+  const auto back = read_manifest((dir / "manifest.tsv").string());
+  REQUIRE(back.size() == 4);
+  for (size_t i = 0; i < 4; ++i) {
+    CHECK(back[i].file == entries[i].file);
+    CHECK(back[i].split == entries[i].split);
+    CHECK(back[i].subject == entries[i].subject);
+  }
+  // Errors name the problem.
+  CHECK_THROWS_WITH(build_manifest(dir.string(), {"dave"}, {}), Catch::Contains("subject 'dave' has no clip"));
+  CHECK_THROWS_WITH(build_manifest(dir.string(), {"bob"}, {"bob"}), Catch::Contains("both test and validation"));
+  CHECK_THROWS_WITH(build_manifest(dir.string(), {"alice", "bob"}, {"carol"}), Catch::Contains("at least one subject"));
+  const fs::path empty = dir / "empty";
+  fs::create_directories(empty);
+  CHECK_THROWS_WITH(build_manifest(empty.string(), {}, {}), Catch::Contains("no .h5 clip files"));
+  fs::remove_all(dir);
+}

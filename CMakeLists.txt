@@ -162,7 +162,7 @@ if(DIVA_BUILD_TESTS)
   add_test(NAME ablations_mini
     COMMAND bash ${DIVA_ROOT}/scripts/ablations.sh --mini --threads 1 --out ${DIVA_BUILD_ROOT}/ablations)
   set_tests_properties(ablations_mini PROPERTIES ENVIRONMENT "DIVA_BIN=${DIVA_BUILD_ROOT}"
-    PASS_REGULAR_EXPRESSION "Table 7: acceleration input" FAIL_REGULAR_EXPRESSION "missing|error")
+    PASS_REGULAR_EXPRESSION "ablations: all tables printed" FAIL_REGULAR_EXPRESSION "missing|divaeval failed|divatrain: error|awk: ")
 endif()
 
 if(TARGET bench_latency)

@@ -6,6 +6,7 @@
 #   scripts/ablations.sh                  # full run: seeds 1 2, 1200 steps each (~2 h on one core)
 #   scripts/ablations.sh --seeds "1 2 3"  # more seeds
 #   scripts/ablations.sh --mini           # CI miniature: the ci-sized model, a few steps
+#   THREADS=1 scripts/ablations.sh & THREADS=1 scripts/ablations.sh   # two instances share the runs
 #
 # Variants (configs/ablations/): blend (DivaTrack; its report also holds the R_proj and
 # R_traj streams, and an --oracle-contacts evaluation gives Table 6's ground-truth row),
@@ -53,27 +54,65 @@ if [ -z "${DIVA_BIN:-}" ]; then
   DIVA_BIN=build
 fi
 variants="blend no_contacts accel_none accel_fd avatarposer"
+mkdir -p "$out"
+# The shared dataset first, once, even with several instances starting together.
+flock "$out/.data.lock" "$DIVA_BIN/divatrain" data --config configs/ablation.toml "${extra[@]}" > /dev/null
+
+# A run belongs to the instance that creates its lock (several may share the work, e.g.
+# one per core); a lock whose process is gone is taken over.
+take_lock() {
+  local lock="$1"
+  if mkdir "$lock" 2> /dev/null; then echo $$ > "$lock/pid"; return 0; fi
+  local pid
+  pid=$(cat "$lock/pid" 2> /dev/null || echo "")
+  if [ -n "$pid" ] && kill -0 "$pid" 2> /dev/null; then return 1; fi
+  echo "   (taking over the stale lock $lock of process ${pid:-?})"
+  rm -rf "$lock"
+  mkdir "$lock" 2> /dev/null || return 1
+  echo $$ > "$lock/pid"
+}
 
 for seed in $seeds; do
   for v in $variants; do
     dir="$out/$v/seed$seed"
     if [ -f "$dir/eval.csv" ]; then echo "== $v seed $seed: done already ($dir/eval.csv)"; continue; fi
-    echo "== $v seed $seed: training"
+    mkdir -p "$(dirname "$dir")"
+    if ! take_lock "$dir.lock"; then echo "== $v seed $seed: another instance has it"; continue; fi
+    trap 'rm -rf "$dir.lock"' EXIT
     mkdir -p "$dir"
-    "$DIVA_BIN/divatrain" train --config "configs/ablations/$v.toml" --set "train.seed=$seed" "${extra[@]}" \
-      --out "$dir" --threads "$threads" > "$dir/train.log"
-    grep -E "^val |MJPE:" "$dir/train.log" | tail -2
+    if [ -f "$dir/trained" ]; then
+      echo "== $v seed $seed: trained already, evaluating"
+    else
+      resume=()
+      [ -f "$dir/last.h5" ] && resume=(--resume "$dir/last.h5") && echo "   (resuming $dir/last.h5)"
+      echo "== $v seed $seed: training"
+      "$DIVA_BIN/divatrain" train --config "configs/ablations/$v.toml" --set "train.seed=$seed" "${extra[@]}" \
+        --out "$dir" --threads "$threads" "${resume[@]}" >> "$dir/train.log"
+      touch "$dir/trained"
+    fi
+    grep -E "^val |MJPE:" "$dir/train.log" | tail -2 || true
     ckpt="$dir/best.h5"
     [ -f "$ckpt" ] || ckpt="$dir/last.h5"
-    "$DIVA_BIN/divaeval" "$ckpt" --max-frames "$max_frames" --threads "$threads" --csv "$dir/eval.tmp.csv" \
-      > "$dir/eval.txt" 2> /dev/null
-    if [ "$v" = blend ]; then
-      "$DIVA_BIN/divaeval" "$ckpt" --max-frames "$max_frames" --threads "$threads" --oracle-contacts \
-        --csv "$dir/eval_oracle.csv" > "$dir/eval_oracle.txt" 2> /dev/null
-    fi
-    mv "$dir/eval.tmp.csv" "$dir/eval.csv"
+    evaluate() {  # evaluate NAME [divaeval flags]
+      local name="$1"; shift
+      if ! "$DIVA_BIN/divaeval" "$ckpt" --max-frames "$max_frames" --threads "$threads" "$@" \
+          --csv "$dir/$name.tmp.csv" > "$dir/$name.txt" 2> "$dir/$name.err"; then
+        echo "ablations.sh: divaeval failed on $ckpt:" >&2
+        cat "$dir/$name.err" >&2
+        exit 1
+      fi
+      mv "$dir/$name.tmp.csv" "$dir/$name.csv"
+    }
+    [ "$v" = blend ] && evaluate eval_oracle --oracle-contacts
+    evaluate eval
+    rm -rf "$dir.lock"
+    trap - EXIT
   done
 done
+if ls -d "$out"/*/*.lock > /dev/null 2>&1; then
+  echo "== other instances are still running ($(ls -d "$out"/*/*.lock | tr '\n' ' ')); run again when they finish for the tables"
+  exit 0
+fi
 
 # tables ROWS... : each row "Label=variant:csvname:row" (csvname eval or eval_oracle; row
 # the CSV's overall name: blend, proj, traj, baseline_mean_pose); COLS set by the caller.
@@ -89,11 +128,14 @@ table() {
     local v="${rest%%:*}" rest2="${rest#*:}"
     local file="${rest2%%:*}" row="${rest2#*:}"
     local files=()
-    for seed in $seeds; do files+=("$out/$v/seed$seed/$file.csv"); done
+    for seed in $seeds; do
+      [ -f "$out/$v/seed$seed/$file.csv" ] && files+=("$out/$v/seed$seed/$file.csv")
+    done
+    [ ${#files[@]} -gt 0 ] || files=(/dev/null)
     awk -F, -v row="$row" -v cols="$COLS" -v label="$label" '
+      BEGIN { n = split(cols, cs, " ") }
       FNR == 1 { for (i = 1; i <= NF; ++i) idx[$i] = i; next }
       $1 == "overall" && $2 == row {
-        n = split(cols, cs, " ")
         for (k = 1; k <= n; ++k) {
           x = $(idx[cs[k]])
           if (x ~ /nan/) { bad[k] = 1; continue }  # not defined for this model (contacts)
@@ -108,7 +150,7 @@ table() {
           mean = s[k] / m; var = m > 1 ? (q[k] - m * mean * mean) / (m - 1) : 0
           if (var < 0) var = 0
           if (bad[k]) printf " %15s", "-"
-          else printf " %8.2f ± %-5.2f", mean, sqrt(var)
+          else printf " %7.2f ± %-5.2f", mean, sqrt(var)
         }
         printf "\n"
       }' "${files[@]}"
@@ -128,3 +170,5 @@ table "Table 6: contacts in the L-Model" \
 COLS="ContAcc MPPE MJPE MLJPE MLJRE"
 table "Table 7: acceleration input" \
   "no acceleration=accel_none:eval:blend" "finite differences=accel_fd:eval:blend" "IMU=blend:eval:blend"
+echo
+echo "ablations: all tables printed (runs in $out)"

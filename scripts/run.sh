@@ -6,6 +6,7 @@
 #   3. evaluates the shipped model on it with divaeval (the paper's metrics and tables);
 #   4. runs divatrack on one held-out clip with the embedded model and writes a BVH file;
 #   5. starts a short divatrain run of configs/quick.toml: progress bar, falling loss.
+# (Steps 2-5 are the 1/4 .. 4/4 it prints.)
 # Everything it writes goes to runs/main/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,7 +28,10 @@ if [ ! -f "$model" ]; then
   echo "models/divatrack.h5 is missing (train it with scripts/train_shipped.sh); using a quick training run instead"
   build/divatrain train --config configs/quick.toml --set train.steps=1000 --out "$out/fallback"
   model="$out/fallback/best.h5"
+  [ -f "$model" ] || model="$out/fallback/last.h5"
 fi
+track=()
+[ "$model" = models/divatrack.h5 ] || track=(--checkpoint "$model")  # the embedded model is models/divatrack.h5
 
 echo
 echo "== 2/4 divaeval: $model on the held-out subjects (online protocol)"
@@ -36,7 +40,7 @@ build/divaeval "$model" "${calib[@]}" --data "$out/heldout" --split test --json 
 echo
 clip=$(awk -F'\t' 'NR > 1 && $0 ~ /\ttest(\t|$)/ { print $1; exit }' "$out/heldout/manifest.tsv")
 echo "== 3/4 divatrack: $clip with the embedded model -> $out/motion.bvh"
-build/divatrack "$out/heldout/$clip" --bvh "$out/motion.bvh" --csv "$out/poses.csv"
+build/divatrack "$out/heldout/$clip" "${track[@]}" --bvh "$out/motion.bvh" --csv "$out/poses.csv"
 
 echo
 echo "== 4/4 divatrain: a short run of configs/quick.toml (300 steps)"

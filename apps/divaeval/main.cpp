@@ -49,10 +49,14 @@ int main(int argc, char** argv) {
     req.max_frames = max_frames;
     req.sample_z = sample_z;
     req.seed = seed;
-    req.use_contacts = !no_contacts;
+    // A model trained without contacts is evaluated without them (as in training and the runtime).
+    req.use_contacts = lm.config.cvae.use_contacts && !no_contacts;
     req.feedback = !no_feedback;
     req.oracle_contacts = oracle_contacts;
     req.features.accel = lm.config.data.accel;
+    if (oracle_contacts && !req.use_contacts)
+      throw diva::Error("--oracle-contacts needs a model that reads contacts; " + ckpt +
+                        (no_contacts ? " is evaluated with --no-contacts" : " was trained with cvae.use_contacts = false"));
     if (lm.model->is_baseline() && (oracle_contacts || no_contacts))
       throw diva::Error("--oracle-contacts and --no-contacts need a DivaTrack model; " + ckpt +
                         " is the AvatarPoser-style baseline, which has no L-Model");

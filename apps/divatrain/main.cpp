@@ -4,6 +4,7 @@
 //   divatrain demo
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <string>
@@ -62,10 +63,11 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume) {
     std::printf("\nvalidation (online protocol, ground-truth skeleton) at step %ld:\n", long(s.end_step));
     std::printf("  %-10s", "");
     for (const auto& [n, v] : s.val.named()) std::printf(" %8s", n.c_str());
+    auto cell = [](double v) { std::isfinite(v) ? std::printf(" %8.2f", v) : std::printf(" %8s", "-"); };
     std::printf("\n  %-10s", cfg.net.arch == diva::model::Arch::AvatarPoser ? "baseline" : "DivaTrack");
-    for (const auto& [n, v] : s.val.named()) std::printf(" %8.2f", v);
+    for (const auto& [n, v] : s.val.named()) cell(v);
     std::printf("\n  %-10s", "mean pose");
-    for (const auto& [n, v] : s.baseline.named()) std::printf(" %8.2f", v);
+    for (const auto& [n, v] : s.baseline.named()) cell(v);
     std::printf("\n  MJPE: %.2f cm vs the mean-pose baseline's %.2f cm (the baseline's error is %.2fx ours)\n",
                 s.val.mjpe, s.baseline.mjpe, s.baseline.mjpe / std::max(s.val.mjpe, 1e-9));
   }
@@ -105,6 +107,8 @@ int main(int argc, char** argv) {
   tr->add_option("--resume", resume, "checkpoint to continue from (e.g. runs/quick/last.h5)")->check(CLI::ExistingFile);
   CLI::App* ca = app.add_subcommand("calib", "train the calibration MLP (§3.3) and report bone-length errors");
   common(ca);
+  CLI::App* da = app.add_subcommand("data", "generate the config's dataset when it is missing (what train does first)");
+  common(da);
   train::CopyTaskOptions demo;
   CLI::App* d = app.add_subcommand("demo", "learning test of the autograd layer (seq2seq copy task)");
   d->add_option("--steps", demo.steps, "training steps")->check(CLI::PositiveNumber);
@@ -123,6 +127,11 @@ int main(int argc, char** argv) {
     const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
     if (tr->parsed()) return run_train(cfg, resume);
     if (ca->parsed()) return run_calib(cfg);
+    if (da->parsed()) {
+      const std::string dir = train::ensure_dataset(cfg.data, [](const std::string& l) { std::printf("%s\n", l.c_str()); });
+      std::printf("dataset: %s\n", dir.c_str());
+      return 0;
+    }
   } catch (const diva::Error& e) {
     std::fprintf(stderr, "divatrain: error: %s\n", e.what());
     return 1;

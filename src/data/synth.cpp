@@ -13,6 +13,7 @@
 #include <type_traits>
 
 #include <omp.h>
+#include <unistd.h>
 
 #include "nn/error.h"
 
@@ -1020,7 +1021,7 @@ void calibration_poses(const Subject& subj, nn::Rng& rng, double yaw, const Vec3
 // Datasets
 
 void write_manifest(const std::string& path, const std::vector<ManifestEntry>& entries) {
-  const std::string tmp = path + ".tmp";
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   {
     std::ofstream out(tmp);
     DIVA_CHECK(out.good(), "write_manifest: cannot write ", tmp);

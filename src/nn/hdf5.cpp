@@ -436,7 +436,8 @@ std::vector<int64_t> File::attr_ints(const std::string& obj, const std::string& 
 }
 
 void write_atomically(const std::string& path, const std::function<void(File&)>& write) {
-  const std::string tmp = path + ".tmp";
+  // Per process, so two processes writing the same file never share a temporary.
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   try {
     File f = File::create(tmp);
     write(f);

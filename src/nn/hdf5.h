@@ -76,7 +76,7 @@ class File {
   std::string path_;
 };
 
-// Writes through `write` into `path + ".tmp"`, then renames over `path`, so a crash never
+// Writes through `write` into `path + ".tmp.<pid>"`, then renames over `path`, so a crash never
 // leaves a torn file at `path`. On error the temporary is removed and the old file stays.
 void write_atomically(const std::string& path, const std::function<void(File&)>& write);
 

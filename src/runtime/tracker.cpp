@@ -276,7 +276,7 @@ struct Tracker::Impl {
     model::FModel& m = *lm.model;
     if (real_frames == kRawWindow) has_prev = false;  // the protocol's first window (evaluate_online)
     const bool warm = real_frames < kRawWindow;
-    const data::WindowFrames wf = data::reference_frames(table, 0);
+    const data::WindowFrames wf = data::reference_frames(table, 0, features);
     data::window_features(table, 0, wf.proj, xp.data<float>(), features);
     data::window_features(table, 0, wf.traj, xt.data<float>(), features);
     float* pp = lp.data<float>();

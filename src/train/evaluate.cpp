@@ -110,7 +110,7 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
     std::vector<data::WindowFrames> frames(static_cast<size_t>(A));
     for (int64_t a = 0; a < A; ++a) {
       Track& tr = tracks[size_t(active[size_t(a)])];
-      frames[size_t(a)] = data::reference_frames(*tr.table, s);
+      frames[size_t(a)] = data::reference_frames(*tr.table, s, opt.features);
       const data::WindowFrames& wf = frames[size_t(a)];
       data::window_features(*tr.table, s, wf.proj, xp.data<float>() + a * T * kFeatureDim, opt.features);
       data::window_features(*tr.table, s, wf.traj, xt.data<float>() + a * T * kFeatureDim, opt.features);

@@ -28,7 +28,8 @@ struct OnlineOptions {
   // A mean pose (207, in R_proj) for the trivial baseline; empty: no baseline.
   std::vector<float> mean_pose;
   std::function<void(int clips_done, int clips_total)> on_clip_done;
-  // Called for every predicted frame with the blended world-space pose.
+  // Called for every predicted frame with the blended world-space pose; contact is null
+  // for the baseline arch (no contacts).
   std::function<void(int clip, int64_t frame, const model::Pose& world, const float* contact)> on_frame;
 };
 

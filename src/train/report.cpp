@@ -72,7 +72,7 @@ namespace {
 std::string row(const std::string& label, const Metrics& m, const std::vector<std::string>& cols) {
   char buf[32];
   std::string s;
-  std::snprintf(buf, sizeof buf, "%-22s", label.c_str());
+  std::snprintf(buf, sizeof buf, "%-26s", label.c_str());
   s += buf;
   for (const auto& [n, v] : m.named()) {
     bool want = false;
@@ -89,7 +89,7 @@ std::string row(const std::string& label, const Metrics& m, const std::vector<st
 
 std::string header(const std::vector<std::string>& cols) {
   char buf[32];
-  std::snprintf(buf, sizeof buf, "%-22s", "");
+  std::snprintf(buf, sizeof buf, "%-26s", "");
   std::string s = buf;
   for (const auto& c : cols) {
     std::snprintf(buf, sizeof buf, " %8s", c.c_str());
@@ -125,9 +125,14 @@ std::string format_report(const EvalReport& r) {
   o << "\nPer motion category (blend):\n" << header({"frames", "MPPE", "MJPE", "MLJPE", "ContAcc"});
   for (const auto& [c, m] : r.by_category) {
     char buf[160];
-    std::snprintf(buf, sizeof buf, "%-22s %8ld %8.2f %8.2f %8.2f %8.2f\n",
+    char acc[16];
+    if (std::isfinite(m.contact_acc))
+      std::snprintf(acc, sizeof acc, "%8.2f", m.contact_acc);
+    else
+      std::snprintf(acc, sizeof acc, "%8s", "-");
+    std::snprintf(buf, sizeof buf, "%-26s %8ld %8.2f %8.2f %8.2f %s\n",
                   c < int(r.category_names.size()) ? r.category_names[size_t(c)].c_str() : "?", long(m.frames), m.mppe,
-                  m.mjpe, m.mljpe, m.contact_acc);
+                  m.mjpe, m.mljpe, acc);
     o << buf;
   }
   o << "\nPer segment (blend): position cm / rotation deg\n";

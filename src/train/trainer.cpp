@@ -159,8 +159,10 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     // The config that matters for the trajectory must agree.
     TrainConfig stored = TrainConfig::from_toml(Toml::parse(info.config, opt.resume + " (stored config)"));
     DIVA_CHECK(stored.net.dim == cfg.net.dim && stored.net.layers == cfg.net.layers &&
-                   stored.train.seed == cfg.train.seed && stored.train.batch == cfg.train.batch,
-               opt.resume, ": checkpoint was written by a run with a different model, seed or batch size");
+                   stored.train.seed == cfg.train.seed && stored.train.batch == cfg.train.batch &&
+                   stored.net.arch == cfg.net.arch && stored.data.accel == cfg.data.accel,
+               opt.resume, ": checkpoint was written by a run with a different model, seed, batch size, "
+               "architecture or acceleration source");
     log("resume: " + opt.resume + " at step " + std::to_string(step));
   } else {
     data::NormStats ns = ds.compute_stats(cfg.data.norm_windows, cfg.train.seed + 3);
@@ -225,7 +227,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     vlog << "\n" << std::flush;
     std::string line = "val  step " + std::to_string(at) + ":";
     for (const auto& [n, v] : sum.val.named())
-      if (n != "JitterGT") line += " " + n + " " + fmt("%.2f", v);
+      if (n != "JitterGT") line += " " + n + " " + (std::isfinite(v) ? fmt("%.2f", v) : std::string("-"));
     line += " | mean-pose baseline MJPE " + fmt("%.2f", sum.baseline.mjpe) + " cm (" +
             fmt("%.1f", sum.baseline.mjpe / std::max(sum.val.mjpe, 1e-9)) + "x ours)";
     log(line);

@@ -1,6 +1,8 @@
 // The HDF5 layer: exact round trips, shape checks, and clear errors on bad files.
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -98,5 +100,5 @@ TEST_CASE("hdf5: atomic write leaves the old file when the writer fails", "[hdf5
                   }),
                   Error);
   CHECK(h5::File::open(p).attr_int("/", "v") == 1);
-  CHECK(!std::filesystem::exists(p + ".tmp"));
+  CHECK(!std::filesystem::exists(p + ".tmp." + std::to_string(::getpid())));
 }

@@ -1,6 +1,8 @@
 // Optimizer bookkeeping, schedules, clipping, and checkpoint round trips and error paths.
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <filesystem>
 #include <fstream>
 
@@ -105,7 +107,7 @@ TEST_CASE("checkpoint: save, load, bitwise-equal outputs and optimizer continuat
   info.rng_state = noise.state();
   info.config = "[model]\nwidth = 8\n";
   save_checkpoint(path, a, &opt_a, info);
-  CHECK(!std::filesystem::exists(path + ".tmp"));
+  CHECK(!std::filesystem::exists(path + ".tmp." + std::to_string(::getpid())));
 
   Rng other(123);
   Net b(other);

@@ -35,7 +35,7 @@ track=()
 
 echo
 echo "== 2/4 divaeval: $model on the held-out subjects (online protocol)"
-build/divaeval "$model" "${calib[@]}" --data "$out/heldout" --split test --json "$out/eval.json" --csv "$out/eval.csv"
+build/divaeval "$model" "${calib[@]}" --data "$out/heldout" --split test --max-frames 1800 --json "$out/eval.json" --csv "$out/eval.csv"
 
 echo
 clip=$(awk -F'\t' 'NR > 1 && $0 ~ /\ttest(\t|$)/ { print $1; exit }' "$out/heldout/manifest.tsv")

@@ -138,6 +138,7 @@ Toml Toml::parse(const std::string& text, const std::string& source) {
     if (t.values_.count(full)) p.fail("key '" + full + "' defined twice (first on line " +
                                       std::to_string(t.values_[full].line) + ")");
     t.values_[full] = p.value(line.substr(eq + 1));
+    t.values_[full].file = source;
   }
   return t;
 }
@@ -183,7 +184,7 @@ const Toml::Value* Toml::find(const std::string& key, const char*) const {
 }
 
 void Toml::type_error(const std::string& key, const Value& v, const char* type) const {
-  DIVA_FAIL(source_, ":", v.line, ": key '", key, "' must be ", type, ", got ",
+  DIVA_FAIL(v.file.empty() ? source_ : v.file, ":", v.line, ": key '", key, "' must be ", type, ", got ",
             v.is_array ? "an array" : type_of(v.items.at(0)));
 }
 
@@ -232,7 +233,9 @@ std::vector<std::string> Toml::get_strings(const std::string& key, const std::ve
 void Toml::check_all_used() const {
   std::string unknown;
   for (const auto& [k, v] : values_)
-    if (!used_.count(k)) unknown += "\n  unknown key '" + k + "' (line " + std::to_string(v.line) + ")";
+    if (!used_.count(k))
+      unknown += "\n  unknown key '" + k + "' (" + (v.file.empty() || v.file == source_ ? "" : v.file + ", ") + "line " +
+                 std::to_string(v.line) + ")";
   DIVA_CHECK(unknown.empty(), source_, ": config has keys this build does not know:", unknown,
              "\n  (see docs/CONFIG.md for the keys and their meaning)");
 }

@@ -21,6 +21,7 @@ class Toml {
     std::vector<Scalar> items;  // one item for a scalar
     bool is_array = false;
     int line = 0;
+    std::string file;  // the file the value came from (a config may extend a base)
   };
 
   static Toml parse(const std::string& text, const std::string& source);

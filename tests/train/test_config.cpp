@@ -139,5 +139,10 @@ TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {
   const std::string u = error_of([&] { TrainConfig::load((dir / "typo.toml").string()); });
   CHECK(u.find("typo.toml") != std::string::npos);
   CHECK(u.find("unknown key 'train.stpes'") != std::string::npos);
+  // A bad value inherited from the base names the base file and its line.
+  write(dir / "badbase.toml", "[train]\nsteps = \"many\"\n");
+  write(dir / "usesbad.toml", "base = \"badbase.toml\"\nname = \"x\"\n");
+  const std::string b = error_of([&] { TrainConfig::load((dir / "usesbad.toml").string()); });
+  CHECK(b.find("badbase.toml:2: key 'train.steps' must be an integer") != std::string::npos);
   fs::remove_all(dir);
 }

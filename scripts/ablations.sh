@@ -3,7 +3,7 @@
 # the same budget (configs/ablation.toml) and the same seeds, evaluated with divaeval on the
 # held-out test subjects, and printed side by side as the mean (and sample std) over seeds.
 #
-#   scripts/ablations.sh                  # full run: seeds 1 2, 1200 steps each (~2 h on one core)
+#   scripts/ablations.sh                  # full run: seeds 1 2, 1200 steps each (about 1.5 h on one core)
 #   scripts/ablations.sh --seeds "1 2 3"  # more seeds
 #   scripts/ablations.sh --mini           # CI miniature: the ci-sized model, a few steps
 #   THREADS=1 scripts/ablations.sh & THREADS=1 scripts/ablations.sh   # two instances share the runs

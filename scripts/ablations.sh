@@ -48,9 +48,7 @@ if [ "$mini" = 1 ]; then
 fi
 
 if [ -z "${DIVA_BIN:-}" ]; then
-  scripts/deps.sh
-  cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
-  cmake --build build -j2 > /dev/null
+  scripts/build.sh > /dev/null
   DIVA_BIN=build
 fi
 variants="blend no_contacts accel_none accel_fd avatarposer"

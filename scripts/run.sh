@@ -10,9 +10,7 @@
 # Everything it writes goes to runs/main/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/deps.sh
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
-cmake --build build -j2
+scripts/build.sh
 out=runs/main
 mkdir -p "$out"
 

@@ -2,7 +2,5 @@
 # Setup and test: installs missing packages, builds Release in build/, runs every test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/deps.sh
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release
-cmake --build build -j2
+scripts/build.sh
 cd build && ctest -j2 --output-on-failure --timeout 600

@@ -8,9 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 threads=${THREADS:-2}
-scripts/deps.sh
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
-cmake --build build -j2 > /dev/null
+scripts/build.sh > /dev/null
 resume=()
 [ -f runs/shipped/last.h5 ] && resume=(--resume runs/shipped/last.h5)
 build/divatrain train --config configs/shipped.toml --out runs/shipped --threads "$threads" "${resume[@]}"

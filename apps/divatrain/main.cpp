@@ -4,7 +4,6 @@
 //   divatrain demo
 #include <CLI/CLI.hpp>
 
-#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <string>
@@ -63,7 +62,7 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume) {
     std::printf("\nvalidation (online protocol, ground-truth skeleton) at step %ld:\n", long(s.end_step));
     std::printf("  %-10s", "");
     for (const auto& [n, v] : s.val.named()) std::printf(" %8s", n.c_str());
-    auto cell = [](double v) { std::isfinite(v) ? std::printf(" %8.2f", v) : std::printf(" %8s", "-"); };
+    auto cell = [](double v) { std::printf(" %8s", train::format_metric(v).c_str()); };
     std::printf("\n  %-10s", cfg.net.arch == diva::model::Arch::AvatarPoser ? "baseline" : "DivaTrack");
     for (const auto& [n, v] : s.val.named()) cell(v);
     std::printf("\n  %-10s", "mean pose");

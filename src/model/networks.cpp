@@ -249,7 +249,7 @@ void FModel::set_normalization(const Tensor& mp, const Tensor& sp, const Tensor&
 
 FModelOut FModel::forward(const FModelInputs& in, Rng* rng) {
   FModelOut out;
-  if (regress) {
+  if (is_baseline()) {
     out.full = regress->forward(normalize_proj(in.proj.x), rng);
     return out;
   }

@@ -28,6 +28,18 @@ const char* schedule_name(nn::LrSchedule::Kind k) {
   return "constant";
 }
 
+// A key whose string value names one of a set (schedules, architectures, sources): the
+// parser's own error, prefixed with the file and the key.
+template <class T, class Parse>
+T parse_named(const Toml& t, const std::string& key, const std::string& def, Parse parse) {
+  const std::string s = t.get_string(key, def);
+  try {
+    return parse(s);
+  } catch (const Error& e) {
+    DIVA_FAIL(t.source(), ": key '", key, "': ", e.what());
+  }
+}
+
 void require(bool ok, const std::string& key, const std::string& what) {
   DIVA_CHECK(ok, "config: key '", key, "' ", what);
 }
@@ -48,14 +60,7 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   n.dec_hidden = t.get_int("model.dec_hidden", n.dec_hidden);
   n.dec_kernel = t.get_int("model.dec_kernel", n.dec_kernel);
   n.norm_first = t.get_bool("model.norm_first", n.norm_first);
-  {
-    const std::string a = t.get_string("model.arch", model::arch_name(n.arch));
-    try {
-      n.arch = model::parse_arch(a);
-    } catch (const Error& e) {
-      DIVA_FAIL(t.source(), ": key 'model.arch': ", e.what());
-    }
-  }
+  n.arch = parse_named<model::Arch>(t, "model.arch", model::arch_name(n.arch), model::parse_arch);
 
   model::LossWeights& w = c.loss;
   w.pose = t.get_double("loss.pose", w.pose);
@@ -78,12 +83,7 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   o.lr = t.get_double("optim.lr", o.lr);
   o.weight_decay = t.get_double("optim.weight_decay", o.weight_decay);
   o.clip_grad = t.get_double("optim.clip_grad", o.clip_grad);
-  const std::string sched = t.get_string("optim.schedule", "constant");
-  try {
-    o.schedule.kind = nn::LrSchedule::parse_kind(sched);
-  } catch (const Error& e) {
-    DIVA_FAIL(t.source(), ": key 'optim.schedule': ", e.what());
-  }
+  o.schedule.kind = parse_named<nn::LrSchedule::Kind>(t, "optim.schedule", "constant", nn::LrSchedule::parse_kind);
   o.schedule.warmup_steps = t.get_int("optim.warmup_steps", o.schedule.warmup_steps);
   o.schedule.step_size = t.get_int("optim.step_size", o.schedule.step_size);
   o.schedule.gamma = t.get_double("optim.gamma", o.schedule.gamma);
@@ -112,14 +112,7 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   d.gen_clip_seconds = t.get_double("data.gen_clip_seconds", d.gen_clip_seconds);
   d.stride = int(t.get_int("data.stride", d.stride));
   d.norm_windows = t.get_int("data.norm_windows", d.norm_windows);
-  {
-    const std::string a = t.get_string("data.accel", data::accel_source_name(d.accel));
-    try {
-      d.accel = data::parse_accel_source(a);
-    } catch (const Error& e) {
-      DIVA_FAIL(t.source(), ": key 'data.accel': ", e.what());
-    }
-  }
+  d.accel = parse_named<data::AccelSource>(t, "data.accel", data::accel_source_name(d.accel), data::parse_accel_source);
 
   c.eval.val_clips = int(t.get_int("eval.val_clips", c.eval.val_clips));
   c.eval.val_max_frames = t.get_int("eval.val_max_frames", c.eval.val_max_frames);

@@ -148,12 +148,12 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       Track& tr = tracks[size_t(active[size_t(a)])];
       const data::WindowFrames& wf = frames[size_t(a)];
       data::window_targets(*tr.table, s, wf.proj, gt_proj.data(), nullptr);
-      data::window_contacts(*tr.table, s, contacts.data());
+      if (!gc.defined()) data::window_contacts(*tr.table, s, contacts.data());
       const float* last_x_proj = xp.data<float>() + (a * T + T - 1) * kFeatureDim;
       const float* last_x_traj = xt.data<float>() + (a * T + T - 1) * kFeatureDim;
       const Vec3 head_proj(last_x_proj[0], last_x_proj[1], last_x_proj[2]);
       const Vec3 head_traj(last_x_traj[0], last_x_traj[1], last_x_traj[2]);
-      const float* cg = contacts.data() + (T - 1) * 2;
+      const float* cg = (gc.defined() ? gc.data<float>() + a * T * 2 : contacts.data()) + (T - 1) * 2;
       const int local_cat = tr.table->category(s + T);
       const int cat = local_cat >= 0 && local_cat < int(tr.category_map.size()) ? tr.category_map[size_t(local_cat)] : -1;
       // Metrics compare world-space poses: position and rotation errors are the same in any

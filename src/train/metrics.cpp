@@ -1,6 +1,7 @@
 #include "train/metrics.h"
 
 #include <cmath>
+#include <cstdio>
 
 namespace diva::train {
 
@@ -11,6 +12,13 @@ std::vector<std::pair<std::string, double>> Metrics::named() const {
   return {{"MPPE", mppe},   {"MPRE", mpre},   {"MJPE", mjpe},   {"MJRE", mjre},
           {"ContAcc", contact_acc}, {"MUJPE", mujpe}, {"MUJRE", mujre}, {"MLJPE", mljpe},
           {"MLJRE", mljre}, {"MPJVE", mpjve}, {"Jitter", jitter}, {"JitterGT", jitter_gt}};
+}
+
+std::string format_metric(double v) {
+  if (!std::isfinite(v)) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.2f", v);
+  return buf;
 }
 
 void MetricAccumulator::begin_sequence(int seq) { hist_.erase(seq); }

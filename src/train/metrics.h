@@ -20,6 +20,10 @@
 
 namespace diva::train {
 
+// A metric value as printed in tables and logs: "%.2f", or "-" when it is undefined
+// (NaN: contact accuracy of a model that predicts no contacts).
+std::string format_metric(double v);
+
 struct Metrics {
   double mppe = 0, mpre = 0, mjpe = 0, mjre = 0, mujpe = 0, mujre = 0, mljpe = 0, mljre = 0;
   double contact_acc = 0, mpjve = 0, jitter = 0, jitter_gt = 0;

@@ -78,10 +78,7 @@ std::string row(const std::string& label, const Metrics& m, const std::vector<st
     bool want = false;
     for (const auto& c : cols) want = want || c == n;
     if (!want) continue;
-    if (std::isfinite(v))
-      std::snprintf(buf, sizeof buf, " %8.2f", v);
-    else
-      std::snprintf(buf, sizeof buf, " %8s", "-");
+    std::snprintf(buf, sizeof buf, " %8s", format_metric(v).c_str());
     s += buf;
   }
   return s + "\n";
@@ -125,14 +122,9 @@ std::string format_report(const EvalReport& r) {
   o << "\nPer motion category (blend):\n" << header({"frames", "MPPE", "MJPE", "MLJPE", "ContAcc"});
   for (const auto& [c, m] : r.by_category) {
     char buf[160];
-    char acc[16];
-    if (std::isfinite(m.contact_acc))
-      std::snprintf(acc, sizeof acc, "%8.2f", m.contact_acc);
-    else
-      std::snprintf(acc, sizeof acc, "%8s", "-");
-    std::snprintf(buf, sizeof buf, "%-26s %8ld %8.2f %8.2f %8.2f %s\n",
+    std::snprintf(buf, sizeof buf, "%-26s %8ld %8.2f %8.2f %8.2f %8s\n",
                   c < int(r.category_names.size()) ? r.category_names[size_t(c)].c_str() : "?", long(m.frames), m.mppe,
-                  m.mjpe, m.mljpe, acc);
+                  m.mjpe, m.mljpe, format_metric(m.contact_acc).c_str());
     o << buf;
   }
   o << "\nPer segment (blend): position cm / rotation deg\n";

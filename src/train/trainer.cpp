@@ -227,7 +227,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     vlog << "\n" << std::flush;
     std::string line = "val  step " + std::to_string(at) + ":";
     for (const auto& [n, v] : sum.val.named())
-      if (n != "JitterGT") line += " " + n + " " + (std::isfinite(v) ? fmt("%.2f", v) : std::string("-"));
+      if (n != "JitterGT") line += " " + n + " " + format_metric(v);
     line += " | mean-pose baseline MJPE " + fmt("%.2f", sum.baseline.mjpe) + " cm (" +
             fmt("%.1f", sum.baseline.mjpe / std::max(sum.val.mjpe, 1e-9)) + "x ours)";
     log(line);

@@ -88,3 +88,31 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
   CHECK(cs.rfind("set,name,frames,MPPE", 0) == 0);
   CHECK(cs.find("overall,calibrated,80") != std::string::npos);
 }
+
+// The model in models/ (scripts/train_shipped.sh): it loads, it is trained, its report is
+// beside it, and on a subject it has never seen it beats the mean pose by at least 2x in
+// MJPE (its held-out report says 2.9x).
+TEST_CASE("shipped model: trained, reported, and well ahead of the mean pose on a new subject", "[report][shipped]") {
+  const std::string path = std::string(DIVA_SOURCE_DIR) + "/models/divatrack.h5";
+  REQUIRE(fs::exists(path));
+  CHECK(fs::file_size(path) < 50u * 1024 * 1024);
+  CHECK(fs::exists(std::string(DIVA_SOURCE_DIR) + "/models/divatrack_eval.txt"));
+  LoadedFModel lm = load_fmodel(path);
+  CHECK(lm.step == lm.config.train.steps);
+  REQUIRE(lm.mean_pose.size() == size_t(model::kFullDim));
+  nn::Rng rng(2026);
+  const data::Subject subj = data::sample_subject("new", rng);
+  data::GenClipOptions go;
+  go.seconds = 12;
+  const data::Clip clip = data::generate_clip(
+      subj, {data::Category::Idle, data::Category::Gestures, data::Category::Walk, data::Category::Squat}, 77, go, "new");
+  OnlineOptions oo;
+  oo.mean_pose = lm.mean_pose;
+  oo.features.accel = lm.config.data.accel;
+  const OnlineResult r = evaluate_online(*lm.model, {&clip}, oo);
+  const Metrics m = r.blend.result(), base = r.baseline.result();
+  INFO("MJPE " << m.mjpe << " cm vs the mean pose's " << base.mjpe << " cm");
+  CHECK(m.frames > 600);
+  CHECK(2.0 * m.mjpe < base.mjpe);
+  CHECK(m.contact_acc > 60.0);
+}

@@ -1,14 +1,15 @@
-// bench_gemm: GFLOP/s of nn::gemm (OpenBLAS) against Eigen 3.4's own GEMM at the shapes
-// the paper's transformer runs, and both against the machine's fp32 FMA peak, measured in
-// the same run so the ratios do not depend on a remembered number.
+// bench_gemm: GFLOP/s of nn::gemm (our routes) against OpenBLAS alone and Eigen 3.4's own
+// GEMM at the shapes the paper's transformer runs, and all against the machine's fp32 FMA
+// peak, measured in the same run so the ratios do not depend on a remembered number.
 //
 // Shapes (DESIGN §9, issue 2 item 7): 256 x 29 = 7424 tokens of width 256, feed-forward
 // 1024. A Linear(in -> out) over the tokens costs three GEMMs:
 //   forward  Y (tok, out) = X (tok, in) W^T          M=tok N=out K=in
 //   dX       (tok, in)    = G (tok, out) W            M=tok N=in  K=out
 //   dW       (out, in)    = G^T X                     M=out N=in  K=tok
-// for linear1 (256 -> 1024) and linear2 (1024 -> 256), plus the per-frame batch-1 product
-// (29 x 256) @ (256 x 1024).
+// for linear1 (256 -> 1024) and linear2 (1024 -> 256), plus the per-frame Linear forwards
+// at batch 1 (29, 59 and 87 tokens). Each is timed through nn::gemm (our routes), through
+// OpenBLAS called directly with its own threading, and through Eigen.
 //
 // Run with OPENBLAS_CORETYPE unset (env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE): a preset
 // Haswell core type forces AVX2 kernels at half speed; the first line says which core
@@ -32,6 +33,8 @@
 #include <functional>
 #include <string>
 #include <vector>
+
+#include <cblas.h>
 
 #include "nn/gemm.h"
 #include "nn/rng.h"
@@ -162,6 +165,9 @@ int main(int argc, char** argv) {
               Eigen::SimdInstructionSetsInUse());
 
   const int64_t tok = 256 * 29, d = 256, ff = 1024;
+  // Large: one Linear forward+backward at training shapes. Small: the Linear forwards of
+  // per-frame inference (x W^T at batch 1: 29 tokens in the UC encoder, 2T+1 = 59 in the
+  // CVAE decoder, 3T = 87 in the B-Model), which take the small-product kernel.
   const std::vector<Shape3> shapes = {
       {"linear1 fwd  X W^T (7424x256 . 256x1024)", false, true, tok, ff, d},
       {"linear1 dX   G W   (7424x1024 . 1024x256)", false, false, tok, d, ff},
@@ -169,7 +175,12 @@ int main(int argc, char** argv) {
       {"linear2 fwd  X W^T (7424x1024 . 1024x256)", false, true, tok, d, ff},
       {"linear2 dX   G W   (7424x256 . 256x1024)", false, false, tok, ff, d},
       {"linear2 dW   G^T X (256x7424 . 7424x1024)", true, false, d, ff, tok},
-      {"batch-1      (29x256) @ (256x1024)", false, false, 29, ff, d},
+      {"frame  in-proj  (29x256 . 256x768)", false, true, 29, 3 * d, d},
+      {"frame  ff1      (29x256 . 256x1024)", false, true, 29, ff, d},
+      {"frame  ff2      (29x1024 . 1024x256)", false, true, 29, d, ff},
+      {"frame  ff1 CVAE (59x256 . 256x1024)", false, true, 59, ff, d},
+      {"frame  ff1 blend (87x256 . 256x1024)", false, true, 87, ff, d},
+      {"frame  ff2 blend (87x1024 . 1024x256)", false, true, 87, d, ff},
   };
 
   nn::Rng rng(7);
@@ -183,32 +194,48 @@ int main(int argc, char** argv) {
     const double peak = measure_peak(nt, reps);
     std::printf("\n== %d thread%s: fp32 FMA peak %.1f GFLOP/s (%.1f per core)\n", nt, nt > 1 ? "s" : "",
                 peak, peak / nt);
-    std::printf("%-44s %10s %7s %10s %7s %8s\n", "shape", "OpenBLAS", "%peak", "Eigen", "%peak",
-                "ratio");
-    double sum_flops = 0, sum_t_blas = 0, sum_t_eigen = 0;
+    std::printf("%-44s %9s %7s %9s %7s %9s %7s %7s\n", "shape", "nn::gemm", "%peak", "OpenBLAS", "%peak",
+                "Eigen", "%peak", "vs BLAS");
+    double sum_flops = 0, sum_t_ours = 0, sum_t_blas = 0, sum_t_eigen = 0;
+    double small_flops = 0, small_t_ours = 0, small_t_blas = 0;
     for (const Shape3& s : shapes) {
       std::vector<float> A(size_t(s.M * s.K)), B(size_t(s.K * s.N)), C(size_t(s.M * s.N));
       fill(A);
       fill(B);
       const double flops = 2.0 * double(s.M) * double(s.N) * double(s.K);
       const int64_t lda = s.ta ? s.M : s.K, ldb = s.tb ? s.K : s.N;
-      const double gb = time_gflops(
+      const double go = time_gflops(
           [&] {
             nn::gemm(s.ta, s.tb, s.M, s.N, s.K, 1.0f, A.data(), lda, B.data(), ldb, 0.0f, C.data(), s.N);
           },
           flops, secs, reps);
+      const double gb = time_gflops(
+          [&] {  // OpenBLAS called directly with its own threading: the route before ours
+            cblas_sgemm(CblasRowMajor, s.ta ? CblasTrans : CblasNoTrans, s.tb ? CblasTrans : CblasNoTrans,
+                        int(s.M), int(s.N), int(s.K), 1.0f, A.data(), int(lda), B.data(), int(ldb), 0.0f,
+                        C.data(), int(s.N));
+          },
+          flops, secs, reps);
       const double ge = time_gflops([&] { eigen_gemm(s, A.data(), B.data(), C.data()); }, flops, secs, reps);
-      std::printf("%-44s %10.1f %6.1f%% %10.1f %6.1f%% %7.2fx\n", s.name, gb, 100 * gb / peak, ge,
-                  100 * ge / peak, gb / ge);
-      if (s.M > 29) {  // the large products, as one Linear forward+backward
+      std::printf("%-44s %9.1f %6.1f%% %9.1f %6.1f%% %9.1f %6.1f%% %6.2fx\n", s.name, go, 100 * go / peak, gb,
+                  100 * gb / peak, ge, 100 * ge / peak, go / gb);
+      if (s.M > 128) {  // the large products, as one Linear forward+backward
         sum_flops += flops;
+        sum_t_ours += flops / go;
         sum_t_blas += flops / gb;
         sum_t_eigen += flops / ge;
+      } else {
+        small_flops += flops;
+        small_t_ours += flops / go;
+        small_t_blas += flops / gb;
       }
     }
-    const double lb = sum_flops / sum_t_blas, le = sum_flops / sum_t_eigen;
-    std::printf("%-44s %10.1f %6.1f%% %10.1f %6.1f%% %7.2fx\n", "all six large (time-weighted)", lb,
-                100 * lb / peak, le, 100 * le / peak, lb / le);
+    const double lo = sum_flops / sum_t_ours, lb = sum_flops / sum_t_blas, le = sum_flops / sum_t_eigen;
+    std::printf("%-44s %9.1f %6.1f%% %9.1f %6.1f%% %9.1f %6.1f%% %6.2fx\n", "all six large (time-weighted)", lo,
+                100 * lo / peak, lb, 100 * lb / peak, le, 100 * le / peak, lo / lb);
+    const double so = small_flops / small_t_ours, sb = small_flops / small_t_blas;
+    std::printf("%-44s %9.1f %6.1f%% %9.1f %6.1f%% %9s %7s %6.2fx\n", "all six per-frame (time-weighted)", so,
+                100 * so / peak, sb, 100 * sb / peak, "", "", so / sb);
   }
   return 0;
 }

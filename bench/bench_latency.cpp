@@ -16,7 +16,11 @@
 // Run with OPENBLAS_CORETYPE unset: env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE
 // bench/torch_latency.py times the PyTorch twin the same way.
 //
+// --small-gemm on,off times each setting with our small-product kernel (nn::gemm's
+// per-frame route) and without it (every product through OpenBLAS), in this one process.
+//
 // Usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames 3000] [--warmup 200]
+//                      [--small-gemm on,off]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -69,7 +73,7 @@ std::string make_checkpoint(const std::string& name, const train::TrainConfig& c
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string configs = "paper,quick", threads = "1,2,2s";
+  std::string configs = "paper,quick", threads = "1,2,2s", small = "on";
   int frames = 3000, warmup = 200;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
@@ -77,8 +81,10 @@ int main(int argc, char** argv) {
     else if (k == "--threads") threads = argv[i + 1];
     else if (k == "--frames") frames = std::atoi(argv[i + 1]);
     else if (k == "--warmup") warmup = std::atoi(argv[i + 1]);
+    else if (k == "--small-gemm") small = argv[i + 1];
     else {
-      std::fprintf(stderr, "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N]\n");
+      std::fprintf(stderr, "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N] "
+                           "[--small-gemm on,off]\n");
       return 2;
     }
   }
@@ -102,7 +108,13 @@ int main(int argc, char** argv) {
         return 2;
       }
       const std::string ckpt = make_checkpoint(cname, cfg);
-      for (const std::string& ts : split(threads)) {
+      for (const std::string& ts : split(threads))
+      for (const std::string& sg : split(small)) {
+        if (sg != "on" && sg != "off") {
+          std::fprintf(stderr, "bench_latency: --small-gemm takes on, off or on,off (got '%s')\n", sg.c_str());
+          return 2;
+        }
+        nn::set_small_gemm_enabled(sg == "on");
         TrackerOptions o;
         o.threads = std::atoi(ts.c_str());
         o.parallel_streams = ts.find('s') == std::string::npos;
@@ -129,12 +141,12 @@ int main(int argc, char** argv) {
         }
         const double med = percentile(dt, 0.5), p99 = percentile(dt, 0.99), mx = *std::max_element(dt.begin(), dt.end());
         const int nt = std::max(1, o.threads);
-        std::printf("%-5s d=%-3lld %lld params, threads %-2s: median %.3f ms, p99 %.3f ms, max %.3f ms over %d pushes "
+        std::printf("%-5s d=%-3lld %lld params, threads %-2s small-gemm %-3s: median %.3f ms, p99 %.3f ms, max %.3f ms over %d pushes "
                     "[cpu %.0f%%] (%s)\n",
                     cname.c_str(), static_cast<long long>(info.dim), static_cast<long long>(info.parameters), ts.c_str(),
-                    med * 1e3, p99 * 1e3, mx * 1e3, frames, 100 * cpu / (wall * nt), nn::blas_info().c_str());
-        std::printf("RESULT ours latency config=%s threads=%s median_ms=%.3f p99_ms=%.3f max_ms=%.3f cpu_pct=%.0f\n",
-                    cname.c_str(), ts.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, 100 * cpu / (wall * nt));
+                    sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, frames, 100 * cpu / (wall * nt), nn::blas_info().c_str());
+        std::printf("RESULT ours latency config=%s threads=%s small_gemm=%s median_ms=%.3f p99_ms=%.3f max_ms=%.3f cpu_pct=%.0f\n",
+                    cname.c_str(), ts.c_str(), sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, 100 * cpu / (wall * nt));
         std::fflush(stdout);
       }
       std::remove(ckpt.c_str());

@@ -3,7 +3,14 @@
 #include <cblas.h>
 #include <omp.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cstdlib>
+
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+#include <immintrin.h>
+#define DIVA_SMALL_GEMM 1
+#endif
 
 #include "nn/error.h"
 
@@ -15,14 +22,168 @@ void check_dims(int64_t M, int64_t N, int64_t K) {
   DIVA_CHECK(M < (int64_t(1) << 31) && N < (int64_t(1) << 31) && K < (int64_t(1) << 31),
              "gemm: size beyond 32-bit BLAS M=", M, " N=", N, " K=", K);
 }
+
+std::atomic<bool> g_small_gemm{true};
+
+// Work (multiply-adds) below which a product runs on one thread: a fork costs more.
+constexpr int64_t kParallelWork = int64_t(1) << 21;
+
+void blas_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
+                int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+  cblas_sgemm(CblasRowMajor, ta ? CblasTrans : CblasNoTrans, tb ? CblasTrans : CblasNoTrans,
+              int(M), int(N), int(K), alpha, A, int(lda), B, int(ldb), beta, C, int(ldc));
+}
+
+#ifdef DIVA_SMALL_GEMM
+// GCC 12 flags its own _mm512_undefined_ps() idiom ("__Y = __Y") inside the unpack
+// intrinsics: a false positive in the compiler's header, not our code.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+// Sixteen vectors to one: lane l of the result is the horizontal sum of v[l]. A transpose
+// tree (15 adds, 30 shuffles), not sixteen separate reductions.
+__attribute__((always_inline)) inline __m512 transpose_sum16(const __m512 (&v)[16]) {
+  __m512 q[4];
+  for (int g = 0; g < 4; ++g) {
+    const __m512* x = v + 4 * g;
+    // Within each 128-bit lane: [x0 x1 x2 x3] pairs, then quads.
+    const __m512 s01 = _mm512_add_ps(_mm512_unpacklo_ps(x[0], x[1]), _mm512_unpackhi_ps(x[0], x[1]));
+    const __m512 s23 = _mm512_add_ps(_mm512_unpacklo_ps(x[2], x[3]), _mm512_unpackhi_ps(x[2], x[3]));
+    q[g] = _mm512_add_ps(_mm512_shuffle_ps(s01, s23, _MM_SHUFFLE(1, 0, 1, 0)),
+                         _mm512_shuffle_ps(s01, s23, _MM_SHUFFLE(3, 2, 3, 2)));
+  }
+  // Across the four 128-bit lanes.
+  const __m512 u01 = _mm512_add_ps(_mm512_shuffle_f32x4(q[0], q[1], _MM_SHUFFLE(2, 0, 2, 0)),
+                                   _mm512_shuffle_f32x4(q[0], q[1], _MM_SHUFFLE(3, 1, 3, 1)));
+  const __m512 u23 = _mm512_add_ps(_mm512_shuffle_f32x4(q[2], q[3], _MM_SHUFFLE(2, 0, 2, 0)),
+                                   _mm512_shuffle_f32x4(q[2], q[3], _MM_SHUFFLE(3, 1, 3, 1)));
+  return _mm512_add_ps(_mm512_shuffle_f32x4(u01, u23, _MM_SHUFFLE(2, 0, 2, 0)),
+                       _mm512_shuffle_f32x4(u01, u23, _MM_SHUFFLE(3, 1, 3, 1)));
+}
+
+// Row i of a 4x4 result block (lanes 4i..4i+3 of r) into C: nr <= 4 columns,
+// alpha * r + beta * C (C is not read when beta is 0).
+template <int I>
+__attribute__((always_inline)) inline void store_row(__m512 r, __mmask8 m, float beta, float* c) {
+  const __m128 v = _mm512_extractf32x4_ps(r, I);
+  if (beta == 0.0f)
+    _mm_mask_storeu_ps(c, m, v);
+  else
+    _mm_mask_storeu_ps(c, m, _mm_fmadd_ps(_mm_set1_ps(beta), _mm_maskz_loadu_ps(m, c), v));
+}
+
+// One block of C = alpha * A W^T + beta * C: mr <= 4 rows of A (M x K) against nr <= 4 rows
+// of W (N x K), both read along K, so neither operand is packed. Rows past mr / nr repeat
+// the last one and their results are dropped.
+__attribute__((always_inline)) inline void dot_block(int64_t K, const float* A, int64_t lda, int mr,
+                                                     const float* W, int64_t ldw, int nr, float alpha,
+                                                     float beta, float* C, int64_t ldc) {
+  const float* a[4];
+  const float* w[4];
+  for (int i = 0; i < 4; ++i) a[i] = A + std::min(i, mr - 1) * lda;
+  for (int j = 0; j < 4; ++j) w[j] = W + std::min(j, nr - 1) * ldw;
+  __m512 acc[16];
+  for (auto& v : acc) v = _mm512_setzero_ps();
+  auto step = [&](__m512 (&av)[4], __m512 (&wv)[4]) {
+    for (int i = 0; i < 4; ++i)
+      for (int j = 0; j < 4; ++j) acc[4 * i + j] = _mm512_fmadd_ps(av[i], wv[j], acc[4 * i + j]);
+  };
+  int64_t k = 0;
+  for (; k + 16 <= K; k += 16) {
+    __m512 av[4], wv[4];
+    for (int i = 0; i < 4; ++i) av[i] = _mm512_loadu_ps(a[i] + k);
+    for (int j = 0; j < 4; ++j) {
+      wv[j] = _mm512_loadu_ps(w[j] + k);
+      asm("" : "+v"(wv[j]));  // keep it in a register: folded, it would be loaded 4 times
+    }
+    step(av, wv);
+  }
+  if (k < K) {
+    const __mmask16 m = __mmask16((1u << (K - k)) - 1);
+    __m512 av[4], wv[4];
+    for (int i = 0; i < 4; ++i) av[i] = _mm512_maskz_loadu_ps(m, a[i] + k);
+    for (int j = 0; j < 4; ++j) wv[j] = _mm512_maskz_loadu_ps(m, w[j] + k);
+    step(av, wv);
+  }
+  const __m512 r = _mm512_mul_ps(_mm512_set1_ps(alpha), transpose_sum16(acc));
+  const __mmask8 m = __mmask8((1u << nr) - 1);
+  store_row<0>(r, m, beta, C);
+  if (mr > 1) store_row<1>(r, m, beta, C + ldc);
+  if (mr > 2) store_row<2>(r, m, beta, C + 2 * ldc);
+  if (mr > 3) store_row<3>(r, m, beta, C + 3 * ldc);
+}
+
+// C (M x N) = alpha * A (M x K) W^T + beta * C, W (N x K) row-major: the Linear forward
+// y = x W^T at few rows (per-frame inference), where OpenBLAS spends much of its time
+// packing W. Column blocks of 4 are split across threads; each output is summed in one
+// fixed order, whatever the thread count.
+void small_gemm_nt(int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda,
+                   const float* W, int64_t ldw, float beta, float* C, int64_t ldc) {
+  const int64_t nb = (N + 3) / 4;
+  const bool par = !omp_in_parallel() && omp_get_max_threads() > 1 && M * N * K >= kParallelWork;
+#pragma omp parallel for schedule(static) if (par)
+  for (int64_t jb = 0; jb < nb; ++jb) {
+    const int64_t j = 4 * jb;
+    const int nr = int(std::min<int64_t>(4, N - j));
+    // At inference W comes from memory, read once per frame: while this block of W is used
+    // against every row block of A, the next one is fetched, a share per row block.
+    const int64_t next_rows = std::min<int64_t>(4, N - j - 4), lines = (K + 15) / 16;
+    const int64_t row_blocks = (M + 3) / 4, per = (next_rows * lines + row_blocks - 1) / row_blocks;
+    int64_t fetched = 0;
+    for (int64_t i = 0; i < M; i += 4) {
+      for (int64_t e = std::min(next_rows * lines, fetched + per); fetched < e; ++fetched)
+        _mm_prefetch(reinterpret_cast<const char*>(W + (j + 4 + fetched / lines) * ldw + 16 * (fetched % lines)),
+                     _MM_HINT_T0);
+      dot_block(K, A + i * lda, lda, int(std::min<int64_t>(4, M - i)), W + j * ldw, ldw, nr, alpha,
+                beta, C + i * ldc + j, ldc);
+    }
+  }
+}
+#pragma GCC diagnostic pop
+#endif
+
+// Rows (or columns) of C split across the threads, each block one single-threaded BLAS
+// call (OpenBLAS's OpenMP build runs single-threaded inside our parallel region). At the
+// training shapes this scales better than OpenBLAS's own partitioning.
+void split_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
+                 int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc,
+                 int nt) {
+  const bool by_rows = M >= N;
+  const int64_t total = by_rows ? M : N;
+  const int64_t unit = 16;  // block edges on whole SIMD widths
+#pragma omp parallel num_threads(nt)
+  {
+    const int t = omp_get_thread_num(), n = omp_get_num_threads();
+    const int64_t units = (total + unit - 1) / unit;
+    const int64_t u0 = units * t / n, u1 = units * (t + 1) / n;
+    const int64_t s = std::min(total, u0 * unit), e = std::min(total, u1 * unit);
+    if (e > s) {
+      if (by_rows)
+        blas_sgemm(ta, tb, e - s, N, K, alpha, ta ? A + s : A + s * lda, lda, B, ldb, beta,
+                   C + s * ldc, ldc);
+      else
+        blas_sgemm(ta, tb, M, e - s, K, alpha, A, lda, tb ? B + s * ldb : B + s, ldb, beta, C + s,
+                   ldc);
+    }
+  }
+}
 }  // namespace
 
 void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
           int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
   check_dims(M, N, K);
   if (M == 0 || N == 0) return;
-  cblas_sgemm(CblasRowMajor, ta ? CblasTrans : CblasNoTrans, tb ? CblasTrans : CblasNoTrans,
-              int(M), int(N), int(K), alpha, A, int(lda), B, int(ldb), beta, C, int(ldc));
+#ifdef DIVA_SMALL_GEMM
+  if (!ta && tb && M <= kSmallGemmRows && K > 0 && g_small_gemm.load(std::memory_order_relaxed)) {
+    small_gemm_nt(M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+    return;
+  }
+#endif
+  const int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
+  if (nt > 1 && M * N * K >= kParallelWork * nt && std::max(M, N) >= 64 * nt)
+    split_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc, nt);
+  else
+    blas_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }
 
 void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, double alpha, const double* A,
@@ -32,6 +193,16 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, double alpha, const
   cblas_dgemm(CblasRowMajor, ta ? CblasTrans : CblasNoTrans, tb ? CblasTrans : CblasNoTrans,
               int(M), int(N), int(K), alpha, A, int(lda), B, int(ldb), beta, C, int(ldc));
 }
+
+bool small_gemm_available() {
+#ifdef DIVA_SMALL_GEMM
+  return true;
+#else
+  return false;
+#endif
+}
+
+void set_small_gemm_enabled(bool on) { g_small_gemm.store(on); }
 
 void set_num_threads(int n) {
   if (n <= 0) return;
@@ -46,6 +217,7 @@ std::string blas_info() {
   s += ", core ";
   s += openblas_get_corename();
   s += ", " + std::to_string(openblas_get_num_threads()) + " threads";
+  if (!small_gemm_available()) s += ", no AVX-512 small-product kernel (all products through the BLAS)";
   if (const char* ct = std::getenv("OPENBLAS_CORETYPE")) {
     s += " (OPENBLAS_CORETYPE=";
     s += ct;

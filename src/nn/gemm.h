@@ -2,14 +2,27 @@
 // GEMM: the one route every matrix product takes.
 //
 // Row-major C (M x N) = alpha * op(A) * op(B) + beta * C, op = transpose when the flag
-// is set; lda/ldb/ldc are row strides. The fast path is OpenBLAS (its OpenMP build, which
-// shares our libgomp runtime and turns itself single-threaded inside our parallel
-// regions). bench/bench_gemm compares it with Eigen's GEMM and the machine's peak. The
-// plain triple loop beside it is the reference the tests hold it to.
+// is set; lda/ldb/ldc are row strides. Three routes, all for float:
+//  - A W^T with at most kSmallGemmRows rows (the Linear forward at per-frame inference):
+//    our AVX-512 dot-product kernel, which reads W in place instead of packing it on
+//    every call as OpenBLAS does (src/nn/gemm.cpp; compiled only with AVX-512);
+//  - large products outside a parallel region with several threads: rows (or columns) of
+//    C split across our OpenMP threads, one single-threaded OpenBLAS call each;
+//  - everything else, and all of double: OpenBLAS (its OpenMP build, which shares our
+//    libgomp runtime and turns itself single-threaded inside our parallel regions).
+// bench/bench_gemm compares the routes with Eigen's GEMM and the machine's peak. The
+// plain triple loop beside it is the reference the tests hold them to.
 #include <cstdint>
 #include <string>
 
 namespace diva::nn {
+
+constexpr int64_t kSmallGemmRows = 96;
+// Whether the small-product kernel was compiled in (the CPU target has AVX-512).
+bool small_gemm_available();
+// Turns the small-product kernel off (those products then take the BLAS) or back on, so a
+// benchmark can time both routes in one process. On by default where compiled.
+void set_small_gemm_enabled(bool on);
 
 void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
           const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,

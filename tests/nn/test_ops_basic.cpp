@@ -2,6 +2,8 @@
 // reduction, shape and matrix ops, with forward values checked on hand cases.
 #include <catch2/catch.hpp>
 
+#include <cmath>
+
 #include "nn/nn.h"
 #include "support/gradcheck.h"
 
@@ -146,4 +148,74 @@ TEST_CASE("gemm: BLAS matches the reference loop on odd shapes, both dtypes", "[
                                tb ? K : N, 0.0, Cd2.data<double>(), N);
         for (int64_t i = 0; i < M * N; ++i) REQUIRE(Cd.get(i) == Approx(Cd2.get(i)).epsilon(1e-12).margin(1e-12));
       }
+}
+
+namespace {
+// nn::gemm against the reference loop on one float shape with padded row strides; C starts
+// as NaN when beta is 0 (it must be overwritten, not scaled).
+void check_gemm_route(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float beta, Rng& rng) {
+  const int64_t lda = (ta ? M : K) + 3, ldb = (tb ? K : N) + 5, ldc = N + 2;
+  Tensor A = randn({(ta ? K : M) * lda}, rng), B = randn({(tb ? N : K) * ldb}, rng);
+  Tensor C = beta == 0.0f ? Tensor::full({M * ldc}, std::nanf("")) : randn({M * ldc}, rng);
+  Tensor C2 = C.clone();
+  gemm(ta, tb, M, N, K, 0.75f, A.data<float>(), lda, B.data<float>(), ldb, beta, C.data<float>(), ldc);
+  gemm_reference<float>(ta, tb, M, N, K, 0.75f, A.data<float>(), lda, B.data<float>(), ldb, beta,
+                        C2.data<float>(), ldc);
+  for (int64_t i = 0; i < M; ++i)
+    for (int64_t j = 0; j < N; ++j) {
+      INFO("ta=" << ta << " tb=" << tb << " M=" << M << " N=" << N << " K=" << K << " beta=" << beta
+                 << " at (" << i << ", " << j << ")");
+      REQUIRE(C.get(i * ldc + j) == Approx(C2.get(i * ldc + j)).epsilon(1e-4).margin(1e-4));
+    }
+  for (int64_t i = 0; i < M; ++i)  // the padding between rows is never written
+    for (int64_t j = N; j < ldc; ++j) {
+      const float a = C.get(i * ldc + j), b = C2.get(i * ldc + j);
+      REQUIRE(((std::isnan(a) && std::isnan(b)) || a == b));
+    }
+}
+}  // namespace
+
+TEST_CASE("gemm: the small-product kernel and the threaded split match the reference", "[gemm]") {
+  Rng rng(11);
+  const int saved = num_threads();
+  for (int nt : {1, 2}) {
+    set_num_threads(nt);
+    // A W^T at few rows: the AVX-512 kernel where compiled (tails in M, N and K, the
+    // threshold itself), the BLAS otherwise.
+    for (int64_t M : {int64_t(1), int64_t(3), int64_t(4), int64_t(5), int64_t(29), kSmallGemmRows})
+      for (int64_t N : {1, 3, 4, 7, 130})
+        for (int64_t K : {1, 15, 16, 17, 100})
+          for (float beta : {0.0f, 2.0f}) check_gemm_route(false, true, M, N, K, beta, rng);
+    check_gemm_route(false, true, kSmallGemmRows + 1, 64, 48, 1.0f, rng);
+    check_gemm_route(false, true, 29, 1024, 256, 0.0f, rng);  // large enough to be threaded
+    // Large products split by rows (M >= N) and by columns, every transpose.
+    for (bool ta : {false, true})
+      for (bool tb : {false, true}) {
+        check_gemm_route(ta, tb, 301, 70, 150, 0.0f, rng);
+        check_gemm_route(ta, tb, 60, 290, 170, 1.0f, rng);
+      }
+  }
+  set_num_threads(saved);
+}
+
+TEST_CASE("gemm: results do not depend on the thread count", "[gemm]") {
+  Rng rng(12);
+  const int saved = num_threads();
+  const int64_t shapes[][3] = {{29, 1024, 256}, {87, 256, 1024}, {700, 256, 300}, {64, 700, 300}};
+  for (auto& s : shapes) {
+    const int64_t M = s[0], N = s[1], K = s[2];
+    Tensor A = randn({M * K}, rng), B = randn({N * K}, rng);
+    Tensor C1 = Tensor::zeros({M * N}), C2 = Tensor::zeros({M * N});
+    set_num_threads(1);
+    gemm(false, true, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), K, 0.0f, C1.data<float>(), N);
+    set_num_threads(2);
+    gemm(false, true, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), K, 0.0f, C2.data<float>(), N);
+    INFO("M=" << M << " N=" << N << " K=" << K);
+    if (M <= kSmallGemmRows && small_gemm_available()) {  // one fixed summation order per output
+      for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == C2.get(i));
+    } else {
+      for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == Approx(C2.get(i)).epsilon(1e-4).margin(1e-3));  // sums of 300 terms ~ 17
+    }
+  }
+  set_num_threads(saved);
 }

@@ -176,6 +176,7 @@ BModel::BModel(const NetOptions& o, Rng& rng) : Module("BModel") {
   encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
   full_dec = register_module("full_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kFullDim, o.dec_kernel, rng));
   contact_dec = register_module("contact_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kContactDim, o.dec_kernel, rng));
+  residual = o.blend_residual;
 }
 
 BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor& p_traj, Rng* rng) {
@@ -186,7 +187,10 @@ BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor&
   Tensor tokens = ops::concat({pos->forward(embed_x->forward(x)), pos->forward(embed_proj->forward(p_proj)),
                                pos->forward(embed_traj->forward(p_traj))}, 1);  // (B, 3T, d)
   Tensor h = ops::slice(encoder->forward(tokens, Tensor(), rng), 1, 0, T);    // (B, T, d)
-  return {full_dec->forward(h), ops::sigmoid(contact_dec->forward(h))};
+  Tensor full = full_dec->forward(h);
+  if (residual)
+    full = ops::add(full, ops::mul_scalar(ops::add(ops::slice(p_proj, 2, 0, kFullDim), ops::slice(p_traj, 2, 0, kFullDim)), 0.5));
+  return {full, ops::sigmoid(contact_dec->forward(h))};
 }
 
 RegressionModel::RegressionModel(const NetOptions& o, Rng& rng) : Module("RegressionModel") {

@@ -45,6 +45,9 @@ struct NetOptions {
   int64_t dec_hidden = 128; // conv decoder width
   int64_t dec_kernel = 29;  // first decoder conv; padding kernel / 2 keeps T
   bool norm_first = false;  // post-norm, PyTorch's default
+  // B-Model output: false (the paper, §3.7) decodes the full body outright; true decodes a
+  // correction added to the mean of the two streams' bodies (ARCHITECTURE.md).
+  bool blend_residual = false;
   nn::EncoderOptions encoder() const;
 };
 
@@ -138,7 +141,9 @@ class PModel : public nn::Module {
 // (209 -> d, the R_traj one already re-expressed in R_proj), positional encoding on each,
 // concatenated along time (3T tokens) -> transformer encoder -> conv decoders. The
 // decoders read the T output tokens of the UC-input stream (the first T), which attend to
-// both P-Model streams; the output is in R_proj.
+// both P-Model streams; the output is in R_proj. With NetOptions::blend_residual the full
+// body is the decoded value plus the mean of the two streams' full bodies (the R_traj one
+// already in R_proj); contacts are decoded outright either way.
 class BModel : public nn::Module {
  public:
   BModel(const NetOptions& o, nn::Rng& rng);
@@ -150,6 +155,7 @@ class BModel : public nn::Module {
   std::shared_ptr<nn::PositionalEncoding> pos;
   std::shared_ptr<nn::TransformerEncoder> encoder;
   std::shared_ptr<ConvDecoder> full_dec, contact_dec;
+  bool residual = false;  // NetOptions::blend_residual
 };
 
 // AvatarPoser-style baseline: x (B, T, 81) in R_proj -> Linear(81 -> d) -> positional

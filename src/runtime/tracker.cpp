@@ -389,6 +389,11 @@ struct Tracker::Impl {
     const int64_t d = h.size(2);
     decoder_last_frame(*b.full_dec, h.data<float>(), kWindow, d, out.full);
     decoder_last_frame(*b.contact_dec, h.data<float>(), kWindow, d, out.contact);
+    if (b.residual) {  // as BModel::forward: plus the mean of the streams' last frames
+      const float* pp = out.proj.pose().data<float>() + (kWindow - 1) * model::kCondDim;
+      const float* pt = traj_in_proj.data<float>() + (kWindow - 1) * model::kCondDim;
+      for (int64_t k = 0; k < model::kFullDim; ++k) out.full[k] += (pp[k] + pt[k]) * 0.5f;
+    }
     for (float& c : out.contact) c = float(1.0 / (1.0 + std::exp(-double(c))));
   }
 

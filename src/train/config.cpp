@@ -60,6 +60,7 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   n.dec_hidden = t.get_int("model.dec_hidden", n.dec_hidden);
   n.dec_kernel = t.get_int("model.dec_kernel", n.dec_kernel);
   n.norm_first = t.get_bool("model.norm_first", n.norm_first);
+  n.blend_residual = t.get_bool("model.blend_residual", n.blend_residual);
   n.arch = parse_named<model::Arch>(t, "model.arch", model::arch_name(n.arch), model::parse_arch);
 
   model::LossWeights& w = c.loss;
@@ -183,7 +184,7 @@ std::string TrainConfig::to_toml() const {
     << "frames = " << net.frames << "\ndim = " << net.dim << "\nheads = " << net.heads << "\nlayers = " << net.layers
     << "\nff = " << net.ff << "\ndropout = " << net.dropout << "\nlatent = " << net.latent
     << "\ndec_hidden = " << net.dec_hidden << "\ndec_kernel = " << net.dec_kernel << "\nnorm_first = " << b(net.norm_first)
-    << "\narch = " << str(model::arch_name(net.arch))
+    << "\narch = " << str(model::arch_name(net.arch)) << "\nblend_residual = " << b(net.blend_residual)
     << "\n\n[loss]\npose = " << loss.pose << "\nvel = " << loss.vel << "\ncontact = " << loss.contact
     << "\nconsist = " << loss.consist << "\nkl = " << loss.kl
     << "\n\n[cvae]\nprev_dropout = " << cvae.prev_dropout << "\nprev_dropout_mode = " << str(cvae.prev_dropout_mode)

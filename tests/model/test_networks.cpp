@@ -234,16 +234,29 @@ TEST_CASE("gradcheck: UC, L, B and calibration models at a tiny size", "[network
       return ops::concat({ops::reshape(m.decode(z, v[1], nullptr), {2, -1}), mu, lv}, 1);
     }, in, gco);
   }
-  {
-    BModel m(o, rng);
+  for (const bool residual : {false, true}) {
+    NetOptions ob = o;
+    ob.blend_residual = residual;
+    BModel m(ob, rng);
     m.to(nn::DType::F64);
     V in{diva::test::rand64({2, 5, kInputDim}, 5), diva::test::rand64({2, 5, kCondDim}, 6),
          diva::test::rand64({2, 5, kCondDim}, 7)};
     params_into(m, in);
-    CHECK_GRAD("BModel", [&](const V& v) {
+    CHECK_GRAD(residual ? "BModel (residual)" : "BModel", [&](const V& v) {
       BModel::Out r = m.forward(v[0], v[1], v[2], nullptr);
       return ops::concat({r.full, r.contact}, 2);
     }, in, gco);
+    if (residual) {  // the decoded value plus the mean of the streams' full bodies
+      nn::NoGrad ng;
+      const Tensor a = m.forward(in[0], in[1], in[2], nullptr).full;
+      m.residual = false;
+      const Tensor b = m.forward(in[0], in[1], in[2], nullptr).full;
+      for (int64_t i = 0; i < a.numel(); ++i) {
+        const int64_t c = i % kFullDim, bt = i / kFullDim;
+        const double mean = 0.5 * (in[1].get(bt * kCondDim + c) + in[2].get(bt * kCondDim + c));
+        REQUIRE(a.get(i) == Approx(b.get(i) + mean).epsilon(1e-12).margin(1e-12));
+      }
+    }
   }
   {
     CalibModel m(16, rng);

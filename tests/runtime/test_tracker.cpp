@@ -31,9 +31,29 @@ struct RefFrame {
   float contact[2];
 };
 
+// The untrained checkpoint with the residual B-Model (model.blend_residual): same weights,
+// its config says so.
+std::string residual_checkpoint() {
+  static const std::string path = [] {
+    train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+    lm.config.net.blend_residual = true;
+    lm.model->blend->residual = true;
+    const std::filesystem::path dir = std::filesystem::path(DIVA_BINARY_DIR) / "test_tmp";
+    std::filesystem::create_directories(dir);
+    const std::string p = (dir / "untrained_residual.h5").string();
+    nn::CheckpointInfo info;
+    info.config = lm.config.to_toml();
+    info.step = lm.step;
+    nn::save_checkpoint(p, *lm.model, nullptr, info);
+    return p;
+  }();
+  return path;
+}
+
 // evaluate_online's world-space pose of every predicted frame of one clip.
-std::vector<RefFrame> reference(const data::Clip& clip, bool sample_z, uint64_t seed) {
-  train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+std::vector<RefFrame> reference(const data::Clip& clip, bool sample_z, uint64_t seed,
+                                const std::string& checkpoint = untrained_checkpoint()) {
+  train::LoadedFModel lm = train::load_fmodel(checkpoint);
   std::vector<RefFrame> out(size_t(clip.frames));
   train::OnlineOptions oo;
   oo.sample_z = sample_z;
@@ -72,8 +92,8 @@ std::vector<TrackerPose> run(Tracker& tr, const std::vector<TrackerFrame>& frame
   return out;
 }
 
-Tracker make(const TrackerOptions& o = {}) {
-  Tracker t = Tracker::from_file(untrained_checkpoint(), o);
+Tracker make(const TrackerOptions& o = {}, const std::string& checkpoint = untrained_checkpoint()) {
+  Tracker t = Tracker::from_file(checkpoint, o);
   double off[kTrackerJoints][3];
   for (int j = 0; j < kTrackerJoints; ++j)
     for (int k = 0; k < 3; ++k) off[j][k] = runtime_clip().offsets(j, k);
@@ -126,18 +146,19 @@ TEST_CASE("runtime: tracker-only frame tables give the training features bit for
 TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seeded z, 1 and 2 threads)", "[runtime]") {
   const data::Clip& clip = runtime_clip();
   const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
+  for (const std::string& ckpt : {untrained_checkpoint(), residual_checkpoint()})
   for (const bool sample_z : {false, true}) {
-    const std::vector<RefFrame> ref = reference(clip, sample_z, 7);
+    const std::vector<RefFrame> ref = reference(clip, sample_z, 7, ckpt);
     for (const int threads : {1, 2}) {
       TrackerOptions o;
       o.sample_z = sample_z;
       o.seed = 7;
       o.threads = threads;
-      Tracker tr = make(o);
+      Tracker tr = make(o, ckpt);
       const std::vector<TrackerPose> got = run(tr, frames);
       const Diff d = compare(got, ref);
-      INFO("sample_z " << sample_z << " threads " << threads << ": max |dp| " << d.pos << " m, |dR| " << d.rot
-                       << ", |dc| " << d.contact);
+      INFO(ckpt << ", sample_z " << sample_z << " threads " << threads << ": max |dp| " << d.pos << " m, |dR| " << d.rot
+                << ", |dc| " << d.contact);
       CHECK(d.pos < 1e-4);
       CHECK(d.rot < 1e-4);
       CHECK(d.contact < 1e-4);

@@ -94,15 +94,19 @@ TEST_CASE("config: the shipped configs load", "[config]") {
   }
 }
 
-TEST_CASE("config: model.arch and data.accel select the ablations and round-trip", "[config]") {
-  TrainConfig c = TrainConfig::from_toml(Toml::parse("[model]\narch = \"avatarposer\"\n[data]\naccel = \"finite_diff\"\n", "x"));
+TEST_CASE("config: model.arch, model.blend_residual and data.accel select the ablations and round-trip", "[config]") {
+  TrainConfig c = TrainConfig::from_toml(Toml::parse(
+      "[model]\narch = \"avatarposer\"\nblend_residual = true\n[data]\naccel = \"finite_diff\"\n", "x"));
   CHECK(c.net.arch == model::Arch::AvatarPoser);
+  CHECK(c.net.blend_residual);
   CHECK(c.data.accel == data::AccelSource::FiniteDiff);
   TrainConfig d = TrainConfig::from_toml(Toml::parse(c.to_toml(), "dump"));
   CHECK(d.net.arch == model::Arch::AvatarPoser);
+  CHECK(d.net.blend_residual);
   CHECK(d.data.accel == data::AccelSource::FiniteDiff);
   const TrainConfig def = TrainConfig::from_toml(Toml::parse("", "empty"));
   CHECK(def.net.arch == model::Arch::DivaTrack);
+  CHECK_FALSE(def.net.blend_residual);  // the paper's B-Model
   CHECK(def.data.accel == data::AccelSource::Imu);
   const std::string a = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"poser\"\n", "b.toml")); });
   CHECK(a.find("b.toml: key 'model.arch'") != std::string::npos);

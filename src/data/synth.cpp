@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <set>
 #include <sstream>
 #include <type_traits>
@@ -1116,6 +1117,40 @@ std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vec
   return out;
 }
 
+std::string generator_stamp(const GenOptions& opt) {
+  std::ostringstream s;
+  s.precision(12);
+  s << "seed = " << opt.seed << "\nsubjects = " << opt.subjects << "\ntest_subjects = " << opt.test_subjects
+    << "\nval_subjects = " << opt.val_subjects << "\nhours = " << opt.hours << "\nclip_seconds = " << opt.clip_seconds
+    << "\nfps = " << opt.clip.fps << "\nacc_noise = " << opt.clip.acc_noise
+    << "\ncalibration = " << (opt.clip.calibration ? "true" : "false") << "\n";
+  return s.str();
+}
+
+std::vector<std::string> generator_mismatches(const std::string& dir, const GenOptions& opt) {
+  const std::string path = (std::filesystem::path(dir) / "generator.txt").string();
+  std::ifstream in(path);
+  DIVA_CHECK(in.good(), "generator_mismatches: ", path, " is missing");
+  auto parse = [](std::istream& is) {
+    std::map<std::string, std::string> kv;
+    std::string line;
+    while (std::getline(is, line)) {
+      const size_t eq = line.find(" = ");
+      if (eq != std::string::npos) kv[line.substr(0, eq)] = line.substr(eq + 3);
+    }
+    return kv;
+  };
+  std::istringstream want_text(generator_stamp(opt));
+  const auto have = parse(in), want = parse(want_text);
+  std::vector<std::string> diff;
+  for (const auto& [k, v] : want) {
+    const auto it = have.find(k);
+    const std::string h = it == have.end() ? "nothing" : it->second;
+    if (h != v) diff.push_back(k + ": the folder has " + h + ", asked for " + v);
+  }
+  return diff;
+}
+
 GenSummary generate_dataset(const std::string& dir, const GenOptions& opt) {
   DIVA_CHECK(opt.subjects >= 1 && opt.test_subjects >= 0 && opt.val_subjects >= 0 &&
                  opt.test_subjects + opt.val_subjects < opt.subjects,
@@ -1189,6 +1224,12 @@ GenSummary generate_dataset(const std::string& dir, const GenOptions& opt) {
     }
   }
   DIVA_CHECK(error.empty(), "generate_dataset: ", error);
+  {  // before the manifest, which marks the dataset complete
+    const std::string stamp = (std::filesystem::path(dir) / "generator.txt").string();
+    std::ofstream out(stamp);
+    out << generator_stamp(opt);
+    DIVA_CHECK(out.good(), "generate_dataset: cannot write ", stamp);
+  }
   write_manifest((std::filesystem::path(dir) / "manifest.tsv").string(), sum.clips);
   for (const auto& e : sum.clips) sum.seconds_of_motion += double(e.frames) / e.fps;
   sum.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -85,9 +85,17 @@ struct GenSummary {
   double wall_seconds = 0;
 };
 
-// Generates a dataset into `dir` (created if needed): clip_XXXX.h5 files and manifest.tsv.
-// Clips are generated in parallel (OpenMP) and written by the calling thread only.
+// Generates a dataset into `dir` (created if needed): clip_XXXX.h5 files, generator.txt
+// (the options it was made with, generator_stamp) and, last, manifest.tsv. Clips are
+// generated in parallel (OpenMP) and written by the calling thread only.
 GenSummary generate_dataset(const std::string& dir, const GenOptions& opt);
+
+// The options a generated dataset depends on, one "key = value" line each (seed, subjects,
+// test_subjects, val_subjects, hours, clip_seconds, fps, acc_noise, calibration).
+std::string generator_stamp(const GenOptions& opt);
+// Lines in which `dir`'s generator.txt differs from generator_stamp(opt), each as
+// "key: the folder has X, asked for Y". Throws when the folder has no generator.txt.
+std::vector<std::string> generator_mismatches(const std::string& dir, const GenOptions& opt);
 
 // manifest.tsv: one line per clip, tab-separated, header first (docs/FORMAT.md).
 void write_manifest(const std::string& path, const std::vector<ManifestEntry>& entries);

@@ -89,10 +89,6 @@ std::string ensure_dataset(const DataConfig& d, const std::function<void(const s
     return d.dir;
   }
   const std::string dir = d.gen_dir;
-  if (fs::exists(dir + "/manifest.tsv")) {
-    log("data: using generated dataset " + dir);
-    return dir;
-  }
   data::GenOptions g;
   g.seed = d.gen_seed;
   g.subjects = d.gen_subjects;
@@ -100,6 +96,21 @@ std::string ensure_dataset(const DataConfig& d, const std::function<void(const s
   g.val_subjects = d.gen_val_subjects;
   g.hours = d.gen_hours;
   g.clip_seconds = d.gen_clip_seconds;
+  if (fs::exists(dir + "/manifest.tsv")) {
+    if (!fs::exists(dir + "/generator.txt")) {
+      log("data: using generated dataset " + dir + " (it predates generator.txt: its generation options are not checked)");
+      return dir;
+    }
+    const std::vector<std::string> diff = data::generator_mismatches(dir, g);
+    if (!diff.empty()) {
+      std::string msg;
+      for (const std::string& s : diff) msg += "\n  " + s;
+      DIVA_FAIL("data.gen_dir '", dir, "' holds a dataset generated with other options than this config's data.gen_*:",
+                msg, "\nDelete the folder to regenerate it, or point data.gen_dir elsewhere.");
+    }
+    log("data: using generated dataset " + dir);
+    return dir;
+  }
   log("data: generating " + fmt("%.2f", d.gen_hours) + " h of synthetic Xsens motion, " +
       std::to_string(d.gen_subjects) + " subjects, into " + dir);
   data::GenSummary s = data::generate_dataset(dir, g);

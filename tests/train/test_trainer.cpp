@@ -188,3 +188,34 @@ TEST_CASE("trainer: calibration MLP learns bone offsets and reports Table 3 erro
   CHECK(s.mean_error_cm < 10.0);  // bones are 5-50 cm; an untrained MLP is off by about that much
   CHECK(fs::exists(s.checkpoint));
 }
+
+TEST_CASE("trainer: a generated dataset made with other options is refused, naming them", "[trainer]") {
+  const std::string dir = tmp_dir("stamp");
+  DataConfig d = ci_config(dir).data;
+  std::vector<std::string> lines;
+  auto log = [&](const std::string& s) { lines.push_back(s); };
+  REQUIRE(ensure_dataset(d, log) == d.gen_dir);  // generates
+  REQUIRE(fs::exists(d.gen_dir + "/generator.txt"));
+  lines.clear();
+  CHECK(ensure_dataset(d, log) == d.gen_dir);  // the same options: reused
+  REQUIRE(!lines.empty());
+  CHECK(lines.back().find("using generated dataset") != std::string::npos);
+
+  DataConfig other = d;
+  other.gen_subjects = d.gen_subjects + 1;
+  other.gen_hours = d.gen_hours * 2;
+  const std::string m = error_of([&] { ensure_dataset(other, log); });
+  INFO(m);
+  CHECK(m.find(d.gen_dir) != std::string::npos);
+  CHECK(m.find("subjects: the folder has " + std::to_string(d.gen_subjects) + ", asked for " +
+               std::to_string(other.gen_subjects)) != std::string::npos);
+  CHECK(m.find("hours: the folder has") != std::string::npos);
+  CHECK(m.find("seed:") == std::string::npos);  // only what differs
+  CHECK(m.find("Delete the folder") != std::string::npos);
+
+  // A dataset from before the stamp existed is used as it is, and the log says so.
+  fs::remove(d.gen_dir + "/generator.txt");
+  lines.clear();
+  CHECK(ensure_dataset(other, log) == d.gen_dir);
+  CHECK(lines.back().find("not checked") != std::string::npos);
+}

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """PyTorch twin of bench/bench_latency.cpp: the F-Model's per-frame forward at batch 1, in
 eval mode under torch.inference_mode(), z = 0, for the paper configuration and the quick
-one (configs/quick.toml's model section). The model is tools/fmodel_twin.py's FModel (the
+one (configs/quick.toml's model section, read from the file). The model is tools/fmodel_twin.py's FModel (the
 parity engineer's independent twin); its training forward needs a ground-truth lower body
 for the CVAE encoder, so the inference path (UC -> condition -> L decoder per stream, the
 R_traj pose rotated into R_proj, B-Model) is composed here from its modules, as our
@@ -21,6 +21,7 @@ import os
 import statistics
 import sys
 import time
+import tomllib
 
 import torch
 
@@ -30,7 +31,14 @@ sys.path.insert(0, HERE)
 import fmodel_twin as twin  # noqa: E402
 from torch_fmodel import blas_info  # noqa: E402
 
-QUICK = dict(dim=64, heads=4, layers=2, ff=128, dropout=0.1, latent=32, dec_hidden=32, dec_kernel=29)
+NET_KEYS = ("dim", "heads", "layers", "ff", "dropout", "latent", "dec_hidden", "dec_kernel")
+
+
+def quick_model():
+    """configs/quick.toml's model section: the twin's NetOptions, and model.blend_residual."""
+    with open(os.path.join(HERE, "..", "configs", "quick.toml"), "rb") as f:
+        m = tomllib.load(f).get("model", {})
+    return twin.NetOptions(**{k: m[k] for k in NET_KEYS if k in m}), bool(m.get("blend_residual", False))
 
 
 def stream(net, x, prev_lower, latent):
@@ -40,12 +48,15 @@ def stream(net, x, prev_lower, latent):
     return torch.cat([upper, net.l.decode(z, cond), contact], dim=2)
 
 
-def forward(model, xp, xt, lp, lt, R):
+def forward(model, xp, xt, lp, lt, R, residual):
     xp = (xp - model.mean_proj) / model.std_proj
     xt = (xt - model.mean_traj) / model.std_traj
     p_proj = stream(model.proj, xp, lp, model.o.latent)
-    p_traj = stream(model.traj, xt, lt, model.o.latent)
-    return model.blend(xp, p_proj, twin.rotate_pose(p_traj, R))
+    p_traj = twin.rotate_pose(stream(model.traj, xt, lt, model.o.latent), R)
+    full, contact = model.blend(xp, p_proj, p_traj)
+    if residual:  # model.blend_residual: plus the mean of the streams' full bodies
+        full = full + 0.5 * (p_proj[..., :207] + p_traj[..., :207])
+    return full, contact
 
 
 def percentile(v, q):
@@ -61,7 +72,7 @@ def main():
     ap.add_argument("--warmup", type=int, default=200)
     a = ap.parse_args()
     for cname in a.configs.split(","):
-        o = twin.NetOptions() if cname == "paper" else twin.NetOptions(**QUICK)
+        o, residual = (twin.NetOptions(), False) if cname == "paper" else quick_model()
         torch.manual_seed(1)
         model = twin.FModel(o).eval()
         n_params = sum(p.numel() for p in model.parameters())
@@ -76,7 +87,7 @@ def main():
             with torch.inference_mode():
                 for i in range(a.warmup + a.frames):
                     t0, c0 = time.perf_counter(), time.process_time()
-                    full, contact = forward(model, xp, xt, lp, lt, R)
+                    full, contact = forward(model, xp, xt, lp, lt, R, residual)
                     sec, csec = time.perf_counter() - t0, time.process_time() - c0
                     if i >= a.warmup:
                         dt.append(sec)

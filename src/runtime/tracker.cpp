@@ -380,9 +380,10 @@ struct Tracker::Impl {
       set_threads(nt);
     }
     const model::BModel& b = *m.blend;
+    const Tensor proj_pose = out.proj.pose();
     const Tensor traj_in_proj = model::rotate_pose(out.traj.pose(), in.traj_to_proj);
     const Tensor tokens = nn::ops::concat({b.pos->forward(b.embed_x->forward(pin.x)),
-                                           b.pos->forward(b.embed_proj->forward(out.proj.pose())),
+                                           b.pos->forward(b.embed_proj->forward(proj_pose)),
                                            b.pos->forward(b.embed_traj->forward(traj_in_proj))},
                                           1);  // (1, 3T, d) as BModel::forward
     const Tensor h = b.encoder->forward(tokens, Tensor(), nullptr);  // the decoders read the first T
@@ -390,7 +391,7 @@ struct Tracker::Impl {
     decoder_last_frame(*b.full_dec, h.data<float>(), kWindow, d, out.full);
     decoder_last_frame(*b.contact_dec, h.data<float>(), kWindow, d, out.contact);
     if (b.residual) {  // as BModel::forward: plus the mean of the streams' last frames
-      const float* pp = out.proj.pose().data<float>() + (kWindow - 1) * model::kCondDim;
+      const float* pp = proj_pose.data<float>() + (kWindow - 1) * model::kCondDim;
       const float* pt = traj_in_proj.data<float>() + (kWindow - 1) * model::kCondDim;
       for (int64_t k = 0; k < model::kFullDim; ++k) out.full[k] += (pp[k] + pt[k]) * 0.5f;
     }

@@ -31,13 +31,12 @@ struct RefFrame {
   float contact[2];
 };
 
-// The untrained checkpoint with the residual B-Model (model.blend_residual): same weights,
-// its config says so.
+// The untrained checkpoint with the residual B-Model (model.blend_residual): same weights;
+// the loaders build the model from the config text, so that is all that changes.
 std::string residual_checkpoint() {
   static const std::string path = [] {
     train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
     lm.config.net.blend_residual = true;
-    lm.model->blend->residual = true;
     const std::filesystem::path dir = std::filesystem::path(DIVA_BINARY_DIR) / "test_tmp";
     std::filesystem::create_directories(dir);
     const std::string p = (dir / "untrained_residual.h5").string();
@@ -146,6 +145,7 @@ TEST_CASE("runtime: tracker-only frame tables give the training features bit for
 TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seeded z, 1 and 2 threads)", "[runtime]") {
   const data::Clip& clip = runtime_clip();
   const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
+  REQUIRE(train::load_fmodel(residual_checkpoint()).model->blend->residual);  // the variant is really built
   for (const std::string& ckpt : {untrained_checkpoint(), residual_checkpoint()})
   for (const bool sample_z : {false, true}) {
     const std::vector<RefFrame> ref = reference(clip, sample_z, 7, ckpt);

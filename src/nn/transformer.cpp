@@ -55,9 +55,16 @@ TransformerEncoderLayer::TransformerEncoderLayer(const EncoderLayerOptions& o, R
 Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
   auto sa = [&](const Tensor& h) { return dropout1->forward(self_attn->forward(h, key_mask, rng), rng); };
   auto ff = [&](const Tensor& h) {
-    // linear1 + ReLU fused (same math as ops::relu(linear1->forward(h))).
-    Tensor a = ops::linear_relu(h, linear1->weight, linear1->bias);
-    return dropout2->forward(linear2->forward(dropout->forward(a, rng)), rng);
+    // linear1, ReLU and dropout fused: the same math and draws as
+    // dropout->forward(ops::relu(linear1->forward(h)), rng).
+    Tensor a;
+    if (dropout->is_training() && dropout->p > 0.0) {
+      DIVA_CHECK(rng != nullptr, "Dropout(p=", dropout->p, ") in training mode needs an Rng");
+      a = ops::linear_relu_dropout(h, linear1->weight, linear1->bias, dropout->p, true, *rng);
+    } else {
+      a = ops::linear_relu(h, linear1->weight, linear1->bias);
+    }
+    return dropout2->forward(linear2->forward(a), rng);
   };
   if (options.norm_first) {
     Tensor h = ops::add(x, sa(norm1->forward(x)));

@@ -151,6 +151,17 @@ TEST_CASE("attention: dropout_keep (its mask source) equals sequential Rng::unif
       INFO("n = " << n << " p = " << p << " first mismatch at " << bad);
       CHECK(bad == -1);
       CHECK(a.state() == b.state());
+      // The float64 variant (gradient checks) draws the same decisions.
+      Rng c(n + 17), d(n + 17);
+      std::vector<double> keep64(static_cast<size_t>(n));
+      ops::dropout_keep<double>(c, p, n, keep64.data());
+      const double scale64 = 1.0 / (1.0 - p);
+      bad = -1;
+      for (int64_t i = 0; i < n && bad < 0; ++i)
+        if (keep64[size_t(i)] != (d.uniform() >= p ? scale64 : 0.0)) bad = i;
+      INFO("float64: first mismatch at " << bad);
+      CHECK(bad == -1);
+      CHECK(c.state() == d.state());
     }
   }
 }
@@ -164,4 +175,45 @@ TEST_CASE("attention: linear_relu (the encoder's fused feed-forward input) equal
   CHECK_GRAD("linear_relu", [](const V& v) { return ops::linear_relu(v[0], v[1], v[2]); }, V{x, w, b});
   CHECK_GRAD("linear_relu no bias", [](const V& v) { return ops::linear_relu(v[0], v[1]); },
              V{rand64({7, 6}, 4), rand64({3, 6}, 5)});
+}
+
+TEST_CASE("attention: linear_relu_dropout equals dropout(relu(linear)) bit for bit", "[attention][dropout][grad]") {
+  // Float32 at the feed-forward's width, large enough for the lane-jumped mask path: the
+  // output, every gradient and the Rng afterwards are those of the composite.
+  for (int threads : {1, 2}) {
+    set_num_threads(threads);
+    Tensor x = rand64({9, 29, 32}, 11).to(DType::F32), w = rand64({300, 32}, 12).to(DType::F32);
+    Tensor b = rand64({300}, 13).to(DType::F32), R = rand64({9, 29, 300}, 14).to(DType::F32);
+    for (Tensor* t : {&x, &w, &b}) t->set_requires_grad(true);
+    auto grads = [&](bool fused) {
+      for (Tensor* t : {&x, &w, &b}) t->zero_grad();
+      Rng rng(5);
+      Tensor y = fused ? ops::linear_relu_dropout(x, w, b, 0.3, true, rng)
+                       : ops::dropout(ops::relu(ops::linear(x, w, b)), 0.3, true, rng);
+      backward(ops::sum(ops::mul(y, R)));
+      return std::make_tuple(y, x.grad(), w.grad(), b.grad(), rng.state());
+    };
+    const auto [yf, gxf, gwf, gbf, sf] = grads(true);
+    const auto [yc, gxc, gwc, gbc, sc] = grads(false);
+    INFO(threads << " threads");
+    CHECK(yf.to_vector() == yc.to_vector());
+    CHECK(gxf.to_vector() == gxc.to_vector());
+    CHECK(gwf.to_vector() == gwc.to_vector());
+    CHECK(gbf.to_vector() == gbc.to_vector());
+    CHECK(sf == sc);
+  }
+  set_num_threads(1);
+  // Eval and p = 0: plain linear_relu, no draws.
+  Tensor x = rand64({3, 4, 6}, 1), w = rand64({5, 6}, 2), b = rand64({5}, 3, 2.0);
+  Rng rng(9);
+  const auto before = rng.state();
+  CHECK(ops::linear_relu_dropout(x, w, b, 0.5, false, rng).to_vector() == ops::linear_relu(x, w, b).to_vector());
+  CHECK(ops::linear_relu_dropout(x, w, b, 0.0, true, rng).to_vector() == ops::linear_relu(x, w, b).to_vector());
+  CHECK(rng.state() == before);
+  CHECK_THROWS_AS(ops::linear_relu_dropout(x, w, b, 1.5, true, rng), diva::Error);
+  // Float64 gradient check, the mask fixed by the seed; the bias keeps outputs off the kink.
+  CHECK_GRAD("linear_relu_dropout", [](const V& v) {
+    Rng r(21);
+    return ops::linear_relu_dropout(v[0], v[1], v[2], 0.4, true, r);
+  }, V{x, w, b});
 }

@@ -2,7 +2,10 @@
 // operand folds the batch into M so the whole batch is one large product.
 #include "nn/ops/matmul.h"
 
+#include <algorithm>
+
 #include "nn/gemm.h"
+#include "nn/ops/dropout.h"
 #include "nn/ops/elementwise.h"
 #include "nn/tape.h"
 
@@ -128,10 +131,27 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
 
 namespace {
 
+// db (out) = column sums of G (rows, out), each column summed over the rows in order (the
+// same sums for any thread count); columns split across threads in blocks of 64.
+template <class T>
+void column_sums(const T* G, int64_t rows, int64_t outf, T* db) {
+  constexpr int64_t kBlock = 64;
+  const int64_t blocks = (outf + kBlock - 1) / kBlock;
+#pragma omp parallel for schedule(static) if (rows * outf > (1 << 18))
+  for (int64_t cb = 0; cb < blocks; ++cb) {
+    const int64_t j0 = cb * kBlock, j1 = std::min(outf, j0 + kBlock);
+    for (int64_t j = j0; j < j1; ++j) db[j] = T(0);
+    for (int64_t r = 0; r < rows; ++r)
+      for (int64_t j = j0; j < j1; ++j) db[j] += G[r * outf + j];
+  }
+}
+
 // x: (..., in); weight: (out, in); bias: (out) or undefined. out: (..., out) =
-// x W^T + b, then max(0, .) in place when relu is set (the fused epilogue of the encoder's
-// feed-forward: one pass less forward and backward, and no separate pre-activation kept).
-Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tensor& bias, bool relu) {
+// x W^T + b, then, when relu is set, max(0, .) in place and, when drop_p > 0, the dropout
+// keep-scales multiplied in (the fused epilogue of the encoder's feed-forward: the output
+// is the only thing kept for backward, since relu'(pre) * keep = [out > 0] * scale).
+Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tensor& bias, bool relu,
+                   double drop_p = 0.0, Rng* rng = nullptr) {
   DIVA_CHECK(w.dim() == 2, op, ": weight must be (out, in), got ", w.shape());
   DIVA_CHECK(x.dim() >= 1 && x.shape().at(-1) == w.shape()[1], op, ": input ", x.shape(),
              " does not end in ", w.shape()[1], " (weight ", w.shape(), ")");
@@ -142,6 +162,7 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
                " for weight ", w.shape());
     check_same_dtype(op, x, bias);
   }
+  const bool drop = drop_p > 0.0;
   Shape os = x.shape();
   os[os.size() - 1] = outf;
   Tensor out = Tensor::empty(os, x.dtype());
@@ -156,8 +177,14 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
     }
     gemm(false, true, rows, outf, in, T(1), x.data<T>(), in, w.data<T>(), in,
          bias.defined() ? T(1) : T(0), Y, outf);
-    if (relu) {
-      const int64_t n = rows * outf;
+    const int64_t n = rows * outf;
+    if (drop) {  // relu then dropout, as the composite: out = max(pre, 0) * keep
+      Tensor keep = Tensor::empty(os, x.dtype());
+      T* pk = keep.data<T>();
+      dropout_keep<T>(*rng, drop_p, n, pk);
+#pragma omp parallel for schedule(static) if (n > (1 << 15))
+      for (int64_t i = 0; i < n; ++i) Y[i] = (Y[i] > T(0) ? Y[i] : T(0)) * pk[i];
+    } else if (relu) {
 #pragma omp parallel for schedule(static) if (n > (1 << 15))
       for (int64_t i = 0; i < n; ++i) Y[i] = Y[i] > T(0) ? Y[i] : T(0);
     }
@@ -165,18 +192,26 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
   Tape& tape = Tape::current();
   if (tape.wants({&x, &w, &bias})) {
     Tensor y = relu ? out : Tensor();  // relu'(pre) = [y > 0]: the output is the gate
-    tape.record(op, {&x, &w, &bias}, out, [x, w, y, rows, in, outf](BackwardCtx& c) {
+    // The keep-scale of a kept entry, exactly as dropout_keep writes it; 1 without dropout.
+    const double scale = !drop ? 1.0 : drop_p < 1.0 ? 1.0 / (1.0 - drop_p) : 0.0;
+    tape.record(op, {&x, &w, &bias}, out, [x, w, y, rows, in, outf, drop, scale](BackwardCtx& c) {
       Tensor g = c.grad_out();
       dispatch(g.dtype(), [&](auto z) {
         using T = decltype(z);
-        if (y.defined()) {  // through the ReLU: gate the gradient (0 at 0, as PyTorch)
+        if (y.defined()) {  // through the ReLU (and dropout): gate the gradient (0 at 0, as PyTorch)
           Tensor gg = Tensor::empty(g.shape(), g.dtype());
           const T* pg = g.data<T>();
           const T* py = y.data<T>();
           T* po = gg.data<T>();
           const int64_t n = rows * outf;
+          if (drop) {
+            const T s = T(scale);
 #pragma omp parallel for schedule(static) if (n > (1 << 15))
-          for (int64_t i = 0; i < n; ++i) po[i] = py[i] > T(0) ? pg[i] : T(0);
+            for (int64_t i = 0; i < n; ++i) po[i] = py[i] > T(0) ? pg[i] * s : T(0);
+          } else {
+#pragma omp parallel for schedule(static) if (n > (1 << 15))
+            for (int64_t i = 0; i < n; ++i) po[i] = py[i] > T(0) ? pg[i] : T(0);
+          }
           g = gg;
         }
         const T* G = g.data<T>();
@@ -191,10 +226,8 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
           c.add(1, gw);
         }
         if (c.needs(2)) {  // db = column sums of G
-          Tensor gb = Tensor::zeros(Shape{outf}, g.dtype());
-          T* pb = gb.data<T>();
-          for (int64_t r = 0; r < rows; ++r)
-            for (int64_t j = 0; j < outf; ++j) pb[j] += G[r * outf + j];
+          Tensor gb = Tensor::empty(Shape{outf}, g.dtype());
+          column_sums(G, rows, outf, gb.data<T>());
           c.add(2, gb);
         }
       });
@@ -212,6 +245,13 @@ Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {
 
 Tensor linear_relu(const Tensor& x, const Tensor& w, const Tensor& bias) {
   return linear_impl("linear_relu", x, w, bias, true);
+}
+
+Tensor linear_relu_dropout(const Tensor& x, const Tensor& w, const Tensor& bias, double p, bool training,
+                           Rng& rng) {
+  DIVA_CHECK(p >= 0.0 && p <= 1.0, "linear_relu_dropout: p = ", p, " outside [0, 1] for input ", x.shape());
+  if (!training || p == 0.0) return linear_impl("linear_relu", x, w, bias, true);  // draws nothing, as dropout
+  return linear_impl("linear_relu_dropout", x, w, bias, true, p, &rng);
 }
 
 }  // namespace diva::nn::ops

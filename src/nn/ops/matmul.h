@@ -1,5 +1,6 @@
 #pragma once
 // Matrix products: batched matmul with optional transposes, and Linear (x W^T + b).
+#include "nn/rng.h"
 #include "nn/tensor.h"
 
 namespace diva::nn::ops {
@@ -15,5 +16,12 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor
 // relu(linear(x, weight, bias)) as one op: the ReLU is applied in place on the product and
 // its backward gates the gradient by the output, so no pre-activation is stored.
 Tensor linear_relu(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor());
+
+// dropout(relu(linear(x, weight, bias)), p, training, rng) as one op, bit for bit: the same
+// draws of rng, the same output and gradients. Backward gates the gradient by the output
+// ([out > 0] * 1 / (1 - p)), so neither the pre-activation nor the mask is kept. Not
+// training, or p = 0: linear_relu, drawing nothing.
+Tensor linear_relu_dropout(const Tensor& x, const Tensor& weight, const Tensor& bias, double p, bool training,
+                           Rng& rng);
 
 }  // namespace diva::nn::ops

@@ -14,7 +14,12 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 #include <vector>
+
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 
 #include "nn/ops/dropout.h"
 #include "nn/ops/elementwise.h"
@@ -47,35 +52,115 @@ inline void vstore(T* p, const typename Simd<T>::V& v) {
 
 inline int64_t round_up(int64_t n, int64_t w) { return (n + w - 1) / w * w; }
 
+// n values from src to dst: the rows here are 29-32 values, too short for a memcpy call.
+template <class T>
+inline void copy_row(T* __restrict dst, const T* __restrict src, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) dst[i] = src[i];
+}
+
+#if defined(__AVX512F__)
+// GCC 12 flags its own _mm512_undefined_ps() idiom ("__Y = __Y") inside the AVX-512
+// intrinsics once they are inlined here: a false positive in the compiler's header. The
+// suppression covers the helpers below and the kernels they are inlined into.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
+#if defined(__AVX512F__)
+// e^x for 16 floats (x <= 0 here: scores minus their row maximum), within ~2 ulp: x = n ln 2
+// + r with |r| <= ln 2 / 2, a degree-6 polynomial for e^r (the classic Cephes expf
+// coefficients), scaled by 2^n. Below -88.38 the result is the smallest normal or 0.
+inline __m512 exp16(__m512 x) {
+  x = _mm512_max_ps(x, _mm512_set1_ps(-88.3762626647949f));
+  const __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
+                                        _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
+  r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
+  __m512 y = _mm512_set1_ps(1.9875691500e-4f);
+  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(1.3981999507e-3f));
+  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(8.3334519073e-3f));
+  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(4.1665795894e-2f));
+  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(1.6666665459e-1f));
+  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(5.0000001201e-1f));
+  y = _mm512_fmadd_ps(_mm512_mul_ps(y, r), r, _mm512_add_ps(r, _mm512_set1_ps(1.0f)));
+  return _mm512_scalef_ps(y, n);
+}
+
+// Horizontal max and sum of 16 floats by a butterfly of in-register shuffles (GCC 12's
+// _mm512_reduce_* intrinsics trip its own -Wmaybe-uninitialized).
+inline float hmax16(__m512 v) {
+  v = _mm512_max_ps(v, _mm512_shuffle_f32x4(v, v, 0x4E));
+  v = _mm512_max_ps(v, _mm512_shuffle_f32x4(v, v, 0xB1));
+  v = _mm512_max_ps(v, _mm512_permute_ps(v, 0x4E));
+  v = _mm512_max_ps(v, _mm512_permute_ps(v, 0xB1));
+  return _mm512_cvtss_f32(v);
+}
+inline float hsum16(__m512 v) {
+  v = _mm512_add_ps(v, _mm512_shuffle_f32x4(v, v, 0x4E));
+  v = _mm512_add_ps(v, _mm512_shuffle_f32x4(v, v, 0xB1));
+  v = _mm512_add_ps(v, _mm512_permute_ps(v, 0x4E));
+  v = _mm512_add_ps(v, _mm512_permute_ps(v, 0xB1));
+  return _mm512_cvtss_f32(v);
+}
+
+// Softmax of one padded float row of `chunks` x 16 scores in place, over the lanes set in
+// valid[c] (keys that exist and are not padding); every other lane becomes 0, and so does
+// a row with no valid lane, as softmax_forward.
+inline void softmax_row16(float* si, int64_t chunks, const __mmask16* valid) {
+  __m512 m = _mm512_set1_ps(-std::numeric_limits<float>::infinity());
+  for (int64_t c = 0; c < chunks; ++c) m = _mm512_mask_max_ps(m, valid[c], m, _mm512_loadu_ps(si + 16 * c));
+  const float mx = hmax16(m);
+  if (mx == -std::numeric_limits<float>::infinity()) {
+    for (int64_t c = 0; c < chunks; ++c) _mm512_storeu_ps(si + 16 * c, _mm512_setzero_ps());
+    return;
+  }
+  const __m512 vm = _mm512_set1_ps(mx);
+  __m512 sum = _mm512_setzero_ps();
+  for (int64_t c = 0; c < chunks; ++c) {
+    const __m512 e = _mm512_maskz_mov_ps(valid[c], exp16(_mm512_sub_ps(_mm512_loadu_ps(si + 16 * c), vm)));
+    _mm512_storeu_ps(si + 16 * c, e);
+    sum = _mm512_add_ps(sum, e);
+  }
+  const __m512 inv = _mm512_set1_ps(1.0f / hsum16(sum));
+  for (int64_t c = 0; c < chunks; ++c) _mm512_storeu_ps(si + 16 * c, _mm512_mul_ps(_mm512_loadu_ps(si + 16 * c), inv));
+}
+#endif
+
 // C (M, N) = A (M, K) B (K, N) for the tiny per-head products (29 x 32 x 32 in the paper
 // config), row-major with row strides lda, ldb, ldc; N is a multiple of the SIMD width.
-// Blocks of 4 rows x 2 registers keep 8 accumulators in registers. Every C element sums
-// over k in ascending order whichever block computes it, so the result does not depend on
-// M, on the blocking or on the thread that runs it.
-template <class T>
+// With TA, A is stored transposed, (K, M) with row stride lda, and C = A^T B: the same
+// kernel, only the broadcast entries of A are read down a column. Blocks of 4 rows x 2
+// registers keep 8 accumulators in registers. Every C element sums over k in ascending
+// order whichever block computes it, so the result does not depend on M, on the blocking
+// or on the thread that runs it.
+template <class T, bool TA = false>
 void small_gemm(int64_t M, int64_t N, int64_t K, const T* A, int64_t lda, const T* B, int64_t ldb, T* C,
                 int64_t ldc) {
   using V = typename Simd<T>::V;
   constexpr int64_t W = Simd<T>::W;
+  // Entry (row i, k) of the logical A.
+  const int64_t si = TA ? 1 : lda, sk = TA ? lda : 1;
   int64_t i = 0;
   for (; i + 4 <= M; i += 4) {
-    const T* a0 = A + i * lda;
-    const T* a1 = a0 + lda;
-    const T* a2 = a1 + lda;
-    const T* a3 = a2 + lda;
+    const T* a0 = A + i * si;
+    const T* a1 = a0 + si;
+    const T* a2 = a1 + si;
+    const T* a3 = a2 + si;
     int64_t j = 0;
     for (; j + 2 * W <= N; j += 2 * W) {
       V c00{}, c01{}, c10{}, c11{}, c20{}, c21{}, c30{}, c31{};
       for (int64_t k = 0; k < K; ++k) {
         const V b0 = vload(B + k * ldb + j), b1 = vload(B + k * ldb + j + W);
-        c00 += a0[k] * b0;
-        c01 += a0[k] * b1;
-        c10 += a1[k] * b0;
-        c11 += a1[k] * b1;
-        c20 += a2[k] * b0;
-        c21 += a2[k] * b1;
-        c30 += a3[k] * b0;
-        c31 += a3[k] * b1;
+        const T x0 = a0[k * sk], x1 = a1[k * sk], x2 = a2[k * sk], x3 = a3[k * sk];
+        c00 += x0 * b0;
+        c01 += x0 * b1;
+        c10 += x1 * b0;
+        c11 += x1 * b1;
+        c20 += x2 * b0;
+        c21 += x2 * b1;
+        c30 += x3 * b0;
+        c31 += x3 * b1;
       }
       T* c = C + i * ldc + j;
       vstore(c, c00), vstore(c + W, c01), vstore(c + ldc, c10), vstore(c + ldc + W, c11);
@@ -86,20 +171,20 @@ void small_gemm(int64_t M, int64_t N, int64_t K, const T* A, int64_t lda, const 
       V c0{}, c1{}, c2{}, c3{};
       for (int64_t k = 0; k < K; ++k) {
         const V b = vload(B + k * ldb + j);
-        c0 += a0[k] * b;
-        c1 += a1[k] * b;
-        c2 += a2[k] * b;
-        c3 += a3[k] * b;
+        c0 += a0[k * sk] * b;
+        c1 += a1[k * sk] * b;
+        c2 += a2[k * sk] * b;
+        c3 += a3[k * sk] * b;
       }
       T* c = C + i * ldc + j;
       vstore(c, c0), vstore(c + ldc, c1), vstore(c + 2 * ldc, c2), vstore(c + 3 * ldc, c3);
     }
   }
   for (; i < M; ++i) {
-    const T* a = A + i * lda;
+    const T* a = A + i * si;
     for (int64_t j = 0; j < N; j += W) {
       V c0{};
-      for (int64_t k = 0; k < K; ++k) c0 += a[k] * vload(B + k * ldb + j);
+      for (int64_t k = 0; k < K; ++k) c0 += a[k * sk] * vload(B + k * ldb + j);
       vstore(C + i * ldc + j, c0);
     }
   }
@@ -162,6 +247,9 @@ void attention_forward(const Dims& d, const T* qkv, const uint8_t* pad, const T*
     T* vl = sc.c.data();  // (T, Dp)  v
     T* s = sc.e.data();   // (T, Tp)  scores, then weights
     T* cl = sc.f.data();  // (T, Dp)  context
+#if defined(__AVX512F__)
+    std::vector<__mmask16> valid(size_t(Tp / 16 + 1));
+#endif
 #pragma omp for schedule(static)
     for (int64_t bh = 0; bh < BH; ++bh) {
       const int64_t b = bh / d.H, h = bh % d.H;
@@ -178,32 +266,56 @@ void attention_forward(const Dims& d, const T* qkv, const uint8_t* pad, const T*
       small_gemm<T>(Tn, Tp, D, qs, Dp, kt, Tp, s, Tp);  // scores (T, Tp)
       T* P = probs ? probs + bh * Tn * Tn : nullptr;
       const T* keep_bh = keep ? keep + bh * Tn * Tn : nullptr;
+#if defined(__AVX512F__)
+      constexpr bool kVectorSoftmax = std::is_same_v<T, float>;
+#else
+      constexpr bool kVectorSoftmax = false;
+#endif
+      if constexpr (kVectorSoftmax) {
+#if defined(__AVX512F__)
+        // Float rows in whole registers (Tp is a multiple of 16): keys that exist and are
+        // not padding are the valid lanes.
+        for (int64_t c = 0; c < Tp / 16; ++c) {
+          unsigned m = 0;
+          for (int64_t l = 0; l < 16; ++l) {
+            const int64_t j = 16 * c + l;
+            if (j < Tn && !(pad && pad[b * Tn + j])) m |= 1u << l;
+          }
+          valid[size_t(c)] = __mmask16(m);
+        }
+        for (int64_t i = 0; i < Tn; ++i) softmax_row16(s + i * Tp, Tp / 16, valid.data());
+#endif
+      } else {
+        for (int64_t i = 0; i < Tn; ++i) {
+          T* si = s + i * Tp;
+          // Softmax over keys as softmax_forward: padding keys are -inf logits, an
+          // all-padding row is zeros.
+          if (pad)
+            for (int64_t j = 0; j < Tn; ++j)
+              if (pad[b * Tn + j]) si[j] = ninf;
+          T m = ninf;
+          for (int64_t j = 0; j < Tn; ++j) m = si[j] > m ? si[j] : m;
+          if (m == ninf) {
+            for (int64_t j = 0; j < Tn; ++j) si[j] = T(0);
+          } else {
+            T sum = 0;
+            for (int64_t j = 0; j < Tn; ++j) {
+              si[j] = std::exp(si[j] - m);
+              sum += si[j];
+            }
+            const T inv = T(1) / sum;
+            for (int64_t j = 0; j < Tn; ++j) si[j] *= inv;
+          }
+        }
+      }
       for (int64_t i = 0; i < Tn; ++i) {
         T* si = s + i * Tp;
-        // Softmax over keys exactly as softmax_forward: padding keys are -inf logits,
-        // an all-padding row is zeros.
-        if (pad)
-          for (int64_t j = 0; j < Tn; ++j)
-            if (pad[b * Tn + j]) si[j] = ninf;
-        T m = ninf;
-        for (int64_t j = 0; j < Tn; ++j) m = si[j] > m ? si[j] : m;
-        if (m == ninf) {
-          for (int64_t j = 0; j < Tn; ++j) si[j] = T(0);
-        } else {
-          T sum = 0;
-          for (int64_t j = 0; j < Tn; ++j) {
-            si[j] = std::exp(si[j] - m);
-            sum += si[j];
-          }
-          const T inv = T(1) / sum;
-          for (int64_t j = 0; j < Tn; ++j) si[j] *= inv;
-        }
-        if (P) std::memcpy(P + i * Tn, si, size_t(Tn) * sizeof(T));
+        if (P) copy_row(P + i * Tn, si, Tn);
         if (keep_bh)
           for (int64_t j = 0; j < Tn; ++j) si[j] *= keep_bh[i * Tn + j];
       }
       small_gemm<T>(Tn, Dp, Tn, s, Tp, vl, Dp, cl, Dp);  // context (T, Dp) = w v
-      for (int64_t t = 0; t < Tn; ++t) std::memcpy(out + (b * Tn + t) * d.E + h * D, cl + t * Dp, size_t(D) * sizeof(T));
+      for (int64_t t = 0; t < Tn; ++t) copy_row(out + (b * Tn + t) * d.E + h * D, cl + t * Dp, D);
     }
   }
 }
@@ -224,7 +336,7 @@ void attention_backward(const Dims& d, const T* qkv, const T* probs, const T* ke
     T* kl = sc.b.data();   // (T, Dp)  k
     T* vt = sc.c.data();   // (D, Tp)  v transposed
     T* gl = sc.e.data();   // (T, Dp)  dout rows of the head
-    T* wt = sc.f.data();   // (T, Tp)  w transposed, later dS transposed
+    T* wl = sc.f.data();   // (T, Tp)  w, the weights after dropout
     T* dw = sc.g.data();   // (T, Tp)  dW, then dS
     T* r1 = sc2.a.data();  // (T, Dp)  dV, then dQ
     T* r2 = sc2.b.data();  // (T, Dp)  dK
@@ -241,40 +353,48 @@ void attention_backward(const Dims& d, const T* qkv, const T* probs, const T* ke
         for (int64_t c = 0; c < D; ++c) {
           qs[t * Dp + c] = q[c] * scale;
           kl[t * Dp + c] = k[c];
-          vt[c * Tp + t] = v[c];
           gl[t * Dp + c] = g[c];
         }
+        for (int64_t c = 0; c < D; ++c) vt[c * Tp + t] = v[c];
       }
-      for (int64_t i = 0; i < Tn; ++i)
-        for (int64_t j = 0; j < Tn; ++j)
-          wt[j * Tp + i] = keep_bh ? P[i * Tn + j] * keep_bh[i * Tn + j] : P[i * Tn + j];
-      small_gemm<T>(Tn, Dp, Tn, wt, Tp, gl, Dp, r1, Dp);  // dV (T, Dp) = w^T G
-      for (int64_t t = 0; t < Tn; ++t)
-        std::memcpy(dqkv + ((b * Tn + t) * 3 + 2) * E + h * D, r1 + t * Dp, size_t(D) * sizeof(T));
+      for (int64_t i = 0; i < Tn; ++i) {
+        if (keep_bh)
+          for (int64_t j = 0; j < Tn; ++j) wl[i * Tp + j] = P[i * Tn + j] * keep_bh[i * Tn + j];
+        else
+          copy_row(wl + i * Tp, P + i * Tn, Tn);
+      }
+      small_gemm<T, true>(Tn, Dp, Tn, wl, Tp, gl, Dp, r1, Dp);  // dV (T, Dp) = w^T G
+      for (int64_t t = 0; t < Tn; ++t) copy_row(dqkv + ((b * Tn + t) * 3 + 2) * E + h * D, r1 + t * Dp, D);
       small_gemm<T>(Tn, Tp, D, gl, Dp, vt, Tp, dw, Tp);  // dW (T, Tp) = G V^T
-      // Through dropout and softmax (softmax_backward's order of operations).
+      // Through dropout and softmax (softmax_backward's operations; the row dot in four
+      // interleaved partial sums).
       for (int64_t i = 0; i < Tn; ++i) {
         T* dwi = dw + i * Tp;
         const T* Pi = P + i * Tn;
         if (keep_bh)
           for (int64_t j = 0; j < Tn; ++j) dwi[j] *= keep_bh[i * Tn + j];
-        T dot = 0;
-        for (int64_t j = 0; j < Tn; ++j) dot += dwi[j] * Pi[j];
-        for (int64_t j = 0; j < Tn; ++j) {
-          dwi[j] = Pi[j] * (dwi[j] - dot);  // now dS row i
-          wt[j * Tp + i] = dwi[j];
-        }
+        T part[4] = {0, 0, 0, 0};
+        int64_t j = 0;
+        for (; j + 4 <= Tn; j += 4)
+          for (int u = 0; u < 4; ++u) part[u] += dwi[j + u] * Pi[j + u];
+        for (; j < Tn; ++j) part[0] += dwi[j] * Pi[j];
+        const T dot = (part[0] + part[1]) + (part[2] + part[3]);
+        for (j = 0; j < Tn; ++j) dwi[j] = Pi[j] * (dwi[j] - dot);  // now dS row i
       }
-      small_gemm<T>(Tn, Dp, Tn, dw, Tp, kl, Dp, r1, Dp);  // dQ / scale = dS K
-      small_gemm<T>(Tn, Dp, Tn, wt, Tp, qs, Dp, r2, Dp);  // dK = dS^T (scale q)
+      small_gemm<T>(Tn, Dp, Tn, dw, Tp, kl, Dp, r1, Dp);        // dQ / scale = dS K
+      small_gemm<T, true>(Tn, Dp, Tn, dw, Tp, qs, Dp, r2, Dp);  // dK = dS^T (scale q)
       for (int64_t t = 0; t < Tn; ++t) {
         T* dq = dqkv + ((b * Tn + t) * 3 + 0) * E + h * D;
         for (int64_t c = 0; c < D; ++c) dq[c] = r1[t * Dp + c] * scale;
-        std::memcpy(dqkv + ((b * Tn + t) * 3 + 1) * E + h * D, r2 + t * Dp, size_t(D) * sizeof(T));
+        copy_row(dqkv + ((b * Tn + t) * 3 + 1) * E + h * D, r2 + t * Dp, D);
       }
     }
   }
 }
+
+#if defined(__AVX512F__)
+#pragma GCC diagnostic pop
+#endif
 
 }  // namespace
 

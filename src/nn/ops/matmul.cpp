@@ -131,15 +131,17 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
 
 namespace {
 
-// db (out) = column sums of G (rows, out), each column summed over the rows in order (the
-// same sums for any thread count); columns split across threads in blocks of 64.
+// db (out) = column sums of G (rows, out). Each column is summed over the rows in order,
+// so the sums are the same for any thread count; threads take contiguous column ranges
+// (multiples of 16), each walking the rows once.
 template <class T>
 void column_sums(const T* G, int64_t rows, int64_t outf, T* db) {
-  constexpr int64_t kBlock = 64;
-  const int64_t blocks = (outf + kBlock - 1) / kBlock;
-#pragma omp parallel for schedule(static) if (rows * outf > (1 << 18))
+  const int threads = rows * outf > (1 << 18) ? num_threads() : 1;
+  const int64_t width = std::max<int64_t>(16, (outf / threads + 15) / 16 * 16);
+  const int64_t blocks = (outf + width - 1) / width;
+#pragma omp parallel for schedule(static) num_threads(threads) if (blocks > 1)
   for (int64_t cb = 0; cb < blocks; ++cb) {
-    const int64_t j0 = cb * kBlock, j1 = std::min(outf, j0 + kBlock);
+    const int64_t j0 = cb * width, j1 = std::min(outf, j0 + width);
     for (int64_t j = j0; j < j1; ++j) db[j] = T(0);
     for (int64_t r = 0; r < rows; ++r)
       for (int64_t j = j0; j < j1; ++j) db[j] += G[r * outf + j];

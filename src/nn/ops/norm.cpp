@@ -29,6 +29,63 @@ void check_affine(const char* op, const Tensor& x, const Tensor& p, const char* 
 // block and sums over every row in order, so the result is the same for any thread count.
 constexpr int64_t kColBlock = 32;
 
+// Row reductions in double with kLanes interleaved partial sums, combined in a fixed tree:
+// independent chains that the compiler turns into SIMD, where a single running sum is one
+// serial chain of C dependent adds.
+constexpr int kLanes = 8;
+inline double combine(const double (&a)[kLanes]) {
+  return ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+}
+
+// sum_j x_j
+template <class T>
+double row_sum(const T* x, int64_t C) {
+  double acc[kLanes] = {};
+  int64_t j = 0;
+  for (; j + kLanes <= C; j += kLanes)
+    for (int u = 0; u < kLanes; ++u) acc[u] += double(x[j + u]);
+  for (; j < C; ++j) acc[0] += double(x[j]);
+  return combine(acc);
+}
+
+// sum_j (x_j - mu)^2
+template <class T>
+double row_sq_dev(const T* x, int64_t C, double mu) {
+  double acc[kLanes] = {};
+  int64_t j = 0;
+  for (; j + kLanes <= C; j += kLanes)
+    for (int u = 0; u < kLanes; ++u) {
+      const double d = double(x[j + u]) - mu;
+      acc[u] += d * d;
+    }
+  for (; j < C; ++j) {
+    const double d = double(x[j]) - mu;
+    acc[0] += d * d;
+  }
+  return combine(acc);
+}
+
+// With d_j = g_j w_j (g_j when w is null) and x_hat_j = (x_j - m) q: s1 = sum_j d_j and
+// s2 = sum_j d_j x_hat_j, as layer norm's backward needs them.
+template <class T>
+void row_backward_sums(const T* g, const T* w, const T* x, T m, T q, int64_t C, double& s1, double& s2) {
+  double a1[kLanes] = {}, a2[kLanes] = {};
+  int64_t j = 0;
+  for (; j + kLanes <= C; j += kLanes)
+    for (int u = 0; u < kLanes; ++u) {
+      const T d = w ? g[j + u] * w[j + u] : g[j + u];
+      a1[u] += double(d);
+      a2[u] += double(d) * double((x[j + u] - m) * q);
+    }
+  for (; j < C; ++j) {
+    const T d = w ? g[j] * w[j] : g[j];
+    a1[0] += double(d);
+    a2[0] += double(d) * double((x[j] - m) * q);
+  }
+  s1 = combine(a1);
+  s2 = combine(a2);
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------
@@ -56,15 +113,8 @@ Tensor layer_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, dou
     for (int64_t r = 0; r < rows; ++r) {
       const T* xr = px + r * C;
       T* yr = py + r * C;
-      double s = 0;
-      for (int64_t j = 0; j < C; ++j) s += double(xr[j]);
-      const double mu = s / double(C);
-      double v = 0;
-      for (int64_t j = 0; j < C; ++j) {
-        const double d = double(xr[j]) - mu;
-        v += d * d;
-      }
-      const double rs = 1.0 / std::sqrt(v / double(C) + eps);
+      const double mu = row_sum(xr, C) / double(C);
+      const double rs = 1.0 / std::sqrt(row_sq_dev(xr, C, mu) / double(C) + eps);
       pm[r] = T(mu);
       pr[r] = T(rs);
       const T m = T(mu), q = T(rs);
@@ -101,12 +151,8 @@ Tensor layer_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, dou
             const T* gr = pg + r * C;
             T* o = po + r * C;
             const T m = pm[r], q = pr[r];
-            double s1 = 0, s2 = 0;
-            for (int64_t j = 0; j < C; ++j) {
-              const T d = pw ? gr[j] * pw[j] : gr[j];
-              s1 += double(d);
-              s2 += double(d) * double((xr[j] - m) * q);
-            }
+            double s1, s2;
+            row_backward_sums(gr, pw, xr, m, q, C, s1, s2);
             const T a = T(s1 / double(C)), b = T(s2 / double(C));
             for (int64_t j = 0; j < C; ++j) {
               const T d = pw ? gr[j] * pw[j] : gr[j];

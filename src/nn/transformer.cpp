@@ -9,6 +9,7 @@
 #include "nn/ops/dropout.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/matmul.h"
+#include "nn/ops/norm.h"
 #include "nn/ops/shape.h"
 #include "nn/ops/softmax.h"
 
@@ -53,8 +54,7 @@ TransformerEncoderLayer::TransformerEncoderLayer(const EncoderLayerOptions& o, R
 
 // x: (B, T, E) -> (B, T, E).
 Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
-  auto sa = [&](const Tensor& h) { return dropout1->forward(self_attn->forward(h, key_mask, rng), rng); };
-  auto ff = [&](const Tensor& h) {
+  auto ff_inner = [&](const Tensor& h) {
     // linear1, ReLU and dropout fused: the same math and draws as
     // dropout->forward(ops::relu(linear1->forward(h)), rng).
     Tensor a;
@@ -64,14 +64,20 @@ Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask,
     } else {
       a = ops::linear_relu(h, linear1->weight, linear1->bias);
     }
-    return dropout2->forward(linear2->forward(a), rng);
+    return linear2->forward(a);
   };
   if (options.norm_first) {
-    Tensor h = ops::add(x, sa(norm1->forward(x)));
-    return ops::add(h, ff(norm2->forward(h)));
+    Tensor h = ops::add(x, dropout1->forward(self_attn->forward(norm1->forward(x), key_mask, rng), rng));
+    return ops::add(h, dropout2->forward(ff_inner(norm2->forward(h)), rng));
   }
-  Tensor h = norm1->forward(ops::add(x, sa(x)));
-  return norm2->forward(ops::add(h, ff(h)));
+  // Post-norm: norm(x + dropout(branch)) fused, the same math and draws as
+  // norm1->forward(ops::add(x, dropout1->forward(branch, rng))).
+  auto add_norm = [&](const Tensor& res, const Tensor& branch, const LayerNorm& norm, const Dropout& drop) {
+    return ops::add_dropout_layer_norm(res, branch, norm.weight, norm.bias, norm.options.eps, drop.p,
+                                       drop.is_training(), rng);
+  };
+  Tensor h = add_norm(x, self_attn->forward(x, key_mask, rng), *norm1, *dropout1);
+  return add_norm(h, ff_inner(h), *norm2, *dropout2);
 }
 
 TransformerEncoder::TransformerEncoder(const EncoderOptions& o, Rng& rng)

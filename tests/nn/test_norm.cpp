@@ -52,6 +52,54 @@ TEST_CASE("gradcheck: layer_norm on several shapes", "[norm][grad]") {
   }
 }
 
+TEST_CASE("add_dropout_layer_norm equals layer_norm(x + dropout(y)) bit for bit", "[norm][dropout]") {
+  // Float32 at the encoder's width and enough rows for the lane-jumped mask path: output,
+  // both input gradients, the affine gradients and the Rng afterwards match the composite.
+  for (int threads : {1, 2}) {
+    set_num_threads(threads);
+    Tensor x = rand64({8, 29, 300}, 1).to(DType::F32), y = rand64({8, 29, 300}, 2).to(DType::F32);
+    Tensor w = rand64({300}, 3).to(DType::F32), b = rand64({300}, 4).to(DType::F32);
+    Tensor R = rand64({8, 29, 300}, 5).to(DType::F32);
+    for (Tensor* t : {&x, &y, &w, &b}) t->set_requires_grad(true);
+    for (double p : {0.0, 0.2}) {
+      auto run = [&](bool fused) {
+        for (Tensor* t : {&x, &y, &w, &b}) t->zero_grad();
+        Rng rng(7);
+        Tensor out = fused ? ops::add_dropout_layer_norm(x, y, w, b, 1e-5, p, true, &rng)
+                           : ops::layer_norm(ops::add(x, ops::dropout(y, p, true, rng)), w, b, 1e-5);
+        backward(ops::sum(ops::mul(out, R)));
+        return std::make_tuple(out.to_vector(), x.grad().to_vector(), y.grad().to_vector(), w.grad().to_vector(),
+                               b.grad().to_vector(), rng.state());
+      };
+      INFO(threads << " threads, p = " << p);
+      CHECK(run(true) == run(false));
+    }
+  }
+  set_num_threads(1);
+  // Eval draws nothing and is layer_norm(x + y); a missing Rng in training is an error.
+  Tensor x = rand64({3, 5}, 6), y = rand64({3, 5}, 7), w = rand64({5}, 8), b = rand64({5}, 9);
+  Rng rng(1);
+  const auto before = rng.state();
+  CHECK(ops::add_dropout_layer_norm(x, y, w, b, 1e-5, 0.5, false, &rng).to_vector() ==
+        ops::layer_norm(ops::add(x, y), w, b, 1e-5).to_vector());
+  CHECK(rng.state() == before);
+  CHECK(error_of([&] { ops::add_dropout_layer_norm(x, y, w, b, 1e-5, 0.5, true, nullptr); }).find("needs an Rng") !=
+        std::string::npos);
+  CHECK(error_of([&] { ops::add_dropout_layer_norm(x, rand64({3, 4}, 1), w, b, 1e-5, 0.0, true, nullptr); })
+            .find("differ in shape") != std::string::npos);
+  CHECK_THROWS_AS(ops::add_dropout_layer_norm(x, y, w, b, 1e-5, 1.5, true, &rng), diva::Error);
+}
+
+TEST_CASE("gradcheck: add_dropout_layer_norm with and without dropout", "[norm][grad]") {
+  CHECK_GRAD("add_dropout_layer_norm p=0.3", [](const V& v) {
+    Rng r(11);
+    return ops::add_dropout_layer_norm(v[0], v[1], v[2], v[3], 1e-5, 0.3, true, &r);
+  }, V{rand64({2, 3, 7}, 1), rand64({2, 3, 7}, 2), rand64({7}, 3), rand64({7}, 4)});
+  CHECK_GRAD("add_dropout_layer_norm no dropout, no affine", [](const V& v) {
+    return ops::add_dropout_layer_norm(v[0], v[1], Tensor(), Tensor(), 1e-5, 0.0, true, nullptr);
+  }, V{rand64({4, 6}, 5), rand64({4, 6}, 6)});
+}
+
 TEST_CASE("batch_norm: training statistics, running update with unbiased variance, eval", "[norm]") {
   // (B=2, C=2, T=2): channel 0 holds {1, 3, 5, 7}, channel 1 holds {2, 2, 2, 6}.
   Tensor x = vec64({1, 3, 2, 2, 5, 7, 2, 6}, {2, 2, 2});

@@ -52,10 +52,23 @@ inline void vstore(T* p, const typename Simd<T>::V& v) {
 
 inline int64_t round_up(int64_t n, int64_t w) { return (n + w - 1) / w * w; }
 
-// n values from src to dst: the rows here are 29-32 values, too short for a memcpy call.
+// n values from src to dst: the rows here are 29-32 values, too short for a memcpy call,
+// which GCC makes of any plain copy loop. With AVX-512, masked register moves (never
+// turned into a call); elsewhere the loop.
 template <class T>
 inline void copy_row(T* __restrict dst, const T* __restrict src, int64_t n) {
+#if defined(__AVX512F__)
+  constexpr int64_t W = Simd<T>::W;
+  for (int64_t i = 0; i < n; i += W) {
+    const unsigned m = n - i >= W ? (1u << W) - 1 : (1u << (n - i)) - 1;
+    if constexpr (std::is_same_v<T, float>)
+      _mm512_mask_storeu_ps(dst + i, __mmask16(m), _mm512_maskz_loadu_ps(__mmask16(m), src + i));
+    else
+      _mm512_mask_storeu_pd(dst + i, __mmask8(m), _mm512_maskz_loadu_pd(__mmask8(m), src + i));
+  }
+#else
   for (int64_t i = 0; i < n; ++i) dst[i] = src[i];
+#endif
 }
 
 #if defined(__AVX512F__)
@@ -260,8 +273,8 @@ void attention_forward(const Dims& d, const T* qkv, const uint8_t* pad, const T*
         for (int64_t c = 0; c < D; ++c) {
           qs[t * Dp + c] = q[c] * scale;
           kt[c * Tp + t] = k[c];
-          vl[t * Dp + c] = v[c];
         }
+        copy_row(vl + t * Dp, v, D);
       }
       small_gemm<T>(Tn, Tp, D, qs, Dp, kt, Tp, s, Tp);  // scores (T, Tp)
       T* P = probs ? probs + bh * Tn * Tn : nullptr;
@@ -350,11 +363,9 @@ void attention_backward(const Dims& d, const T* qkv, const T* probs, const T* ke
         const T* k = head_row(qkv, d, b, t, 1, h);
         const T* v = head_row(qkv, d, b, t, 2, h);
         const T* g = dout + (b * Tn + t) * E + h * D;
-        for (int64_t c = 0; c < D; ++c) {
-          qs[t * Dp + c] = q[c] * scale;
-          kl[t * Dp + c] = k[c];
-          gl[t * Dp + c] = g[c];
-        }
+        for (int64_t c = 0; c < D; ++c) qs[t * Dp + c] = q[c] * scale;
+        copy_row(kl + t * Dp, k, D);
+        copy_row(gl + t * Dp, g, D);
         for (int64_t c = 0; c < D; ++c) vt[c * Tp + t] = v[c];
       }
       for (int64_t i = 0; i < Tn; ++i) {

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "nn/ops/dropout.h"
 #include "nn/ops/kernel_util.h"
 #include "nn/tape.h"
 
@@ -89,30 +90,59 @@ void row_backward_sums(const T* g, const T* w, const T* x, T m, T q, int64_t C, 
 }  // namespace
 
 // ---------------------------------------------------------------------------------------
-// layer_norm
-// x: (rows, C); weight, bias: (C); out: (rows, C); saved mean, rstd: (rows).
-Tensor layer_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, double eps) {
-  DIVA_CHECK(x.dim() >= 1, "layer_norm: input must have at least 1 dim, got ", x.shape());
+// layer_norm, and its residual form layer_norm(x + dropout(y))
+namespace {
+
+// The layer norm of s = x, or, when y is defined, of s = x + y * keep (x + y without a
+// keep tensor): s is formed row by row in the same pass, with the composite's arithmetic.
+// Saved for backward: s (x itself in the plain form), mean and rstd (rows); keep.
+// x, y: (rows, C); weight, bias: (C) or undefined; out: (rows, C).
+Tensor layer_norm_impl(const char* op, const Tensor& x, const Tensor& y, const Tensor& keep, const Tensor& weight,
+                       const Tensor& bias, double eps) {
+  DIVA_CHECK(x.dim() >= 1, op, ": input must have at least 1 dim, got ", x.shape());
   const int64_t C = x.shape()[x.dim() - 1];
-  DIVA_CHECK(C > 0, "layer_norm: empty last dim in ", x.shape());
-  check_affine("layer_norm", x, weight, "weight", C);
-  check_affine("layer_norm", x, bias, "bias", C);
+  DIVA_CHECK(C > 0, op, ": empty last dim in ", x.shape());
+  const bool residual = y.defined();
+  if (residual) {
+    check_same_dtype(op, x, y);
+    DIVA_CHECK(x.shape() == y.shape(), op, ": residual ", x.shape(), " and branch ", y.shape(), " differ in shape");
+  }
+  check_affine(op, x, weight, "weight", C);
+  check_affine(op, x, bias, "bias", C);
   const int64_t n = x.numel(), rows = n / C;
   Tensor out = Tensor::empty(x.shape(), x.dtype());
+  Tensor sum = residual ? Tensor::empty(x.shape(), x.dtype()) : x;
   Tensor mean = Tensor::empty(Shape{rows}, x.dtype());
   Tensor rstd = Tensor::empty(Shape{rows}, x.dtype());
   dispatch(x.dtype(), [&](auto z) {
     using T = decltype(z);
     const T* px = x.data<T>();
+    const T* py = residual ? y.data<T>() : nullptr;
+    const T* pk = keep.defined() ? keep.data<T>() : nullptr;
+    T* ps = residual ? sum.data<T>() : nullptr;
     const T* pw = weight.defined() ? weight.data<T>() : nullptr;
     const T* pb = bias.defined() ? bias.data<T>() : nullptr;
-    T* py = out.data<T>();
+    T* po = out.data<T>();
     T* pm = mean.data<T>();
     T* pr = rstd.data<T>();
 #pragma omp parallel for schedule(static) if (n > kParallelElems)
     for (int64_t r = 0; r < rows; ++r) {
       const T* xr = px + r * C;
-      T* yr = py + r * C;
+      if (residual) {  // s = x + dropout(y): add(x, y * keep) of the composite
+        T* sr = ps + r * C;
+        const T* yr = py + r * C;
+        if (pk) {
+          // Product, then sum, in two loops over the row (in L1): one loop would be
+          // contracted into an FMA and round differently from the composite.
+          const T* kr = pk + r * C;
+          for (int64_t j = 0; j < C; ++j) sr[j] = yr[j] * kr[j];
+          for (int64_t j = 0; j < C; ++j) sr[j] = xr[j] + sr[j];
+        } else {
+          for (int64_t j = 0; j < C; ++j) sr[j] = xr[j] + yr[j];
+        }
+        xr = sr;
+      }
+      T* yr = po + r * C;
       const double mu = row_sum(xr, C) / double(C);
       const double rs = 1.0 / std::sqrt(row_sq_dev(xr, C, mu) / double(C) + eps);
       pm[r] = T(mu);
@@ -127,70 +157,107 @@ Tensor layer_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, dou
     }
   });
   Tape& tape = Tape::current();
-  if (tape.wants({&x, &weight, &bias})) {
-    tape.record("layer_norm", {&x, &weight, &bias}, out,
-                [x, weight, mean, rstd, rows, C](BackwardCtx& c) {
-      // x_hat = (x - mean) * rstd, dxh = g * w:
-      // dx = rstd * (dxh - mean_j(dxh) - x_hat * mean_j(dxh * x_hat))
-      // dw = sum_rows g * x_hat, db = sum_rows g.
-      const Tensor& g = c.grad_out();
-      dispatch(x.dtype(), [&](auto z) {
-        using T = decltype(z);
-        const T* px = x.data<T>();
-        const T* pg = g.data<T>();
-        const T* pw = weight.defined() ? weight.data<T>() : nullptr;
-        const T* pm = mean.data<T>();
-        const T* pr = rstd.data<T>();
-        const int64_t n = rows * C;
-        if (c.needs(0)) {
-          Tensor gx = Tensor::empty(x.shape(), x.dtype());
-          T* po = gx.data<T>();
+  const bool wanted = residual ? tape.wants({&x, &y, &weight, &bias}) : tape.wants({&x, &weight, &bias});
+  if (!wanted) return out;
+  // Input slots: x, [y,] weight, bias.
+  const int iw = residual ? 2 : 1, ib = iw + 1;
+  auto backward = [sum, keep, weight, mean, rstd, rows, C, residual, iw, ib](BackwardCtx& c) {
+    // x_hat = (s - mean) * rstd, dxh = g * w:
+    // ds = rstd * (dxh - mean_j(dxh) - x_hat * mean_j(dxh * x_hat)); dx = ds, dy = ds * keep
+    // dw = sum_rows g * x_hat, db = sum_rows g.
+    const Tensor& g = c.grad_out();
+    dispatch(sum.dtype(), [&](auto z) {
+      using T = decltype(z);
+      const T* px = sum.data<T>();
+      const T* pg = g.data<T>();
+      const T* pw = weight.defined() ? weight.data<T>() : nullptr;
+      const T* pk = keep.defined() ? keep.data<T>() : nullptr;
+      const T* pm = mean.data<T>();
+      const T* pr = rstd.data<T>();
+      const int64_t n = rows * C;
+      const bool need_x = c.needs(0), need_y = residual && c.needs(1);
+      if (need_x || need_y) {
+        // ds is dx; dy is ds itself without dropout, else ds * keep in the same pass.
+        const bool own_y = need_y && pk;
+        Tensor gs = Tensor::empty(sum.shape(), sum.dtype());
+        Tensor gy = own_y ? Tensor::empty(sum.shape(), sum.dtype()) : Tensor();
+        T* po = gs.data<T>();
+        T* pgy = own_y ? gy.data<T>() : nullptr;
 #pragma omp parallel for schedule(static) if (n > kParallelElems)
+        for (int64_t r = 0; r < rows; ++r) {
+          const T* xr = px + r * C;
+          const T* gr = pg + r * C;
+          T* o = po + r * C;
+          const T m = pm[r], q = pr[r];
+          double s1, s2;
+          row_backward_sums(gr, pw, xr, m, q, C, s1, s2);
+          const T a = T(s1 / double(C)), b = T(s2 / double(C));
+          for (int64_t j = 0; j < C; ++j) {
+            const T d = pw ? gr[j] * pw[j] : gr[j];
+            o[j] = q * (d - a - (xr[j] - m) * q * b);
+          }
+          if (own_y) {
+            const T* kr = pk + r * C;
+            T* oy = pgy + r * C;
+            for (int64_t j = 0; j < C; ++j) oy[j] = o[j] * kr[j];
+          }
+        }
+        if (need_y) c.add(1, own_y ? gy : gs);
+        if (need_x) c.add(0, gs);
+      }
+      if (c.needs(iw) || c.needs(ib)) {
+        Tensor gw = Tensor::zeros(Shape{C}, sum.dtype()), gb = Tensor::zeros(Shape{C}, sum.dtype());
+        T* pgw = gw.data<T>();
+        T* pgb = gb.data<T>();
+        const int64_t blocks = (C + kColBlock - 1) / kColBlock;
+#pragma omp parallel for schedule(static) if (n > kParallelElems)
+        for (int64_t bk = 0; bk < blocks; ++bk) {
+          const int64_t j0 = bk * kColBlock, j1 = std::min(C, j0 + kColBlock);
+          double aw[kColBlock] = {}, ab[kColBlock] = {};
           for (int64_t r = 0; r < rows; ++r) {
             const T* xr = px + r * C;
             const T* gr = pg + r * C;
-            T* o = po + r * C;
             const T m = pm[r], q = pr[r];
-            double s1, s2;
-            row_backward_sums(gr, pw, xr, m, q, C, s1, s2);
-            const T a = T(s1 / double(C)), b = T(s2 / double(C));
-            for (int64_t j = 0; j < C; ++j) {
-              const T d = pw ? gr[j] * pw[j] : gr[j];
-              o[j] = q * (d - a - (xr[j] - m) * q * b);
-            }
-          }
-          c.add(0, gx);
-        }
-        if (c.needs(1) || c.needs(2)) {
-          Tensor gw = Tensor::zeros(Shape{C}, x.dtype()), gb = Tensor::zeros(Shape{C}, x.dtype());
-          T* pgw = gw.data<T>();
-          T* pgb = gb.data<T>();
-          const int64_t blocks = (C + kColBlock - 1) / kColBlock;
-#pragma omp parallel for schedule(static) if (n > kParallelElems)
-          for (int64_t bk = 0; bk < blocks; ++bk) {
-            const int64_t j0 = bk * kColBlock, j1 = std::min(C, j0 + kColBlock);
-            double aw[kColBlock] = {}, ab[kColBlock] = {};
-            for (int64_t r = 0; r < rows; ++r) {
-              const T* xr = px + r * C;
-              const T* gr = pg + r * C;
-              const T m = pm[r], q = pr[r];
-              for (int64_t j = j0; j < j1; ++j) {
-                aw[j - j0] += double(gr[j]) * double((xr[j] - m) * q);
-                ab[j - j0] += double(gr[j]);
-              }
-            }
             for (int64_t j = j0; j < j1; ++j) {
-              pgw[j] = T(aw[j - j0]);
-              pgb[j] = T(ab[j - j0]);
+              aw[j - j0] += double(gr[j]) * double((xr[j] - m) * q);
+              ab[j - j0] += double(gr[j]);
             }
           }
-          if (c.needs(1)) c.add(1, gw);
-          if (c.needs(2)) c.add(2, gb);
+          for (int64_t j = j0; j < j1; ++j) {
+            pgw[j] = T(aw[j - j0]);
+            pgb[j] = T(ab[j - j0]);
+          }
         }
-      });
+        if (c.needs(iw)) c.add(iw, gw);
+        if (c.needs(ib)) c.add(ib, gb);
+      }
+    });
+  };
+  if (residual) tape.record(op, {&x, &y, &weight, &bias}, out, backward);
+  else tape.record(op, {&x, &weight, &bias}, out, backward);
+  return out;
+}
+
+}  // namespace
+
+Tensor layer_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, double eps) {
+  return layer_norm_impl("layer_norm", x, Tensor(), Tensor(), weight, bias, eps);
+}
+
+Tensor add_dropout_layer_norm(const Tensor& x, const Tensor& y, const Tensor& weight, const Tensor& bias, double eps,
+                              double p, bool training, Rng* rng) {
+  DIVA_CHECK(p >= 0.0 && p <= 1.0, "add_dropout_layer_norm: p = ", p, " outside [0, 1] for input ", y.shape());
+  DIVA_CHECK(y.defined(), "add_dropout_layer_norm: undefined branch for residual ", x.shape());
+  Tensor keep;
+  if (training && p > 0.0) {  // the keep-scales ops::dropout would draw, in the same order
+    DIVA_CHECK(rng != nullptr, "add_dropout_layer_norm: dropout p = ", p, " in training mode needs an Rng");
+    keep = Tensor::empty(y.shape(), y.dtype());
+    dispatch(y.dtype(), [&](auto z) {
+      using T = decltype(z);
+      dropout_keep<T>(*rng, p, keep.numel(), keep.data<T>());
     });
   }
-  return out;
+  return layer_norm_impl("add_dropout_layer_norm", x, y, keep, weight, bias, eps);
 }
 
 // ---------------------------------------------------------------------------------------

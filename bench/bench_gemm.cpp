@@ -32,6 +32,7 @@
 #include <cstring>
 #include <functional>
 #include <string>
+#include <memory>
 #include <vector>
 
 #include <cblas.h>
@@ -236,6 +237,51 @@ int main(int argc, char** argv) {
     const double so = small_flops / small_t_ours, sb = small_flops / small_t_blas;
     std::printf("%-44s %9.1f %6.1f%% %9.1f %6.1f%% %9s %7s %6.2fx\n", "all six per-frame (time-weighted)", so,
                 100 * so / peak, sb, 100 * sb / peak, "", "", so / sb);
+
+    // The per-frame products three ways: nn::gemm's small route (W read in place),
+    // nn::gemm_packed (W packed once, as ops::linear does at inference) and OpenBLAS; warm
+    // (one W, in cache) and cold (a ring of copies of W larger than the caches, so every
+    // call reads its W from memory, as a live frame does with 70 MB of weights).
+    std::printf("\nper-frame products, GFLOP/s (%% of peak): warm = W in cache, cold = W from memory\n");
+    std::printf("%-44s %15s %15s %15s %15s %15s %15s\n", "shape", "small warm", "packed warm", "BLAS warm",
+                "small cold", "packed cold", "BLAS cold");
+    double fr_flops = 0, fr_t[6] = {0, 0, 0, 0, 0, 0};
+    for (const Shape3& s : shapes) {
+      if (s.M > 128) continue;
+      const int64_t wbytes = s.N * s.K * int64_t(sizeof(float));
+      const int copies = int(std::max<int64_t>(2, (int64_t(192) << 20) / wbytes));
+      std::vector<std::vector<float>> Ws(size_t(copies), std::vector<float>(size_t(s.N * s.K)));
+      for (auto& w : Ws) fill(w);
+      std::vector<std::unique_ptr<nn::PackedWeight>> Ps;
+      for (auto& w : Ws) Ps.push_back(std::make_unique<nn::PackedWeight>(w.data(), s.N, s.K, s.K));
+      std::vector<float> A(size_t(s.M * s.K)), C(size_t(s.M * s.N));
+      fill(A);
+      const double flops = 2.0 * double(s.M) * double(s.N) * double(s.K);
+      int ring = 0;
+      auto next = [&](bool cold) { return cold ? (ring = (ring + 1) % copies) : 0; };
+      double g[6];
+      for (int cold = 0; cold < 2; ++cold) {
+        g[3 * cold + 0] = time_gflops([&] {
+          nn::gemm(false, true, s.M, s.N, s.K, 1.0f, A.data(), s.K, Ws[size_t(next(cold))].data(), s.K, 0.0f,
+                   C.data(), s.N);
+        }, flops, secs, reps);
+        g[3 * cold + 1] = time_gflops([&] {
+          nn::gemm_packed(s.M, A.data(), s.K, *Ps[size_t(next(cold))], nullptr, C.data(), s.N);
+        }, flops, secs, reps);
+        g[3 * cold + 2] = time_gflops([&] {
+          cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, int(s.M), int(s.N), int(s.K), 1.0f, A.data(),
+                      int(s.K), Ws[size_t(next(cold))].data(), int(s.K), 0.0f, C.data(), int(s.N));
+        }, flops, secs, reps);
+      }
+      std::printf("%-44s", s.name);
+      for (int i = 0; i < 6; ++i) std::printf(" %8.1f %5.1f%%", g[i], 100 * g[i] / peak);
+      std::printf("\n");
+      fr_flops += flops;
+      for (int i = 0; i < 6; ++i) fr_t[i] += flops / g[i];
+    }
+    std::printf("%-44s", "all six per-frame (time-weighted)");
+    for (int i = 0; i < 6; ++i) std::printf(" %8.1f %5.1f%%", fr_flops / fr_t[i], 100 * fr_flops / fr_t[i] / peak);
+    std::printf("\n");
   }
   return 0;
 }

@@ -16,11 +16,15 @@
 // Run with OPENBLAS_CORETYPE unset: env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE
 // bench/torch_latency.py times the PyTorch twin the same way.
 //
-// --small-gemm on,off times each setting with our small-product kernel (nn::gemm's
-// per-frame route) and without it (every product through OpenBLAS), in this one process.
+// --small-gemm on,off times each setting with our per-frame product kernels (the packed
+// weights of ops::linear and conv1d, nn::gemm's small route) and without them (every
+// product through OpenBLAS), in this one process.
+//
+// The settings (thread counts x small-gemm) each keep their own Tracker and take turns in
+// --rounds blocks of frames, so a slow spell of this shared machine falls on all of them.
 //
 // Usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames 3000] [--warmup 200]
-//                      [--small-gemm on,off]
+//                      [--small-gemm on,off] [--rounds 10]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -74,7 +78,7 @@ std::string make_checkpoint(const std::string& name, const train::TrainConfig& c
 
 int main(int argc, char** argv) {
   std::string configs = "paper,quick", threads = "1,2,2s", small = "on";
-  int frames = 3000, warmup = 200;
+  int frames = 3000, warmup = 200, rounds = 10;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     if (k == "--configs") configs = argv[i + 1];
@@ -82,9 +86,10 @@ int main(int argc, char** argv) {
     else if (k == "--frames") frames = std::atoi(argv[i + 1]);
     else if (k == "--warmup") warmup = std::atoi(argv[i + 1]);
     else if (k == "--small-gemm") small = argv[i + 1];
+    else if (k == "--rounds") rounds = std::max(1, std::atoi(argv[i + 1]));
     else {
       std::fprintf(stderr, "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N] "
-                           "[--small-gemm on,off]\n");
+                           "[--small-gemm on,off] [--rounds N]\n");
       return 2;
     }
   }
@@ -108,45 +113,64 @@ int main(int argc, char** argv) {
         return 2;
       }
       const std::string ckpt = make_checkpoint(cname, cfg);
-      for (const std::string& ts : split(threads))
-      for (const std::string& sg : split(small)) {
-        if (sg != "on" && sg != "off") {
-          std::fprintf(stderr, "bench_latency: --small-gemm takes on, off or on,off (got '%s')\n", sg.c_str());
-          return 2;
-        }
-        nn::set_small_gemm_enabled(sg == "on");
-        TrackerOptions o;
-        o.threads = std::atoi(ts.c_str());
-        o.parallel_streams = ts.find('s') == std::string::npos;
-        Tracker tr = Tracker::from_file(ckpt, o);
-        const TrackerInfo info = tr.info();
+      // Every (threads, small-gemm) setting has its own Tracker; the settings take turns,
+      // `rounds` blocks of frames each, so a slow spell of the machine hits all of them
+      // alike and their ratios stay fair.
+      struct Setting {
+        std::string ts, sg;
+        std::unique_ptr<Tracker> tr;
         std::vector<double> dt;
-        dt.reserve(size_t(frames));
         double cpu = 0, wall = 0;
-        for (int i = 0; i < warmup + frames; ++i) {
-          const TrackerFrame& f = input[size_t(i) % input.size()];
-          const std::clock_t c0 = std::clock();
-          const Clock::time_point t0 = Clock::now();
-          const TrackerPose& p = tr.push(f);
-          const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-          if (p.ticks != 1 || (p.status & ~uint32_t(kWarmingUp)) != 0) {
-            std::fprintf(stderr, "bench_latency: push %d did not run the network once (status %u)\n", i, p.status);
-            return 1;
+        int pushed = 0;
+      };
+      std::vector<Setting> settings;
+      for (const std::string& ts : split(threads))
+        for (const std::string& sg : split(small)) {
+          if (sg != "on" && sg != "off") {
+            std::fprintf(stderr, "bench_latency: --small-gemm takes on, off or on,off (got '%s')\n", sg.c_str());
+            return 2;
           }
-          if (i >= warmup) {
-            dt.push_back(s);
-            wall += s;
-            cpu += double(std::clock() - c0) / CLOCKS_PER_SEC;
+          TrackerOptions o;
+          o.threads = std::atoi(ts.c_str());
+          o.parallel_streams = ts.find('s') == std::string::npos;
+          settings.push_back({ts, sg, std::make_unique<Tracker>(Tracker::from_file(ckpt, o)), {}, 0, 0, 0});
+          settings.back().dt.reserve(size_t(frames));
+        }
+      const int total = warmup + frames;
+      for (int r = 0; r < rounds; ++r)
+        for (Setting& st : settings) {
+          nn::set_small_gemm_enabled(st.sg == "on");
+          const int end = total * (r + 1) / rounds;
+          for (; st.pushed < end; ++st.pushed) {
+            const int i = st.pushed;
+            const TrackerFrame& f = input[size_t(i) % input.size()];
+            const std::clock_t c0 = std::clock();
+            const Clock::time_point t0 = Clock::now();
+            const TrackerPose& p = st.tr->push(f);
+            const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+            if (p.ticks != 1 || (p.status & ~uint32_t(kWarmingUp)) != 0) {
+              std::fprintf(stderr, "bench_latency: push %d did not run the network once (status %u)\n", i, p.status);
+              return 1;
+            }
+            if (i >= warmup) {
+              st.dt.push_back(s);
+              st.wall += s;
+              st.cpu += double(std::clock() - c0) / CLOCKS_PER_SEC;
+            }
           }
         }
+      for (Setting& st : settings) {
+        nn::set_small_gemm_enabled(st.sg == "on");
+        const TrackerInfo info = st.tr->info();
+        const std::vector<double>& dt = st.dt;
         const double med = percentile(dt, 0.5), p99 = percentile(dt, 0.99), mx = *std::max_element(dt.begin(), dt.end());
-        const int nt = std::max(1, o.threads);
+        const int nt = std::max(1, std::atoi(st.ts.c_str()));
         std::printf("%-5s d=%-3lld %lld params, threads %-2s small-gemm %-3s: median %.3f ms, p99 %.3f ms, max %.3f ms over %d pushes "
                     "[cpu %.0f%%] (%s)\n",
-                    cname.c_str(), static_cast<long long>(info.dim), static_cast<long long>(info.parameters), ts.c_str(),
-                    sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, frames, 100 * cpu / (wall * nt), nn::blas_info().c_str());
+                    cname.c_str(), static_cast<long long>(info.dim), static_cast<long long>(info.parameters), st.ts.c_str(),
+                    st.sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, frames, 100 * st.cpu / (st.wall * nt), nn::blas_info().c_str());
         std::printf("RESULT ours latency config=%s threads=%s small_gemm=%s median_ms=%.3f p99_ms=%.3f max_ms=%.3f cpu_pct=%.0f\n",
-                    cname.c_str(), ts.c_str(), sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, 100 * cpu / (wall * nt));
+                    cname.c_str(), st.ts.c_str(), st.sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, 100 * st.cpu / (st.wall * nt));
         std::fflush(stdout);
       }
       std::remove(ckpt.c_str());

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <cstdlib>
 
 #if defined(__AVX512F__) && defined(__AVX512VL__)
@@ -139,6 +140,77 @@ void small_gemm_nt(int64_t M, int64_t N, int64_t K, float alpha, const float* A,
     }
   }
 }
+
+// One row block of the packed product: R rows of A against one panel of 32 columns
+// (P: K x 32, contiguous). Each output starts from its bias and adds its K products in
+// ascending k, one FMA chain per output, so blocking and threads never change a sum.
+// 2R accumulators, two panel loads and R broadcasts per k.
+// When `next` is set (the first row block of a panel), the next panel is fetched into L2
+// alongside, two lines per k: at inference the weights come from memory once per frame,
+// and this keeps that stream running under the arithmetic.
+template <int R>
+__attribute__((always_inline)) inline void packed_block(int64_t K, const float* A, int64_t lda, const float* P,
+                                                        const float* next, __m512 b0, __m512 b1, __mmask16 m0,
+                                                        __mmask16 m1, float* C, int64_t ldc) {
+  __m512 c0[R], c1[R];
+  for (int r = 0; r < R; ++r) c0[r] = b0, c1[r] = b1;
+  for (int64_t k = 0; k < K; ++k) {
+    if (next) {
+      _mm_prefetch(reinterpret_cast<const char*>(next + 32 * k), _MM_HINT_T1);
+      _mm_prefetch(reinterpret_cast<const char*>(next + 32 * k + 16), _MM_HINT_T1);
+    }
+    const __m512 p0 = _mm512_load_ps(P + 32 * k), p1 = _mm512_load_ps(P + 32 * k + 16);
+    for (int r = 0; r < R; ++r) {
+      const __m512 a = _mm512_set1_ps(A[r * lda + k]);
+      c0[r] = _mm512_fmadd_ps(a, p0, c0[r]);
+      c1[r] = _mm512_fmadd_ps(a, p1, c1[r]);
+    }
+  }
+  for (int r = 0; r < R; ++r) {
+    _mm512_mask_storeu_ps(C + r * ldc, m0, c0[r]);
+    _mm512_mask_storeu_ps(C + r * ldc + 16, m1, c1[r]);
+  }
+}
+
+void packed_rows(int R, int64_t K, const float* A, int64_t lda, const float* P, const float* next, __m512 b0,
+                 __m512 b1, __mmask16 m0, __mmask16 m1, float* C, int64_t ldc) {
+  switch (R) {
+#define DIVA_PACKED_CASE(n) \
+  case n:                   \
+    return packed_block<n>(K, A, lda, P, next, b0, b1, m0, m1, C, ldc);
+    DIVA_PACKED_CASE(1) DIVA_PACKED_CASE(2) DIVA_PACKED_CASE(3) DIVA_PACKED_CASE(4)
+    DIVA_PACKED_CASE(5) DIVA_PACKED_CASE(6) DIVA_PACKED_CASE(7) DIVA_PACKED_CASE(8)
+    DIVA_PACKED_CASE(9) DIVA_PACKED_CASE(10) DIVA_PACKED_CASE(11) DIVA_PACKED_CASE(12)
+#undef DIVA_PACKED_CASE
+    default:
+      DIVA_CHECK(false, "gemm_packed: row block of ", R, " rows");
+  }
+}
+
+void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
+                        int64_t ldc) {
+  const int64_t N = W.N, K = W.K, panels = W.panels();
+  // Row blocks of at most kMaxRows, as even as possible (29 rows: 10, 10, 9).
+  constexpr int64_t kMaxRows = 12;
+  const int64_t blocks = (M + kMaxRows - 1) / kMaxRows;
+  const bool par = !omp_in_parallel() && omp_get_max_threads() > 1 && M * N * K >= kParallelWork;
+#pragma omp parallel for schedule(static) if (par)
+  for (int64_t p = 0; p < panels; ++p) {
+    const int64_t j = p * PackedWeight::kPanel, cols = std::min<int64_t>(PackedWeight::kPanel, N - j);
+    const __mmask16 m0 = __mmask16(cols >= 16 ? 0xFFFF : (1u << cols) - 1);
+    const __mmask16 m1 = __mmask16(cols >= 32 ? 0xFFFF : cols > 16 ? (1u << (cols - 16)) - 1 : 0);
+    const __m512 b0 = bias ? _mm512_maskz_loadu_ps(m0, bias + j) : _mm512_setzero_ps();
+    const __m512 b1 = bias ? _mm512_maskz_loadu_ps(m1, bias + j + 16) : _mm512_setzero_ps();
+    const float* P = W.data() + p * PackedWeight::kPanel * K;
+    const float* next = p + 1 < panels ? P + PackedWeight::kPanel * K : nullptr;
+    for (int64_t b = 0, i = 0; b < blocks; ++b) {
+      const int64_t i1 = M * (b + 1) / blocks;
+      packed_rows(int(i1 - i), K, A + i * lda, lda, P, b == 0 ? next : nullptr, b0, b1, m0, m1, C + i * ldc + j,
+                  ldc);
+      i = i1;
+    }
+  }
+}
 #pragma GCC diagnostic pop
 #endif
 
@@ -203,6 +275,39 @@ bool small_gemm_available() {
 }
 
 void set_small_gemm_enabled(bool on) { g_small_gemm.store(on); }
+bool small_gemm_enabled() { return small_gemm_available() && g_small_gemm.load(std::memory_order_relaxed); }
+
+PackedWeight::PackedWeight(const float* W, int64_t n, int64_t k, int64_t ldw) : N(n), K(k) {
+  DIVA_CHECK(N > 0 && K > 0 && ldw >= K, "PackedWeight: bad shape N=", N, " K=", K, " ldw=", ldw);
+  const size_t count = size_t(panels() * kPanel * K);
+  float* p = static_cast<float*>(std::aligned_alloc(64, (count * sizeof(float) + 63) / 64 * 64));
+  DIVA_CHECK(p != nullptr, "PackedWeight: out of memory for ", count, " floats");
+  data_.reset(p);
+  for (int64_t q = 0; q < panels(); ++q)
+    for (int64_t c = 0; c < kPanel; ++c) {
+      const int64_t j = q * kPanel + c;
+      float* dst = p + q * kPanel * K + c;
+      for (int64_t kk = 0; kk < K; ++kk) dst[kk * kPanel] = j < N ? W[j * ldw + kk] : 0.0f;
+    }
+}
+
+void gemm_packed(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
+                 int64_t ldc) {
+  check_dims(M, W.N, W.K);
+  if (M == 0) return;
+#ifdef DIVA_SMALL_GEMM
+  gemm_packed_avx512(M, A, lda, W, bias, C, ldc);
+#else
+  // Portable form of the same sums: bias, then the K products in ascending k.
+  for (int64_t i = 0; i < M; ++i)
+    for (int64_t j = 0; j < W.N; ++j) {
+      const float* P = W.data() + (j / PackedWeight::kPanel) * PackedWeight::kPanel * W.K + j % PackedWeight::kPanel;
+      float acc = bias ? bias[j] : 0.0f;
+      for (int64_t k = 0; k < W.K; ++k) acc = std::fma(A[i * lda + k], P[k * PackedWeight::kPanel], acc);
+      C[i * ldc + j] = acc;
+    }
+#endif
+}
 
 void set_num_threads(int n) {
   if (n <= 0) return;

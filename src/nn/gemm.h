@@ -13,6 +13,8 @@
 // bench/bench_gemm compares the routes with Eigen's GEMM and the machine's peak. The
 // plain triple loop beside it is the reference the tests hold them to.
 #include <cstdint>
+#include <cstdlib>
+#include <memory>
 #include <string>
 
 namespace diva::nn {
@@ -20,9 +22,36 @@ namespace diva::nn {
 constexpr int64_t kSmallGemmRows = 96;
 // Whether the small-product kernel was compiled in (the CPU target has AVX-512).
 bool small_gemm_available();
-// Turns the small-product kernel off (those products then take the BLAS) or back on, so a
-// benchmark can time both routes in one process. On by default where compiled.
+// Turns our per-frame product kernels off (the small route here and the packed weights of
+// ops::packed_product; those products then take the BLAS) or back on, so a benchmark can
+// time both routes in one process. On by default where compiled.
 void set_small_gemm_enabled(bool on);
+bool small_gemm_enabled();
+
+// A weight W (N x K, row-major) packed once for C = A W^T at few rows, the Linear forward
+// of per-frame inference (ops::linear takes this route when it records nothing): column
+// panels of kPanel, panel p holding W[kPanel p + c][k] at [k][c], contiguous in k, zero
+// past N. The kernel then streams each panel once and reuses it from cache for every row
+// block, with no per-call packing and no horizontal sums.
+struct PackedWeight {
+  static constexpr int64_t kPanel = 32;
+  PackedWeight(const float* W, int64_t N, int64_t K, int64_t ldw);
+  int64_t panels() const { return (N + kPanel - 1) / kPanel; }
+  const float* data() const { return data_.get(); }
+  int64_t N = 0, K = 0;
+
+ private:
+  struct Free {
+    void operator()(float* p) const { std::free(p); }
+  };
+  std::unique_ptr<float[], Free> data_;
+};
+
+// C (M x N) = A (M x K) W^T + bias (bias: N values, or null for none). Each output is its
+// bias plus the K products in ascending k, whatever the blocking and thread count. With
+// AVX-512: register blocks of up to 12 rows x 32 columns, panels split across threads.
+void gemm_packed(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
+                 int64_t ldc);
 
 void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
           const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,

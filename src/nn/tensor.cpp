@@ -194,7 +194,26 @@ void* Tensor::raw() {
   DIVA_CHECK(defined(), "raw(): undefined tensor");
   return static_cast<char*>(impl_->storage->data()) + impl_->offset * dtype_size(impl_->dtype);
 }
-const void* Tensor::raw() const { return const_cast<Tensor*>(this)->raw(); }
+const void* Tensor::raw() const {
+  DIVA_CHECK(defined(), "raw(): undefined tensor");
+  const Storage& st = *impl_->storage;
+  return static_cast<const char*>(st.data()) + impl_->offset * dtype_size(impl_->dtype);
+}
+
+std::shared_ptr<const void> Tensor::derived(uint64_t key,
+                                            const std::function<std::shared_ptr<const void>()>& make) const {
+  DIVA_CHECK(defined(), "derived(): undefined tensor");
+  static std::mutex mu;  // derived values are rare and made once: one lock for all
+  Storage& st = *impl_->storage;
+  std::lock_guard<std::mutex> lk(mu);
+  const uint64_t v = st.version();
+  if (!st.derived_ || st.derived_key_ != key || st.derived_version_ != v) {
+    st.derived_ = make();
+    st.derived_key_ = key;
+    st.derived_version_ = v;
+  }
+  return st.derived_;
+}
 
 double Tensor::get(int64_t i) const {
   DIVA_CHECK(i >= 0 && i < numel(), "get: index ", i, " out of range for shape ", shape());

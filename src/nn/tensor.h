@@ -9,8 +9,10 @@
 // Storage comes from a size-keyed caching pool, so a training step that repeats the same
 // shapes re-uses the previous step's buffers instead of faulting in fresh pages.
 #include <array>
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <initializer_list>
 #include <memory>
 #include <string>
@@ -62,12 +64,23 @@ class Storage {
   ~Storage();
   Storage(const Storage&) = delete;
   Storage& operator=(const Storage&) = delete;
-  void* data() { return ptr_; }
+  // Mutable access counts as a write: it advances version().
+  void* data() {
+    version_.fetch_add(1, std::memory_order_relaxed);
+    return ptr_;
+  }
+  const void* data() const { return ptr_; }
   size_t bytes() const { return bytes_; }
+  uint64_t version() const { return version_.load(std::memory_order_relaxed); }
 
  private:
+  friend class Tensor;
   void* ptr_ = nullptr;
   size_t bytes_ = 0;
+  std::atomic<uint64_t> version_{0};
+  // One value derived from the contents (Tensor::derived), valid at derived_version_.
+  std::shared_ptr<const void> derived_;
+  uint64_t derived_key_ = 0, derived_version_ = 0;
 };
 
 // Pool statistics and control (the pool is process-wide and thread-safe).
@@ -107,6 +120,11 @@ class Tensor {
   template <class T> const T* data() const;
   void* raw();
   const void* raw() const;
+  // A value computed from this tensor's contents (gemm's packed weight panels), cached
+  // with its storage: make() runs only when nothing is cached under `key` or the storage
+  // has been written since. Every mutable access (data<T>() or raw() on a non-const
+  // handle) counts as a write; reads through const handles do not. Thread-safe.
+  std::shared_ptr<const void> derived(uint64_t key, const std::function<std::shared_ptr<const void>()>& make) const;
   // Scalar read/write by flat index (slow path, for tests and small tensors).
   double get(int64_t flat) const;
   void set(int64_t flat, double v);
@@ -180,7 +198,10 @@ T* Tensor::data() {
 }
 template <class T>
 const T* Tensor::data() const {
-  return const_cast<Tensor*>(this)->data<T>();
+  DIVA_CHECK(defined(), "data(): undefined tensor");
+  DIVA_CHECK(dtype() == dtype_of<T>(), "data(): tensor is ", dtype_name(dtype()),
+             ", asked for ", dtype_name(dtype_of<T>()));
+  return static_cast<const T*>(raw());
 }
 
 }  // namespace diva::nn

@@ -219,3 +219,92 @@ TEST_CASE("gemm: results do not depend on the thread count", "[gemm]") {
   }
   set_num_threads(saved);
 }
+
+TEST_CASE("gemm_packed: matches the reference on odd shapes, with and without bias, any thread count", "[gemm]") {
+  Rng rng(21);
+  const int saved = num_threads();
+  const int64_t shapes[][3] = {{1, 1, 1},   {5, 17, 7},   {12, 32, 33}, {13, 33, 256},
+                               {29, 100, 64}, {96, 65, 129}, {1, 128, 7424}};
+  for (auto& s : shapes) {
+    const int64_t M = s[0], N = s[1], K = s[2];
+    const int64_t lda = K + 3, ldc = N + 2, ldw = K + 1;  // padded strides (ldw: the packer's input)
+    Tensor A = randn({M * lda}, rng), W = randn({N * ldw}, rng), bias = randn({N}, rng);
+    const PackedWeight P(W.data<float>(), N, K, ldw);
+    CHECK(P.panels() == (N + PackedWeight::kPanel - 1) / PackedWeight::kPanel);
+    for (bool with_bias : {false, true}) {
+      Tensor C = Tensor::full({M * ldc}, std::nanf("")), R = C.clone(), C2 = C.clone();
+      set_num_threads(1);
+      gemm_packed(M, A.data<float>(), lda, P, with_bias ? bias.data<float>() : nullptr, C.data<float>(), ldc);
+      set_num_threads(2);
+      gemm_packed(M, A.data<float>(), lda, P, with_bias ? bias.data<float>() : nullptr, C2.data<float>(), ldc);
+      gemm_reference<float>(false, true, M, N, K, 1.0f, A.data<float>(), lda, W.data<float>(), ldw, 0.0f,
+                            R.data<float>(), ldc);
+      for (int64_t i = 0; i < M; ++i) {
+        for (int64_t j = 0; j < N; ++j) {
+          INFO("M=" << M << " N=" << N << " K=" << K << " bias=" << with_bias << " at (" << i << ", " << j << ")");
+          const double want = R.get(i * ldc + j) + (with_bias ? bias.get(j) : 0.0);
+          REQUIRE(C.get(i * ldc + j) == Approx(want).epsilon(1e-4).margin(1e-3 * std::sqrt(double(K))));
+          REQUIRE(C.get(i * ldc + j) == C2.get(i * ldc + j));  // one summation order per output
+        }
+        for (int64_t j = N; j < ldc; ++j) REQUIRE(std::isnan(C.get(i * ldc + j)));  // padding untouched
+      }
+    }
+  }
+  set_num_threads(saved);
+  CHECK_THROWS_AS(PackedWeight(nullptr, 0, 4, 4), diva::Error);
+}
+
+TEST_CASE("Tensor::derived: made once, remade after a write through a mutable handle", "[gemm]") {
+  Tensor w = Tensor::ones({4, 3});
+  int made = 0;
+  auto make = [&] {
+    ++made;
+    return std::static_pointer_cast<const void>(std::make_shared<const float>(w.get(0)));
+  };
+  const Tensor& cw = w;
+  auto a = cw.derived(1, make);
+  (void)cw.data<float>();  // a read: still valid
+  auto b = cw.derived(1, make);
+  CHECK(made == 1);
+  CHECK(a == b);
+  w.data<float>()[0] = 5.0f;  // a write
+  auto c = cw.derived(1, make);
+  CHECK(made == 2);
+  CHECK(*std::static_pointer_cast<const float>(c) == 5.0f);
+  cw.derived(2, make);  // another key replaces the slot
+  CHECK(made == 3);
+}
+
+TEST_CASE("packed inference route: linear and conv1d under NoGrad match the recorded route, never stale",
+          "[gemm]") {
+  Rng rng(31);
+  Tensor x = randn({1, 29, 48}, rng), w = randn({70, 48}, rng), b = randn({70}, rng);
+  w.set_requires_grad(true);
+  auto close = [](const Tensor& p, const Tensor& q) {
+    REQUIRE(p.numel() == q.numel());
+    for (int64_t i = 0; i < p.numel(); ++i) REQUIRE(p.get(i) == Approx(q.get(i)).epsilon(1e-5).margin(1e-5));
+  };
+  const Tensor recorded = ops::linear_relu(x, w, b);  // records: the BLAS / small route
+  Tensor fast;
+  {
+    NoGrad ng;
+    fast = ops::linear_relu(x, w, b);  // packs w
+    close(fast, recorded);
+    // An optimizer-style in-place update of the weight: the packed copy must follow it.
+    float* pw = w.data<float>();
+    for (int64_t i = 0; i < w.numel(); ++i) pw[i] *= -0.5f;
+    close(ops::linear(x, w, b), [&] {
+      Tensor r = Tensor::empty({1, 29, 70});
+      gemm_reference<float>(false, true, 29, 70, 48, 1.0f, x.data<float>(), 48, w.data<float>(), 48, 0.0f,
+                            r.data<float>(), 70);
+      for (int64_t i = 0; i < r.numel(); ++i) r.set(i, r.get(i) + b.get(i % 70));
+      return r;
+    }());
+  }
+  // conv1d: im2col rows through the packed (O, C, k) weight.
+  Tensor cx = randn({1, 16, 29}, rng), cw = randn({24, 16, 5}, rng), cb = randn({24}, rng);
+  cw.set_requires_grad(true);
+  const Tensor crec = ops::conv1d(cx, cw, cb, 2);
+  NoGrad ng;
+  close(ops::conv1d(cx, cw, cb, 2), crec);
+}

@@ -14,8 +14,10 @@
 
 #include <algorithm>
 #include <cstring>
+#include <type_traits>
 
 #include "nn/gemm.h"
+#include "nn/ops/matmul.h"
 #include "nn/ops/kernel_util.h"
 #include "nn/tape.h"
 
@@ -111,6 +113,8 @@ Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias, int64_t
   const ConvDims d = conv_dims("conv1d", x, weight, bias, padding);
   const int64_t CK = d.C * d.K, Bc = chunk_size(d);
   Tensor out = Tensor::empty(Shape{d.B, d.O, d.To}, x.dtype());
+  Tape& tape = Tape::current();
+  const bool record = tape.wants({&x, &weight, &bias});
   dispatch(x.dtype(), [&](auto z) {
     using T_ = decltype(z);
     Tensor colt = Tensor::empty(Shape{Bc * d.To * CK}, x.dtype());
@@ -124,7 +128,10 @@ Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias, int64_t
     for (int64_t b0 = 0; b0 < d.B; b0 += Bc) {
       const int64_t nb = std::min(Bc, d.B - b0), M = nb * d.To;
       im2col<T_>(d, px, b0, nb, col);
-      gemm(false, true, M, d.O, CK, T_(1), col, CK, pw, CK, T_(0), Y, d.O);
+      bool done = false;
+      if constexpr (std::is_same_v<T_, float>)  // per-frame inference: the packed weight
+        if (!record) done = packed_product(weight, M, col, nullptr, Y);
+      if (!done) gemm(false, true, M, d.O, CK, T_(1), col, CK, pw, CK, T_(0), Y, d.O);
       // Y (nb, To, O) -> out (nb, O, To), adding the bias.
 #pragma omp parallel for schedule(static) if (M * d.O > kParallelElems)
       for (int64_t bo = 0; bo < nb * d.O; ++bo) {
@@ -136,8 +143,7 @@ Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias, int64_t
       }
     }
   });
-  Tape& tape = Tape::current();
-  if (tape.wants({&x, &weight, &bias})) {
+  if (record) {
     tape.record("conv1d", {&x, &weight, &bias}, out, [x, weight, d](BackwardCtx& c) {
       const Tensor& g = c.grad_out();  // (B, O, To)
       const bool need_x = c.needs(0), need_w = c.needs(1), need_b = c.needs(2);

@@ -3,6 +3,8 @@
 #include "nn/ops/matmul.h"
 
 #include <algorithm>
+#include <memory>
+#include <type_traits>
 
 #include "nn/gemm.h"
 #include "nn/ops/dropout.h"
@@ -131,6 +133,7 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
 
 namespace {
 
+
 // db (out) = column sums of G (rows, out). Each column is summed over the rows in order,
 // so the sums are the same for any thread count; threads take contiguous column ranges
 // (multiples of 16), each walking the rows once.
@@ -168,17 +171,27 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
   Shape os = x.shape();
   os[os.size() - 1] = outf;
   Tensor out = Tensor::empty(os, x.dtype());
+  Tape& tape = Tape::current();
+  const bool record = tape.wants({&x, &w, &bias});
+  // Inference at few rows (nothing recorded, so the weight is not being trained through
+  // this product): W packed once and cached with its storage, bias added in the kernel.
+  const bool packed = !record && x.dtype() == DType::F32;
   dispatch(x.dtype(), [&](auto z) {
     using T = decltype(z);
     T* Y = out.data<T>();
-    if (bias.defined()) {
-      const T* pb = bias.data<T>();
+    bool done = false;
+    if constexpr (std::is_same_v<T, float>)
+      if (packed) done = packed_product(w, rows, x.data<float>(), bias.defined() ? bias.data<float>() : nullptr, Y);
+    if (!done) {
+      if (bias.defined()) {
+        const T* pb = bias.data<T>();
 #pragma omp parallel for schedule(static) if (rows * outf > (1 << 15))
-      for (int64_t r = 0; r < rows; ++r)
-        for (int64_t j = 0; j < outf; ++j) Y[r * outf + j] = pb[j];
+        for (int64_t r = 0; r < rows; ++r)
+          for (int64_t j = 0; j < outf; ++j) Y[r * outf + j] = pb[j];
+      }
+      gemm(false, true, rows, outf, in, T(1), x.data<T>(), in, w.data<T>(), in, bias.defined() ? T(1) : T(0), Y,
+           outf);
     }
-    gemm(false, true, rows, outf, in, T(1), x.data<T>(), in, w.data<T>(), in,
-         bias.defined() ? T(1) : T(0), Y, outf);
     const int64_t n = rows * outf;
     if (drop) {  // relu then dropout, as the composite: out = max(pre, 0) * keep
       Tensor keep = Tensor::empty(os, x.dtype());
@@ -191,8 +204,7 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
       for (int64_t i = 0; i < n; ++i) Y[i] = Y[i] > T(0) ? Y[i] : T(0);
     }
   });
-  Tape& tape = Tape::current();
-  if (tape.wants({&x, &w, &bias})) {
+  if (record) {
     Tensor y = relu ? out : Tensor();  // relu'(pre) = [y > 0]: the output is the gate
     // The keep-scale of a kept entry, exactly as dropout_keep writes it; 1 without dropout.
     const double scale = !drop ? 1.0 : drop_p < 1.0 ? 1.0 / (1.0 - drop_p) : 0.0;
@@ -239,6 +251,20 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
 }
 
 }  // namespace
+
+bool packed_product(const Tensor& w, int64_t rows, const float* A, const float* bias, float* C) {
+  DIVA_CHECK(w.dim() >= 2 && w.dtype() == DType::F32, "packed_product: weight ", w.shape(), " is not float (N, K...)");
+  const int64_t N = w.shape()[0], K = w.numel() / std::max<int64_t>(N, 1);
+  if (rows > kSmallGemmRows || rows <= 0 || K <= 0 || !small_gemm_enabled()) return false;
+  // Keyed by the weight's place and shape in its storage (a storage may hold several).
+  const uint64_t key = 0x7061636b65645731ull ^ (uint64_t(w.impl()->offset) * 0x9E3779B97F4A7C15ull) ^
+                       (uint64_t(N) << 32) ^ uint64_t(K);
+  const auto pw = std::static_pointer_cast<const PackedWeight>(w.derived(key, [&] {
+    return std::static_pointer_cast<const void>(std::make_shared<const PackedWeight>(w.data<float>(), N, K, K));
+  }));
+  gemm_packed(rows, A, K, *pw, bias, C, N);
+  return true;
+}
 
 // x: (..., in); weight: (out, in); bias: (out). out: (..., out).
 Tensor linear(const Tensor& x, const Tensor& w, const Tensor& bias) {

@@ -17,6 +17,14 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor
 // its backward gates the gradient by the output, so no pre-activation is stored.
 Tensor linear_relu(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor());
 
+// The per-frame inference product C (rows, N) = A (rows, K) W^T + bias through W's
+// packed form (nn::PackedWeight, made once and cached with W's storage until W is written),
+// when rows <= kSmallGemmRows and the AVX-512 kernel is compiled in; otherwise returns false
+// and does nothing. W: float, (N, ...) contiguous, its trailing dims flattened into K (a
+// Conv1d weight (O, C, k) serves im2col rows); bias: N values or null. For products that
+// are not recorded: a weight being trained is written every step and would be repacked.
+bool packed_product(const Tensor& weight, int64_t rows, const float* A, const float* bias, float* C);
+
 // dropout(relu(linear(x, weight, bias)), p, training, rng) as one op, bit for bit: the same
 // draws of rng, the same output and gradients. Backward gates the gradient by the output
 // ([out > 0] * 1 / (1 - p)), so neither the pre-activation nor the mask is kept. Not

@@ -39,6 +39,23 @@ Tensor MultiheadAttention::forward(const Tensor& x, const Tensor& key_mask, Rng*
   return out_proj->forward(ctx);
 }
 
+namespace {
+void check_rows(const char* who, const Tensor& x, int64_t q0, int64_t q1) {
+  DIVA_CHECK(x.dim() == 3, who, ": input ", x.shape(), " is not (B, T, E)");
+  DIVA_CHECK(0 <= q0 && q0 < q1 && q1 <= x.size(1), who, ": rows [", q0, ", ", q1, ") outside the ", x.size(1),
+             " rows of ", x.shape());
+}
+}  // namespace
+
+Tensor MultiheadAttention::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
+  check_rows("MultiheadAttention::forward_rows", x, q0, q1);
+  DIVA_CHECK(!is_training() || options.dropout == 0.0,
+             "MultiheadAttention::forward_rows is for inference; this module trains with dropout ", options.dropout);
+  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);
+  Tensor ctx = ops::attention(qkv, options.heads, key_mask, 0.0, nullptr);
+  return out_proj->forward(ops::slice(ctx, 1, q0, q1));
+}
+
 TransformerEncoderLayer::TransformerEncoderLayer(const EncoderLayerOptions& o, Rng& rng)
     : Module("TransformerEncoderLayer"), options(o) {
   self_attn = register_module("self_attn", std::make_shared<MultiheadAttention>(
@@ -80,6 +97,23 @@ Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask,
   return add_norm(h, ff_inner(h), *norm2, *dropout2);
 }
 
+Tensor TransformerEncoderLayer::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
+  check_rows("TransformerEncoderLayer::forward_rows", x, q0, q1);
+  DIVA_CHECK(!is_training() || options.dropout == 0.0,
+             "TransformerEncoderLayer::forward_rows is for inference; this layer trains with dropout ", options.dropout);
+  auto ff = [&](const Tensor& h) { return linear2->forward(ops::linear_relu(h, linear1->weight, linear1->bias)); };
+  const Tensor xr = ops::slice(x, 1, q0, q1);
+  if (options.norm_first) {
+    Tensor h = ops::add(xr, self_attn->forward_rows(norm1->forward(x), key_mask, q0, q1));
+    return ops::add(h, ff(norm2->forward(h)));
+  }
+  auto add_norm = [&](const Tensor& res, const Tensor& branch, const LayerNorm& norm) {
+    return ops::add_dropout_layer_norm(res, branch, norm.weight, norm.bias, norm.options.eps, 0.0, false, nullptr);
+  };
+  Tensor h = add_norm(xr, self_attn->forward_rows(x, key_mask, q0, q1), *norm1);
+  return add_norm(h, ff(h), *norm2);
+}
+
 TransformerEncoder::TransformerEncoder(const EncoderOptions& o, Rng& rng)
     : Module("TransformerEncoder"), options(o) {
   DIVA_CHECK(o.layers > 0, "TransformerEncoder: at least one layer");
@@ -92,6 +126,17 @@ TransformerEncoder::TransformerEncoder(const EncoderOptions& o, Rng& rng)
 Tensor TransformerEncoder::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
   Tensor h = x;
   for (const auto& l : layers) h = l->forward(h, key_mask, rng);
+  return norm ? norm->forward(h) : h;
+}
+
+Tensor TransformerEncoder::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
+  check_rows("TransformerEncoder::forward_rows", x, q0, q1);
+  DIVA_CHECK(!is_training() || options.layer.dropout == 0.0,
+             "TransformerEncoder::forward_rows is for inference; this encoder trains with dropout ",
+             options.layer.dropout);
+  Tensor h = x;
+  for (size_t i = 0; i + 1 < layers.size(); ++i) h = layers[i]->forward(h, key_mask, nullptr);
+  h = layers.back()->forward_rows(h, key_mask, q0, q1);
   return norm ? norm->forward(h) : h;
 }
 

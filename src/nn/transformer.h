@@ -23,6 +23,10 @@ class MultiheadAttention : public Module {
  public:
   MultiheadAttention(const AttentionOptions& o, Rng& rng);
   Tensor forward(const Tensor& x, const Tensor& key_mask = Tensor(), Rng* rng = nullptr) const;
+  // Rows [q0, q1) of forward(x, key_mask) (dim 1), bit for bit, with the output projection
+  // only for those queries (keys and values still come from every row). Inference only:
+  // refuses training mode with dropout, whose draws would not line up.
+  Tensor forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const;
   Tensor in_proj_weight, in_proj_bias;
   std::shared_ptr<Linear> out_proj;
   AttentionOptions options;
@@ -43,6 +47,10 @@ class TransformerEncoderLayer : public Module {
  public:
   TransformerEncoderLayer(const EncoderLayerOptions& o, Rng& rng);
   Tensor forward(const Tensor& x, const Tensor& key_mask = Tensor(), Rng* rng = nullptr) const;
+  // Rows [q0, q1) of forward(x, key_mask), bit for bit: attention reads every row, the
+  // rest of the layer runs only for these (a live frame's decoder needs a few rows of the
+  // last layer). Inference only, as MultiheadAttention::forward_rows.
+  Tensor forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const;
   std::shared_ptr<MultiheadAttention> self_attn;
   std::shared_ptr<Linear> linear1, linear2;
   std::shared_ptr<LayerNorm> norm1, norm2;
@@ -61,6 +69,9 @@ class TransformerEncoder : public Module {
  public:
   TransformerEncoder(const EncoderOptions& o, Rng& rng);
   Tensor forward(const Tensor& x, const Tensor& key_mask = Tensor(), Rng* rng = nullptr) const;
+  // Rows [q0, q1) of forward(x, key_mask), bit for bit: every layer but the last in full,
+  // the last (and the final norm) only for these rows. Inference only.
+  Tensor forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const;
   std::vector<std::shared_ptr<TransformerEncoderLayer>> layers;
   std::shared_ptr<LayerNorm> norm;
   EncoderOptions options;

@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstring>
 #include <exception>
+#include <utility>
+#include <vector>
 
 #include "data/features.h"
 #include "data/synth.h"
@@ -13,6 +15,7 @@
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
 #include "nn/hdf5.h"
+#include "nn/ops/matmul.h"
 #include "nn/ops/shape.h"
 #include "nn/rng.h"
 #include "nn/tape.h"
@@ -70,7 +73,15 @@ Quat slerp(Quat a, Quat b, double t) {
 // and the last output frame reads only the last k/2 + 1 input frames, so this is 1/T of
 // the decoder's work and half its first weights (~10 % of a paper-size push). The same
 // arithmetic as ConvDecoder::forward in eval mode, summed in another order.
-void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t T, int64_t d, float* out) {
+// The rows of a T-frame window that the last frame of `dec` reads: [first, last).
+std::pair<int64_t, int64_t> decoder_last_rows(const model::ConvDecoder& dec, int64_t T) {
+  const int64_t K = dec.conv1->options.kernel, P = dec.conv1->options.padding, t = T - 1;
+  return {std::max<int64_t>(0, t - P), std::min<int64_t>(T, t - P + K)};
+}
+
+// h holds rows [row0, ...) of the window (d values each): at least decoder_last_rows.
+void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t row0, int64_t T, int64_t d,
+                        float* out) {
   const nn::Conv1d& c1 = *dec.conv1;
   const nn::Conv1d& c2 = *dec.conv2;
   const nn::BatchNorm1d& bn = *dec.bn;
@@ -81,18 +92,28 @@ void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t T
   const float* rm = bn.running_mean.data<float>();
   const float* rv = bn.running_var.data<float>();
   const int64_t t = T - 1, k0 = std::max<int64_t>(0, P - t), k1 = std::min<int64_t>(K, T - t + P);
+  DIVA_CHECK(row0 <= t - P + k0, "decoder_last_frame: rows from ", row0, " miss row ", t - P + k0);
+  // conv1 at the last frame, as conv1d computes it: the frame's im2col row (d x K, zero
+  // where the kernel overhangs the window) against the weight, through its packed form
+  // at inference, else directly.
+  thread_local std::vector<float> col, conv;
+  col.assign(size_t(d * K), 0.0f);
+  conv.resize(size_t(H));
+  for (int64_t i = 0; i < d; ++i)
+    for (int64_t k = k0; k < k1; ++k) col[size_t(i * K + k)] = h[(t - P + k - row0) * d + i];
+  if (!nn::ops::packed_product(c1.weight, 1, col.data(), nullptr, conv.data()))
+    for (int64_t o = 0; o < H; ++o) {
+      const float* w = w1 + o * d * K;
+      float s = 0;
+      for (int64_t j = 0; j < d * K; ++j) s += w[j] * col[size_t(j)];
+      conv[size_t(o)] = s;
+    }
   float act[1024];
   std::vector<float> big;
   float* a = act;
   if (H > 1024) big.resize(size_t(H)), a = big.data();
   for (int64_t o = 0; o < H; ++o) {
-    double acc = c1.bias.defined() ? double(c1.bias.data<float>()[o]) : 0.0;
-    for (int64_t i = 0; i < d; ++i) {
-      const float* w = w1 + (o * d + i) * K;
-      float s = 0;
-      for (int64_t k = k0; k < k1; ++k) s += w[k] * h[(t - P + k) * d + i];
-      acc += double(s);
-    }
+    const double acc = double(conv[size_t(o)]) + (c1.bias.defined() ? double(c1.bias.data<float>()[o]) : 0.0);
     double y = (acc - double(rm[o])) / std::sqrt(double(rv[o]) + bn.options.eps);
     if (bn.weight.defined()) y = y * double(bn.weight.data<float>()[o]);
     if (bn.bias.defined()) y += double(bn.bias.data<float>()[o]);
@@ -386,10 +407,33 @@ struct Tracker::Impl {
                                            b.pos->forward(b.embed_proj->forward(proj_pose)),
                                            b.pos->forward(b.embed_traj->forward(traj_in_proj))},
                                           1);  // (1, 3T, d) as BModel::forward
-    const Tensor h = b.encoder->forward(tokens, Tensor(), nullptr);  // the decoders read the first T
+    // The decoders read the first T rows, and their last frame only the rows its kernel
+    // covers (15 of 87 in the paper config): the last encoder layer runs for those alone.
+    const auto rf = decoder_last_rows(*b.full_dec, kWindow), rc = decoder_last_rows(*b.contact_dec, kWindow);
+    const int64_t r0 = std::min(rf.first, rc.first), r1 = std::max(rf.second, rc.second);
+    const Tensor h = b.encoder->forward_rows(tokens, Tensor(), r0, r1);
     const int64_t d = h.size(2);
-    decoder_last_frame(*b.full_dec, h.data<float>(), kWindow, d, out.full);
-    decoder_last_frame(*b.contact_dec, h.data<float>(), kWindow, d, out.contact);
+    // The two decoders' last frames read their weights (3.8 MB each in the paper config)
+    // from memory: on two threads when asked, one each.
+    const float* hr = h.data<float>();
+    if (nt >= 2 && opt.parallel_streams) {
+      std::exception_ptr err[2];
+#pragma omp parallel num_threads(2)
+      {
+        const int i = omp_get_thread_num();
+        try {
+          if (i == 0) decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, out.full);
+          if (i == 1 || omp_get_num_threads() == 1) decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, out.contact);
+        } catch (...) {
+          err[i] = std::current_exception();
+        }
+      }
+      for (auto& e : err)
+        if (e) std::rethrow_exception(e);
+    } else {
+      decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, out.full);
+      decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, out.contact);
+    }
     if (b.residual) {  // as BModel::forward: plus the mean of the streams' last frames
       const float* pp = proj_pose.data<float>() + (kWindow - 1) * model::kCondDim;
       const float* pt = traj_in_proj.data<float>() + (kWindow - 1) * model::kCondDim;

@@ -152,3 +152,36 @@ TEST_CASE("gradcheck: encoder layer with dropout held fixed by a re-seeded Rng",
     return m.forward(v[0], Tensor(), &noise);
   }, inputs);
 }
+
+TEST_CASE("encoder forward_rows: the chosen rows of the full forward, bit for bit", "[module]") {
+  // Float32 under NoGrad (the live frame's route) and recording, post- and pre-norm, with a
+  // key mask, at 1 and 2 threads.
+  const int saved = num_threads();
+  for (bool norm_first : {false, true}) {
+    EncoderOptions o;
+    o.layer = {32, 4, 64, 0.1, 1e-5, norm_first};
+    o.layers = 2;
+    o.final_norm = norm_first;
+    Rng init(5);
+    TransformerEncoder enc(o, init);
+    enc.eval();
+    Rng data(6);
+    Tensor x = randn({1, 40, 32}, data), mask = Tensor::zeros({1, 40});
+    mask.set(39, 1.0);
+    for (int threads : {1, 2})
+      for (bool grad : {false, true}) {
+        set_num_threads(threads);
+        std::unique_ptr<NoGrad> ng(grad ? nullptr : new NoGrad);
+        const Tensor full = enc.forward(x, mask);
+        const Tensor rows = enc.forward_rows(x, mask, 25, 40);
+        INFO("norm_first " << norm_first << ", " << threads << " threads, grad " << grad);
+        REQUIRE(rows.shape() == Shape{1, 15, 32});
+        CHECK(rows.to_vector() == ops::slice(full, 1, 25, 40).to_vector());
+      }
+    set_num_threads(saved);
+    CHECK_THROWS_AS(enc.forward_rows(x, mask, 30, 41), diva::Error);
+    CHECK_THROWS_AS(enc.forward_rows(x, mask, 5, 5), diva::Error);
+    enc.train();  // training with dropout: the draws would not line up
+    CHECK_THROWS_AS(enc.forward_rows(x, mask, 25, 40), diva::Error);
+  }
+}

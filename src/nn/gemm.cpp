@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <vector>
 
 #if defined(__AVX512F__) && defined(__AVX512VL__)
 #include <immintrin.h>
@@ -216,13 +217,49 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
 
 // Rows (or columns) of C split across the threads, each block one single-threaded BLAS
 // call (OpenBLAS's OpenMP build runs single-threaded inside our parallel region). At the
-// training shapes this scales better than OpenBLAS's own partitioning.
+// training shapes this scales better than OpenBLAS's own partitioning. Products with a
+// long inner dimension (the weight gradients G^T X: K = 7424 tokens against outputs of
+// 256-1024) split K instead: each thread multiplies its share of the tokens into its own
+// partial C (thread 0 into C itself), and the partials are then added, row blocks in
+// parallel. Splitting C there would make every thread pack the whole 7424-row operand.
 void split_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
                  int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc,
                  int nt) {
+  const int64_t unit = 16;  // block edges on whole SIMD widths
+  if (K >= 4 * std::max(M, N)) {
+    // The caller's partial buffers, reused across calls (no page faults per call); the
+    // reference is taken here, outside the region, where thread_local means the caller.
+    thread_local std::vector<std::vector<float>> buffers;
+    std::vector<std::vector<float>>& partial = buffers;
+    if (partial.size() < size_t(nt)) partial.resize(size_t(nt));
+    for (int t = 1; t < nt; ++t)
+      if (partial[size_t(t)].size() < size_t(M * N)) partial[size_t(t)].resize(size_t(M * N));
+#pragma omp parallel num_threads(nt)
+    {
+      const int t = omp_get_thread_num(), n = omp_get_num_threads();
+      const int64_t units = (K + unit - 1) / unit;
+      const int64_t k0 = std::min(K, units * t / n * unit), k1 = std::min(K, units * (t + 1) / n * unit);
+      const float* a = ta ? A + k0 * lda : A + k0;
+      const float* b = tb ? B + k0 : B + k0 * ldb;
+      if (t == 0) {
+        blas_sgemm(ta, tb, M, N, k1 - k0, alpha, a, lda, b, ldb, beta, C, ldc);
+      } else if (k1 > k0) {
+        blas_sgemm(ta, tb, M, N, k1 - k0, alpha, a, lda, b, ldb, 0.0f, partial[size_t(t)].data(), N);
+      } else {
+        std::fill(partial[size_t(t)].begin(), partial[size_t(t)].begin() + M * N, 0.0f);
+      }
+#pragma omp barrier
+      const int64_t r0 = M * t / n, r1 = M * (t + 1) / n;
+      for (int u = 1; u < n; ++u) {
+        const float* p = partial[size_t(u)].data();
+        for (int64_t i = r0; i < r1; ++i)
+          for (int64_t j = 0; j < N; ++j) C[i * ldc + j] += p[i * N + j];
+      }
+    }
+    return;
+  }
   const bool by_rows = M >= N;
   const int64_t total = by_rows ? M : N;
-  const int64_t unit = 16;  // block edges on whole SIMD widths
 #pragma omp parallel num_threads(nt)
   {
     const int t = omp_get_thread_num(), n = omp_get_num_threads();

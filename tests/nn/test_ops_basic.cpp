@@ -193,6 +193,8 @@ TEST_CASE("gemm: the small-product kernel and the threaded split match the refer
       for (bool tb : {false, true}) {
         check_gemm_route(ta, tb, 301, 70, 150, 0.0f, rng);
         check_gemm_route(ta, tb, 60, 290, 170, 1.0f, rng);
+        // A long inner dimension (the weight-gradient shape): K split, partials added.
+        for (float beta : {0.0f, 0.5f}) check_gemm_route(ta, tb, 130, 60, 1203, beta, rng);
       }
   }
   set_num_threads(saved);

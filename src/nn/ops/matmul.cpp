@@ -175,13 +175,14 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
   const bool record = tape.wants({&x, &w, &bias});
   // Inference at few rows (nothing recorded, so the weight is not being trained through
   // this product): W packed once and cached with its storage, bias added in the kernel.
-  const bool packed = !record && x.dtype() == DType::F32;
+  const bool try_packed = !record && x.dtype() == DType::F32;
   dispatch(x.dtype(), [&](auto z) {
     using T = decltype(z);
     T* Y = out.data<T>();
     bool done = false;
     if constexpr (std::is_same_v<T, float>)
-      if (packed) done = packed_product(w, rows, x.data<float>(), bias.defined() ? bias.data<float>() : nullptr, Y);
+      if (try_packed)
+        done = packed_product(w, rows, x.data<float>(), bias.defined() ? bias.data<float>() : nullptr, Y);
     if (!done) {
       if (bias.defined()) {
         const T* pb = bias.data<T>();

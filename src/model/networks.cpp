@@ -106,8 +106,11 @@ Tensor LModel::decode(const Tensor& z, const Tensor& cond, Rng* rng) {
   Tensor queries = pos->forward(Tensor::zeros({B, T, d}, cond.dtype()));
   Tensor zt = ops::reshape(dec_z->forward(z), {B, 1, d});
   Tensor tokens = ops::concat({queries, pos->forward(dec_cond->forward(cond)), zt}, 1);  // (B, 2T + 1, d)
-  Tensor h = decoder->forward(tokens, Tensor(), rng);
-  return dec_out->forward(ops::slice(h, 1, 0, T));
+  // Only the T query rows are read: at inference the last layer runs for those alone
+  // (TransformerEncoder::forward_rows, bit for bit these rows of the full forward).
+  Tensor h = is_training() ? ops::slice(decoder->forward(tokens, Tensor(), rng), 1, 0, T)
+                           : decoder->forward_rows(tokens, Tensor(), 0, T);
+  return dec_out->forward(h);
 }
 
 Tensor PModelOut::pose() const { return ops::concat({upper, lower, contact}, 2); }
@@ -186,7 +189,10 @@ BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor&
   check_btc(p_traj, T, kCondDim, "BModel", "R_traj pose");
   Tensor tokens = ops::concat({pos->forward(embed_x->forward(x)), pos->forward(embed_proj->forward(p_proj)),
                                pos->forward(embed_traj->forward(p_traj))}, 1);  // (B, 3T, d)
-  Tensor h = ops::slice(encoder->forward(tokens, Tensor(), rng), 1, 0, T);    // (B, T, d)
+  // (B, T, d): the decoders read the first T rows; at inference the last layer runs for
+  // those alone (bit for bit the same rows).
+  Tensor h = is_training() ? ops::slice(encoder->forward(tokens, Tensor(), rng), 1, 0, T)
+                           : encoder->forward_rows(tokens, Tensor(), 0, T);
   Tensor full = full_dec->forward(h);
   if (residual)
     full = ops::add(full, ops::mul_scalar(ops::add(ops::slice(p_proj, 2, 0, kFullDim), ops::slice(p_traj, 2, 0, kFullDim)), 0.5));

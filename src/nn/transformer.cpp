@@ -26,34 +26,40 @@ MultiheadAttention::MultiheadAttention(const AttentionOptions& o, Rng& rng)
   out_proj->bias.fill(0.0);
 }
 
-// x: (B, T, E) -> (B, T, E). Heads H, head width D = E / H.
-Tensor MultiheadAttention::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
-  const int64_t E = options.dim, H = options.heads;
-  DIVA_CHECK(x.dim() == 3 && x.size(2) == E, "MultiheadAttention(dim=", E, "): input ", x.shape(),
-             " is not (B, T, ", E, ")");
-  const double p = is_training() ? options.dropout : 0.0;
-  DIVA_CHECK(p == 0.0 || rng != nullptr, "MultiheadAttention: attention dropout in training needs an Rng");
-  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);  // (B, T, 3E)
-  // The fused kernel; ops::attention_reference is the same math from primitives.
-  Tensor ctx = ops::attention(qkv, H, key_mask, p, rng);      // (B, T, E)
-  return out_proj->forward(ctx);
-}
-
 namespace {
 void check_rows(const char* who, const Tensor& x, int64_t q0, int64_t q1) {
   DIVA_CHECK(x.dim() == 3, who, ": input ", x.shape(), " is not (B, T, E)");
   DIVA_CHECK(0 <= q0 && q0 < q1 && q1 <= x.size(1), who, ": rows [", q0, ", ", q1, ") outside the ", x.size(1),
              " rows of ", x.shape());
 }
+// Rows [q0, q1) of t along dim 1; t itself when q1 < 0 (every row).
+Tensor rows_of(const Tensor& t, int64_t q0, int64_t q1) { return q1 < 0 ? t : ops::slice(t, 1, q0, q1); }
 }  // namespace
+
+// x: (B, T, E) -> (B, T, E). Heads H, head width D = E / H.
+Tensor MultiheadAttention::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
+  return forward_impl(x, key_mask, rng, 0, -1);
+}
 
 Tensor MultiheadAttention::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
   check_rows("MultiheadAttention::forward_rows", x, q0, q1);
   DIVA_CHECK(!is_training() || options.dropout == 0.0,
              "MultiheadAttention::forward_rows is for inference; this module trains with dropout ", options.dropout);
-  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);
-  Tensor ctx = ops::attention(qkv, options.heads, key_mask, 0.0, nullptr);
-  return out_proj->forward(ops::slice(ctx, 1, q0, q1));
+  return forward_impl(x, key_mask, nullptr, q0, q1);
+}
+
+Tensor MultiheadAttention::forward_impl(const Tensor& x, const Tensor& key_mask, Rng* rng, int64_t q0,
+                                        int64_t q1) const {
+  const int64_t E = options.dim, H = options.heads;
+  DIVA_CHECK(x.dim() == 3 && x.size(2) == E, "MultiheadAttention(dim=", E, "): input ", x.shape(),
+             " is not (B, T, ", E, ")");
+  const double p = is_training() ? options.dropout : 0.0;
+  DIVA_CHECK(p == 0.0 || rng != nullptr, "MultiheadAttention: attention dropout in training needs an Rng");
+  Tensor qkv = ops::linear(x, in_proj_weight, in_proj_bias);  // (B, T, 3E)
+  // The fused kernel; ops::attention_reference is the same math from primitives. Keys and
+  // values come from every row; the output projection runs for the rows asked.
+  Tensor ctx = ops::attention(qkv, H, key_mask, p, rng);      // (B, T, E)
+  return out_proj->forward(rows_of(ctx, q0, q1));
 }
 
 TransformerEncoderLayer::TransformerEncoderLayer(const EncoderLayerOptions& o, Rng& rng)
@@ -71,6 +77,18 @@ TransformerEncoderLayer::TransformerEncoderLayer(const EncoderLayerOptions& o, R
 
 // x: (B, T, E) -> (B, T, E).
 Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask, Rng* rng) const {
+  return forward_impl(x, key_mask, rng, 0, -1);
+}
+
+Tensor TransformerEncoderLayer::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
+  check_rows("TransformerEncoderLayer::forward_rows", x, q0, q1);
+  DIVA_CHECK(!is_training() || options.dropout == 0.0,
+             "TransformerEncoderLayer::forward_rows is for inference; this layer trains with dropout ", options.dropout);
+  return forward_impl(x, key_mask, nullptr, q0, q1);
+}
+
+Tensor TransformerEncoderLayer::forward_impl(const Tensor& x, const Tensor& key_mask, Rng* rng, int64_t q0,
+                                             int64_t q1) const {
   auto ff_inner = [&](const Tensor& h) {
     // linear1, ReLU and dropout fused: the same math and draws as
     // dropout->forward(ops::relu(linear1->forward(h)), rng).
@@ -83,8 +101,9 @@ Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask,
     }
     return linear2->forward(a);
   };
+  const Tensor xr = rows_of(x, q0, q1);
   if (options.norm_first) {
-    Tensor h = ops::add(x, dropout1->forward(self_attn->forward(norm1->forward(x), key_mask, rng), rng));
+    Tensor h = ops::add(xr, dropout1->forward(self_attn->forward_impl(norm1->forward(x), key_mask, rng, q0, q1), rng));
     return ops::add(h, dropout2->forward(ff_inner(norm2->forward(h)), rng));
   }
   // Post-norm: norm(x + dropout(branch)) fused, the same math and draws as
@@ -93,25 +112,8 @@ Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask,
     return ops::add_dropout_layer_norm(res, branch, norm.weight, norm.bias, norm.options.eps, drop.p,
                                        drop.is_training(), rng);
   };
-  Tensor h = add_norm(x, self_attn->forward(x, key_mask, rng), *norm1, *dropout1);
+  Tensor h = add_norm(xr, self_attn->forward_impl(x, key_mask, rng, q0, q1), *norm1, *dropout1);
   return add_norm(h, ff_inner(h), *norm2, *dropout2);
-}
-
-Tensor TransformerEncoderLayer::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
-  check_rows("TransformerEncoderLayer::forward_rows", x, q0, q1);
-  DIVA_CHECK(!is_training() || options.dropout == 0.0,
-             "TransformerEncoderLayer::forward_rows is for inference; this layer trains with dropout ", options.dropout);
-  auto ff = [&](const Tensor& h) { return linear2->forward(ops::linear_relu(h, linear1->weight, linear1->bias)); };
-  const Tensor xr = ops::slice(x, 1, q0, q1);
-  if (options.norm_first) {
-    Tensor h = ops::add(xr, self_attn->forward_rows(norm1->forward(x), key_mask, q0, q1));
-    return ops::add(h, ff(norm2->forward(h)));
-  }
-  auto add_norm = [&](const Tensor& res, const Tensor& branch, const LayerNorm& norm) {
-    return ops::add_dropout_layer_norm(res, branch, norm.weight, norm.bias, norm.options.eps, 0.0, false, nullptr);
-  };
-  Tensor h = add_norm(xr, self_attn->forward_rows(x, key_mask, q0, q1), *norm1);
-  return add_norm(h, ff(h), *norm2);
 }
 
 TransformerEncoder::TransformerEncoder(const EncoderOptions& o, Rng& rng)

@@ -30,6 +30,11 @@ class MultiheadAttention : public Module {
   Tensor in_proj_weight, in_proj_bias;
   std::shared_ptr<Linear> out_proj;
   AttentionOptions options;
+
+ private:
+  friend class TransformerEncoderLayer;
+  // The one implementation of both: output rows [q0, q1), or every row when q1 < 0.
+  Tensor forward_impl(const Tensor& x, const Tensor& key_mask, Rng* rng, int64_t q0, int64_t q1) const;
 };
 
 struct EncoderLayerOptions {
@@ -56,6 +61,10 @@ class TransformerEncoderLayer : public Module {
   std::shared_ptr<LayerNorm> norm1, norm2;
   std::shared_ptr<Dropout> dropout, dropout1, dropout2;
   EncoderLayerOptions options;
+
+ private:
+  // The one implementation of both: output rows [q0, q1), or every row when q1 < 0.
+  Tensor forward_impl(const Tensor& x, const Tensor& key_mask, Rng* rng, int64_t q0, int64_t q1) const;
 };
 
 struct EncoderOptions {

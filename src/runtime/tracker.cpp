@@ -67,19 +67,19 @@ Quat slerp(Quat a, Quat b, double t) {
   return (std::sin((1 - t) * th) * a + std::sin(t * th) * b) / std::sin(th);
 }
 
-
-// The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
-// Conv1d 1) over h (T, d): live inference returns only the newest frame of the B-Model,
-// and the last output frame reads only the last k/2 + 1 input frames, so this is 1/T of
-// the decoder's work and half its first weights (~10 % of a paper-size push). The same
-// arithmetic as ConvDecoder::forward in eval mode, summed in another order.
-// The rows of a T-frame window that the last frame of `dec` reads: [first, last).
+// The rows of a T-frame window that the last frame of `dec` reads: [first, last), the
+// last k/2 + 1 frames for a kernel k padded by k/2.
 std::pair<int64_t, int64_t> decoder_last_rows(const model::ConvDecoder& dec, int64_t T) {
   const int64_t K = dec.conv1->options.kernel, P = dec.conv1->options.padding, t = T - 1;
   return {std::max<int64_t>(0, t - P), std::min<int64_t>(T, t - P + K)};
 }
 
-// h holds rows [row0, ...) of the window (d values each): at least decoder_last_rows.
+// The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
+// Conv1d 1): live inference returns only the newest frame of the B-Model, so this is 1/T
+// of the decoder's work. conv1 is conv1d's own arithmetic for that frame (its im2col row
+// through the packed weight); the rest is ConvDecoder::forward's in eval mode, summed in
+// double. h holds rows [row0, ...) of the window (d values each): at least
+// decoder_last_rows.
 void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t row0, int64_t T, int64_t d,
                         float* out) {
   const nn::Conv1d& c1 = *dec.conv1;
@@ -124,6 +124,32 @@ void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t r
     for (int64_t o = 0; o < H; ++o) acc += double(w2[c * H + o]) * double(a[o]);
     out[c] = float(acc);
   }
+}
+
+// first() and second(), on two OpenMP threads (one each) when `two_threads`, else one after
+// the other; an exception from either is rethrown here. Each thread records nothing
+// (NoGrad and the tape are per thread), and products inside the region run serial.
+template <class F0, class F1>
+void run_pair(bool two_threads, F0&& first, F1&& second) {
+  if (!two_threads) {
+    first();
+    second();
+    return;
+  }
+  std::exception_ptr err[2];
+#pragma omp parallel num_threads(2)
+  {
+    const int i = omp_get_thread_num();
+    nn::NoGrad ng;
+    try {
+      if (i == 0) first();
+      if (i == 1 || omp_get_num_threads() == 1) second();
+    } catch (...) {
+      err[i] = std::current_exception();
+    }
+  }
+  for (auto& e : err)
+    if (e) std::rethrow_exception(e);
 }
 
 void check_options(const TrackerOptions& o) {
@@ -378,28 +404,10 @@ struct Tracker::Impl {
     model::PModelInputs pin = in.proj, tin = in.traj;
     pin.x = m.normalize_proj(in.proj.x);
     tin.x = m.normalize_traj(in.traj.x);
-    if (nt < 2 || !opt.parallel_streams) {
-      set_threads(nt);
-      out.proj = m.proj->forward(pin, nullptr);
-      out.traj = m.traj->forward(tin, nullptr);
-    } else {
-      std::exception_ptr err[2];
-#pragma omp parallel num_threads(2)
-      {
-        const int i = omp_get_thread_num();
-        // NoGrad and the tape are per thread; products inside a parallel region run serial.
-        nn::NoGrad ng;
-        try {
-          if (i == 0) out.proj = m.proj->forward(pin, nullptr);
-          if (i == 1 || omp_get_num_threads() == 1) out.traj = m.traj->forward(tin, nullptr);
-        } catch (...) {
-          err[i] = std::current_exception();
-        }
-      }
-      for (auto& e : err)
-        if (e) std::rethrow_exception(e);
-      set_threads(nt);
-    }
+    set_threads(nt);
+    const bool two = nt >= 2 && opt.parallel_streams;  // else threaded products
+    run_pair(two, [&] { out.proj = m.proj->forward(pin, nullptr); },
+             [&] { out.traj = m.traj->forward(tin, nullptr); });
     const model::BModel& b = *m.blend;
     const Tensor proj_pose = out.proj.pose();
     const Tensor traj_in_proj = model::rotate_pose(out.traj.pose(), in.traj_to_proj);
@@ -416,24 +424,8 @@ struct Tracker::Impl {
     // The two decoders' last frames read their weights (3.8 MB each in the paper config)
     // from memory: on two threads when asked, one each.
     const float* hr = h.data<float>();
-    if (nt >= 2 && opt.parallel_streams) {
-      std::exception_ptr err[2];
-#pragma omp parallel num_threads(2)
-      {
-        const int i = omp_get_thread_num();
-        try {
-          if (i == 0) decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, out.full);
-          if (i == 1 || omp_get_num_threads() == 1) decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, out.contact);
-        } catch (...) {
-          err[i] = std::current_exception();
-        }
-      }
-      for (auto& e : err)
-        if (e) std::rethrow_exception(e);
-    } else {
-      decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, out.full);
-      decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, out.contact);
-    }
+    run_pair(two, [&] { decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, out.full); },
+             [&] { decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, out.contact); });
     if (b.residual) {  // as BModel::forward: plus the mean of the streams' last frames
       const float* pp = proj_pose.data<float>() + (kWindow - 1) * model::kCondDim;
       const float* pt = traj_in_proj.data<float>() + (kWindow - 1) * model::kCondDim;

@@ -23,6 +23,7 @@
 
 #include "nn/ops/dropout.h"
 #include "nn/ops/elementwise.h"
+#include "nn/ops/kernel_util.h"
 #include "nn/ops/matmul.h"
 #include "nn/ops/shape.h"
 #include "nn/ops/softmax.h"
@@ -100,20 +101,14 @@ inline __m512 exp16(__m512 x) {
   return _mm512_scalef_ps(y, n);
 }
 
-// Horizontal max and sum of 16 floats by a butterfly of in-register shuffles (GCC 12's
-// _mm512_reduce_* intrinsics trip its own -Wmaybe-uninitialized).
-inline float hmax16(__m512 v) {
-  v = _mm512_max_ps(v, _mm512_shuffle_f32x4(v, v, 0x4E));
-  v = _mm512_max_ps(v, _mm512_shuffle_f32x4(v, v, 0xB1));
-  v = _mm512_max_ps(v, _mm512_permute_ps(v, 0x4E));
-  v = _mm512_max_ps(v, _mm512_permute_ps(v, 0xB1));
-  return _mm512_cvtss_f32(v);
-}
-inline float hsum16(__m512 v) {
-  v = _mm512_add_ps(v, _mm512_shuffle_f32x4(v, v, 0x4E));
-  v = _mm512_add_ps(v, _mm512_shuffle_f32x4(v, v, 0xB1));
-  v = _mm512_add_ps(v, _mm512_permute_ps(v, 0x4E));
-  v = _mm512_add_ps(v, _mm512_permute_ps(v, 0xB1));
+// Horizontal reduction of 16 floats (op: max or add) by a butterfly of in-register
+// shuffles (GCC 12's _mm512_reduce_* intrinsics trip its own -Wmaybe-uninitialized).
+template <class Op>
+inline float hreduce16(__m512 v, Op op) {
+  v = op(v, _mm512_shuffle_f32x4(v, v, 0x4E));
+  v = op(v, _mm512_shuffle_f32x4(v, v, 0xB1));
+  v = op(v, _mm512_permute_ps(v, 0x4E));
+  v = op(v, _mm512_permute_ps(v, 0xB1));
   return _mm512_cvtss_f32(v);
 }
 
@@ -123,7 +118,7 @@ inline float hsum16(__m512 v) {
 inline void softmax_row16(float* si, int64_t chunks, const __mmask16* valid) {
   __m512 m = _mm512_set1_ps(-std::numeric_limits<float>::infinity());
   for (int64_t c = 0; c < chunks; ++c) m = _mm512_mask_max_ps(m, valid[c], m, _mm512_loadu_ps(si + 16 * c));
-  const float mx = hmax16(m);
+  const float mx = hreduce16(m, [](__m512 a, __m512 b) { return _mm512_max_ps(a, b); });
   if (mx == -std::numeric_limits<float>::infinity()) {
     for (int64_t c = 0; c < chunks; ++c) _mm512_storeu_ps(si + 16 * c, _mm512_setzero_ps());
     return;
@@ -135,7 +130,7 @@ inline void softmax_row16(float* si, int64_t chunks, const __mmask16* valid) {
     _mm512_storeu_ps(si + 16 * c, e);
     sum = _mm512_add_ps(sum, e);
   }
-  const __m512 inv = _mm512_set1_ps(1.0f / hsum16(sum));
+  const __m512 inv = _mm512_set1_ps(1.0f / hreduce16(sum, [](__m512 a, __m512 b) { return _mm512_add_ps(a, b); }));
   for (int64_t c = 0; c < chunks; ++c) _mm512_storeu_ps(si + 16 * c, _mm512_mul_ps(_mm512_loadu_ps(si + 16 * c), inv));
 }
 #endif
@@ -306,19 +301,7 @@ void attention_forward(const Dims& d, const T* qkv, const uint8_t* pad, const T*
           if (pad)
             for (int64_t j = 0; j < Tn; ++j)
               if (pad[b * Tn + j]) si[j] = ninf;
-          T m = ninf;
-          for (int64_t j = 0; j < Tn; ++j) m = si[j] > m ? si[j] : m;
-          if (m == ninf) {
-            for (int64_t j = 0; j < Tn; ++j) si[j] = T(0);
-          } else {
-            T sum = 0;
-            for (int64_t j = 0; j < Tn; ++j) {
-              si[j] = std::exp(si[j] - m);
-              sum += si[j];
-            }
-            const T inv = T(1) / sum;
-            for (int64_t j = 0; j < Tn; ++j) si[j] *= inv;
-          }
+          detail::softmax_row(si, Tn);
         }
       }
       for (int64_t i = 0; i < Tn; ++i) {

@@ -1,6 +1,9 @@
 #pragma once
-// Internal helpers shared by the op families: broadcast strides, threading thresholds.
+// Internal helpers shared by the op families: broadcast strides, threading thresholds,
+// the scalar softmax row.
+#include <cmath>
 #include <cstdint>
+#include <limits>
 
 #include "nn/tensor.h"
 
@@ -33,6 +36,26 @@ inline void contiguous_strides(const Shape& s, int64_t* strides) {
     strides[k] = st;
     st *= s[k];
   }
+}
+
+// Softmax of one row in place: y = exp(y - max y) / sum. A row whose maximum is -inf
+// (every entry masked) becomes zeros. The scalar row kernel of softmax and attention.
+template <class T>
+inline void softmax_row(T* y, int64_t N) {
+  const T ninf = -std::numeric_limits<T>::infinity();
+  T m = ninf;
+  for (int64_t j = 0; j < N; ++j) m = y[j] > m ? y[j] : m;
+  if (m == ninf) {
+    for (int64_t j = 0; j < N; ++j) y[j] = T(0);
+    return;
+  }
+  T s = 0;
+  for (int64_t j = 0; j < N; ++j) {
+    y[j] = std::exp(y[j] - m);
+    s += y[j];
+  }
+  const T inv = T(1) / s;
+  for (int64_t j = 0; j < N; ++j) y[j] *= inv;
 }
 
 }  // namespace diva::nn::ops::detail

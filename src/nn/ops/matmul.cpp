@@ -133,7 +133,6 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
 
 namespace {
 
-
 // db (out) = column sums of G (rows, out). Each column is summed over the rows in order,
 // so the sums are the same for any thread count; threads take contiguous column ranges
 // (multiples of 16), each walking the rows once.

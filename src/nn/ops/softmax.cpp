@@ -55,19 +55,7 @@ void softmax_forward(const Tensor& x, const Tensor* mask, Tensor& y) {
     } else {
       for (int64_t j = 0; j < N; ++j) yr[j] = xr[j];
     }
-    T m = -std::numeric_limits<T>::infinity();
-    for (int64_t j = 0; j < N; ++j) m = yr[j] > m ? yr[j] : m;
-    if (m == -std::numeric_limits<T>::infinity()) {
-      for (int64_t j = 0; j < N; ++j) yr[j] = T(0);
-      continue;
-    }
-    T s = 0;
-    for (int64_t j = 0; j < N; ++j) {
-      yr[j] = std::exp(yr[j] - m);
-      s += yr[j];
-    }
-    const T inv = T(1) / s;
-    for (int64_t j = 0; j < N; ++j) yr[j] *= inv;
+    detail::softmax_row(yr, N);
   }
 }
 

@@ -142,21 +142,26 @@ void small_gemm_nt(int64_t M, int64_t N, int64_t K, float alpha, const float* A,
   }
 }
 
-// One row block of the packed product: R rows of A against one panel of 32 columns
-// (P: K x 32, contiguous). Each output starts from its bias and adds its K products in
-// ascending k, one FMA chain per output, so blocking and threads never change a sum.
-// 2R accumulators, two panel loads and R broadcasts per k.
-// When `next` is set (the first row block of a panel), the next panel is fetched into L2
-// alongside, two lines per k: at inference the weights come from memory once per frame,
-// and this keeps that stream running under the arithmetic.
+// One row block of the packed product: R rows of A against K rows of one 32-column panel
+// (P: K x 32, contiguous). Each output starts from its bias (or, for a later piece of a
+// chunked K, from the partial sum already in C) and adds its products in ascending k: one
+// FMA chain per output, so blocking, chunking and threads never change a sum. 2R
+// accumulators, two panel loads and R broadcasts per k.
+// The first `fetch` steps also prefetch two lines each from `next` into L2: this block's
+// share of the piece the panel loop reads after this one. At inference the weights come
+// from memory once per frame, and this keeps that stream running under the arithmetic.
 template <int R>
 __attribute__((always_inline)) inline void packed_block(int64_t K, const float* A, int64_t lda, const float* P,
-                                                        const float* next, __m512 b0, __m512 b1, __mmask16 m0,
-                                                        __mmask16 m1, float* C, int64_t ldc) {
+                                                        const float* next, int64_t fetch, bool from_c, __m512 b0,
+                                                        __m512 b1, __mmask16 m0, __mmask16 m1, float* C,
+                                                        int64_t ldc) {
   __m512 c0[R], c1[R];
-  for (int r = 0; r < R; ++r) c0[r] = b0, c1[r] = b1;
+  for (int r = 0; r < R; ++r) {
+    c0[r] = from_c ? _mm512_maskz_loadu_ps(m0, C + r * ldc) : b0;
+    c1[r] = from_c ? _mm512_maskz_loadu_ps(m1, C + r * ldc + 16) : b1;
+  }
   for (int64_t k = 0; k < K; ++k) {
-    if (next) {
+    if (k < fetch) {
       _mm_prefetch(reinterpret_cast<const char*>(next + 32 * k), _MM_HINT_T1);
       _mm_prefetch(reinterpret_cast<const char*>(next + 32 * k + 16), _MM_HINT_T1);
     }
@@ -173,12 +178,12 @@ __attribute__((always_inline)) inline void packed_block(int64_t K, const float* 
   }
 }
 
-void packed_rows(int R, int64_t K, const float* A, int64_t lda, const float* P, const float* next, __m512 b0,
-                 __m512 b1, __mmask16 m0, __mmask16 m1, float* C, int64_t ldc) {
+void packed_rows(int R, int64_t K, const float* A, int64_t lda, const float* P, const float* next, int64_t fetch,
+                 bool from_c, __m512 b0, __m512 b1, __mmask16 m0, __mmask16 m1, float* C, int64_t ldc) {
   switch (R) {
 #define DIVA_PACKED_CASE(n) \
   case n:                   \
-    return packed_block<n>(K, A, lda, P, next, b0, b1, m0, m1, C, ldc);
+    return packed_block<n>(K, A, lda, P, next, fetch, from_c, b0, b1, m0, m1, C, ldc);
     DIVA_PACKED_CASE(1) DIVA_PACKED_CASE(2) DIVA_PACKED_CASE(3) DIVA_PACKED_CASE(4)
     DIVA_PACKED_CASE(5) DIVA_PACKED_CASE(6) DIVA_PACKED_CASE(7) DIVA_PACKED_CASE(8)
     DIVA_PACKED_CASE(9) DIVA_PACKED_CASE(10) DIVA_PACKED_CASE(11) DIVA_PACKED_CASE(12)
@@ -188,12 +193,27 @@ void packed_rows(int R, int64_t K, const float* A, int64_t lda, const float* P, 
   }
 }
 
-void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
-                        int64_t ldc) {
+void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias,
+                        float* C, int64_t ldc, const int64_t* k0, const int64_t* k1) {
   const int64_t N = W.N, K = W.K, panels = W.panels();
   // Row blocks of at most kMaxRows, as even as possible (29 rows: 10, 10, 9).
   constexpr int64_t kMaxRows = 12;
-  const int64_t blocks = (M + kMaxRows - 1) / kMaxRows;
+  // K in pieces of at most kChunk rows of a panel (128 KiB), so that a piece stays in L2
+  // for all the row blocks while the next one is fetched (a 7424-deep conv panel is 950
+  // KiB); C carries the partial sums from one piece to the next.
+  constexpr int64_t kChunk = 1024;
+  const int64_t blocks = (M + kMaxRows - 1) / kMaxRows, chunks = (K + kChunk - 1) / kChunk;
+  // Each block's rows are zero outside [lo, hi): the union of its rows' ranges.
+  int64_t row0[kSmallGemmRows / kMaxRows + 2], lo[kSmallGemmRows / kMaxRows + 2], hi[kSmallGemmRows / kMaxRows + 2];
+  DIVA_CHECK(blocks <= kSmallGemmRows / kMaxRows + 1, "gemm_packed: ", M, " rows is more than ", kSmallGemmRows);
+  for (int64_t b = 0; b <= blocks; ++b) row0[b] = M * b / blocks;
+  for (int64_t b = 0; b < blocks; ++b) {
+    lo[b] = K, hi[b] = 0;
+    for (int64_t i = row0[b]; i < row0[b + 1]; ++i) {
+      lo[b] = std::min(lo[b], k0 ? std::max<int64_t>(0, k0[i]) : 0);
+      hi[b] = std::max(hi[b], k1 ? std::min(K, k1[i]) : K);
+    }
+  }
   const bool par = !omp_in_parallel() && omp_get_max_threads() > 1 && M * N * K >= kParallelWork;
 #pragma omp parallel for schedule(static) if (par)
   for (int64_t p = 0; p < panels; ++p) {
@@ -203,12 +223,29 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
     const __m512 b0 = bias ? _mm512_maskz_loadu_ps(m0, bias + j) : _mm512_setzero_ps();
     const __m512 b1 = bias ? _mm512_maskz_loadu_ps(m1, bias + j + 16) : _mm512_setzero_ps();
     const float* P = W.data() + p * PackedWeight::kPanel * K;
-    const float* next = p + 1 < panels ? P + PackedWeight::kPanel * K : nullptr;
-    for (int64_t b = 0, i = 0; b < blocks; ++b) {
-      const int64_t i1 = M * (b + 1) / blocks;
-      packed_rows(int(i1 - i), K, A + i * lda, lda, P, b == 0 ? next : nullptr, b0, b1, m0, m1, C + i * ldc + j,
-                  ldc);
-      i = i1;
+    for (int64_t b = 0; b < blocks; ++b)  // rows that are zero throughout: just the bias
+      if (lo[b] >= hi[b])
+        for (int64_t i = row0[b]; i < row0[b + 1]; ++i) {
+          _mm512_mask_storeu_ps(C + i * ldc + j, m0, b0);
+          _mm512_mask_storeu_ps(C + i * ldc + j + 16, m1, b1);
+        }
+    for (int64_t c = 0; c < chunks; ++c) {
+      const int64_t c0 = c * kChunk, c1 = std::min(K, c0 + kChunk);
+      // The piece read after this one (the next chunk, else the next panel's first), its
+      // rows shared out among the blocks that have work in this chunk.
+      const float* next = c1 < K ? P + 32 * c1 : p + 1 < panels ? P + PackedWeight::kPanel * K : nullptr;
+      const int64_t next_rows = next ? std::min(kChunk, c1 < K ? K - c1 : K) : 0;
+      int64_t busy = 0;
+      for (int64_t b = 0; b < blocks; ++b) busy += std::max(lo[b], c0) < std::min(hi[b], c1);
+      for (int64_t b = 0, nth = 0; b < blocks; ++b) {
+        const int64_t s = std::max(lo[b], c0), e = std::min(hi[b], c1);
+        if (s >= e) continue;
+        const int64_t f0 = next_rows * nth / busy, f1 = next_rows * (nth + 1) / busy;
+        ++nth;
+        packed_rows(int(row0[b + 1] - row0[b]), e - s, A + row0[b] * lda + s, lda, P + 32 * s,
+                    next ? next + 32 * f0 : nullptr, next ? f1 - f0 : 0, s > lo[b], b0, b1, m0, m1,
+                    C + row0[b] * ldc + j, ldc);
+      }
     }
   }
 }
@@ -314,8 +351,10 @@ bool small_gemm_available() {
 void set_small_gemm_enabled(bool on) { g_small_gemm.store(on); }
 bool small_gemm_enabled() { return small_gemm_available() && g_small_gemm.load(std::memory_order_relaxed); }
 
-PackedWeight::PackedWeight(const float* W, int64_t n, int64_t k, int64_t ldw) : N(n), K(k) {
-  DIVA_CHECK(N > 0 && K > 0 && ldw >= K, "PackedWeight: bad shape N=", N, " K=", K, " ldw=", ldw);
+PackedWeight::PackedWeight(const float* W, int64_t n, int64_t k, int64_t ldw, int64_t taps) : N(n), K(k) {
+  DIVA_CHECK(N > 0 && K > 0 && ldw >= K && taps >= 1 && K % taps == 0, "PackedWeight: bad shape N=", N, " K=", K,
+             " ldw=", ldw, " taps=", taps);
+  const int64_t channels = K / taps;  // column kk = tap * channels + c reads W[j][c * taps + tap]
   const size_t count = size_t(panels() * kPanel * K);
   float* p = static_cast<float*>(std::aligned_alloc(64, (count * sizeof(float) + 63) / 64 * 64));
   DIVA_CHECK(p != nullptr, "PackedWeight: out of memory for ", count, " floats");
@@ -324,23 +363,26 @@ PackedWeight::PackedWeight(const float* W, int64_t n, int64_t k, int64_t ldw) : 
     for (int64_t c = 0; c < kPanel; ++c) {
       const int64_t j = q * kPanel + c;
       float* dst = p + q * kPanel * K + c;
-      for (int64_t kk = 0; kk < K; ++kk) dst[kk * kPanel] = j < N ? W[j * ldw + kk] : 0.0f;
+      for (int64_t kk = 0; kk < K; ++kk)
+        dst[kk * kPanel] = j < N ? W[j * ldw + (kk % channels) * taps + kk / channels] : 0.0f;
     }
 }
 
 void gemm_packed(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
-                 int64_t ldc) {
+                 int64_t ldc, const int64_t* k0, const int64_t* k1) {
   check_dims(M, W.N, W.K);
+  DIVA_CHECK(M <= kSmallGemmRows, "gemm_packed: ", M, " rows; the packed product takes at most ", kSmallGemmRows);
   if (M == 0) return;
 #ifdef DIVA_SMALL_GEMM
-  gemm_packed_avx512(M, A, lda, W, bias, C, ldc);
+  gemm_packed_avx512(M, A, lda, W, bias, C, ldc, k0, k1);
 #else
-  // Portable form of the same sums: bias, then the K products in ascending k.
+  // Portable form of the same sums: bias, then the products in ascending k.
   for (int64_t i = 0; i < M; ++i)
     for (int64_t j = 0; j < W.N; ++j) {
       const float* P = W.data() + (j / PackedWeight::kPanel) * PackedWeight::kPanel * W.K + j % PackedWeight::kPanel;
       float acc = bias ? bias[j] : 0.0f;
-      for (int64_t k = 0; k < W.K; ++k) acc = std::fma(A[i * lda + k], P[k * PackedWeight::kPanel], acc);
+      const int64_t s = k0 ? std::max<int64_t>(0, k0[i]) : 0, e = k1 ? std::min(W.K, k1[i]) : W.K;
+      for (int64_t k = s; k < e; ++k) acc = std::fma(A[i * lda + k], P[k * PackedWeight::kPanel], acc);
       C[i * ldc + j] = acc;
     }
 #endif

@@ -33,9 +33,15 @@ bool small_gemm_enabled();
 // panels of kPanel, panel p holding W[kPanel p + c][k] at [k][c], contiguous in k, zero
 // past N. The kernel then streams each panel once and reuses it from cache for every row
 // block, with no per-call packing and no horizontal sums.
+//
+// With taps > 1, W is a Conv1d weight (N, C, taps) viewed as N x K (K = C taps) and is
+// packed tap-major: packed column tap C + c holds W[j][c taps + tap]. A frame-major input
+// padded by the conv's padding, (T + 2P, C) row-major, then is its own im2col matrix:
+// output frame t's row starts at frame t, lda = C, and the taps that fall on the padding
+// are one contiguous range of K at either end (gemm_packed's k0 / k1 skip them).
 struct PackedWeight {
   static constexpr int64_t kPanel = 32;
-  PackedWeight(const float* W, int64_t N, int64_t K, int64_t ldw);
+  PackedWeight(const float* W, int64_t N, int64_t K, int64_t ldw, int64_t taps = 1);
   int64_t panels() const { return (N + kPanel - 1) / kPanel; }
   const float* data() const { return data_.get(); }
   int64_t N = 0, K = 0;
@@ -47,11 +53,15 @@ struct PackedWeight {
   std::unique_ptr<float[], Free> data_;
 };
 
-// C (M x N) = A (M x K) W^T + bias (bias: N values, or null for none). Each output is its
-// bias plus the K products in ascending k, whatever the blocking and thread count. With
-// AVX-512: register blocks of up to 12 rows x 32 columns, panels split across threads.
+// C (M x N) = A (M x K) W^T + bias (bias: N values, or null for none), M <= kSmallGemmRows.
+// Each output is its bias plus the K products in ascending k, whatever the blocking and
+// thread count. With AVX-512: register blocks of up to 12 rows x 32 columns, panels split
+// across threads, K in pieces of 1024 (partial sums carried in C).
+// k0 / k1 (M values each, or null): row i of A is zero outside [k0[i], k1[i]), and the
+// products there may be skipped (a row block skips what is zero in all its rows); the
+// result is the same up to the sign of a zero.
 void gemm_packed(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
-                 int64_t ldc);
+                 int64_t ldc, const int64_t* k0 = nullptr, const int64_t* k1 = nullptr);
 
 void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
           const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,

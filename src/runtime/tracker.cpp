@@ -15,6 +15,7 @@
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
 #include "nn/hdf5.h"
+#include "nn/ops/conv.h"
 #include "nn/ops/matmul.h"
 #include "nn/ops/shape.h"
 #include "nn/rng.h"
@@ -76,10 +77,10 @@ std::pair<int64_t, int64_t> decoder_last_rows(const model::ConvDecoder& dec, int
 
 // The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
 // Conv1d 1): live inference returns only the newest frame of the B-Model, so this is 1/T
-// of the decoder's work. conv1 is conv1d's own arithmetic for that frame (its im2col row
-// through the packed weight); the rest is ConvDecoder::forward's in eval mode, summed in
-// double. h holds rows [row0, ...) of the window (d values each): at least
-// decoder_last_rows.
+// of the decoder's work. conv1 is conv1d's own inference arithmetic for that frame
+// (ops::conv1d_packed_frames); the rest is ConvDecoder::forward's in eval mode, summed in
+// double. h holds rows [row0, T) of the window (d values each), row0 at most
+// decoder_last_rows' first.
 void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t row0, int64_t T, int64_t d,
                         float* out) {
   const nn::Conv1d& c1 = *dec.conv1;
@@ -93,19 +94,17 @@ void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t r
   const float* rv = bn.running_var.data<float>();
   const int64_t t = T - 1, k0 = std::max<int64_t>(0, P - t), k1 = std::min<int64_t>(K, T - t + P);
   DIVA_CHECK(row0 <= t - P + k0, "decoder_last_frame: rows from ", row0, " miss row ", t - P + k0);
-  // conv1 at the last frame, as conv1d computes it: the frame's im2col row (d x K, zero
-  // where the kernel overhangs the window) against the weight, through its packed form
-  // at inference, else directly.
-  thread_local std::vector<float> col, conv;
-  col.assign(size_t(d * K), 0.0f);
+  // conv1 at the last frame, as conv1d computes it at inference: the window frame-major
+  // and zero-padded, read in place through the tap-major packed weight; else directly.
+  thread_local std::vector<float> xp, conv;
+  xp.assign(size_t((T + 2 * P) * d), 0.0f);
   conv.resize(size_t(H));
-  for (int64_t i = 0; i < d; ++i)
-    for (int64_t k = k0; k < k1; ++k) col[size_t(i * K + k)] = h[(t - P + k - row0) * d + i];
-  if (!nn::ops::packed_product(c1.weight, 1, col.data(), nullptr, conv.data()))
+  std::copy(h, h + (T - row0) * d, xp.begin() + (row0 + P) * d);
+  if (!nn::ops::conv1d_packed_frames(c1.weight, xp.data(), T, P, t, t + 1, conv.data()))
     for (int64_t o = 0; o < H; ++o) {
-      const float* w = w1 + o * d * K;
       float s = 0;
-      for (int64_t j = 0; j < d * K; ++j) s += w[j] * col[size_t(j)];
+      for (int64_t k = k0; k < k1; ++k)
+        for (int64_t i = 0; i < d; ++i) s += w1[(o * d + i) * K + k] * xp[size_t((t + k) * d + i)];
       conv[size_t(o)] = s;
     }
   float act[1024];

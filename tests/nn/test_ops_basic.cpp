@@ -3,6 +3,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <utility>
+#include <vector>
 
 #include "nn/nn.h"
 #include "support/gradcheck.h"
@@ -303,10 +305,89 @@ TEST_CASE("packed inference route: linear and conv1d under NoGrad match the reco
       return r;
     }());
   }
-  // conv1d: im2col rows through the packed (O, C, k) weight.
-  Tensor cx = randn({1, 16, 29}, rng), cw = randn({24, 16, 5}, rng), cb = randn({24}, rng);
-  cw.set_requires_grad(true);
-  const Tensor crec = ops::conv1d(cx, cw, cb, 2);
-  NoGrad ng;
-  close(ops::conv1d(cx, cw, cb, 2), crec);
+  // conv1d: each entry's padded input read in place through the tap-major packed weight,
+  // one entry and three (3 x 29 = 87 rows: still the packed route), padding up to k - 1.
+  for (int64_t B : {1, 3})
+    for (int64_t pad : {0, 2, 4}) {
+      INFO("B=" << B << " padding=" << pad);
+      Tensor cx = randn({B, 16, 29}, rng), cw = randn({24, 16, 5}, rng), cb = randn({24}, rng);
+      cw.set_requires_grad(true);
+      const Tensor crec = ops::conv1d(cx, cw, cb, pad);
+      NoGrad ng;
+      close(ops::conv1d(cx, cw, cb, pad), crec);
+      float* pw = cw.data<float>();  // in place: the packed copy must follow
+      for (int64_t i = 0; i < cw.numel(); ++i) pw[i] *= -0.5f;
+      close(ops::conv1d(cx, cw, cb, pad), ops::conv1d_reference(cx, cw, cb, pad));
+    }
+}
+
+TEST_CASE("gemm_packed: rows zero outside their k0..k1 range may skip those products, long K in pieces", "[gemm]") {
+  Rng rng(23);
+  const int saved = num_threads();
+  // {M, N, K}: ragged ranges in one row block and across blocks, K over one 1024 piece.
+  const int64_t shapes[][3] = {{7, 40, 50}, {29, 33, 2600}, {96, 64, 300}, {1, 128, 7424}};
+  for (auto& s : shapes) {
+    const int64_t M = s[0], N = s[1], K = s[2];
+    Tensor A = randn({M * K}, rng), W = randn({N * K}, rng), bias = randn({N}, rng);
+    std::vector<int64_t> k0(static_cast<size_t>(M)), k1(static_cast<size_t>(M));
+    for (int64_t i = 0; i < M; ++i) {
+      // Row i is nonzero on [k0, k1): some rows empty, some full, the rest ragged.
+      k0[size_t(i)] = i % 5 == 0 ? 0 : (i * 37) % K;
+      k1[size_t(i)] = i % 7 == 3 ? k0[size_t(i)] : i % 5 == 0 ? K : std::min(K, k0[size_t(i)] + 1 + (i * 101) % K);
+      for (int64_t k = 0; k < K; ++k)
+        if (k < k0[size_t(i)] || k >= k1[size_t(i)]) A.set(i * K + k, 0.0);
+    }
+    const PackedWeight P(W.data<float>(), N, K, K);
+    Tensor full = Tensor::empty({M * N}), R = Tensor::empty({M * N});
+    gemm_packed(M, A.data<float>(), K, P, bias.data<float>(), full.data<float>(), N);
+    gemm_reference<float>(false, true, M, N, K, 1.0f, A.data<float>(), K, W.data<float>(), K, 0.0f, R.data<float>(), N);
+    for (int nt : {1, 2}) {
+      set_num_threads(nt);
+      Tensor C = Tensor::full({M * N}, std::nanf(""));
+      gemm_packed(M, A.data<float>(), K, P, bias.data<float>(), C.data<float>(), N, k0.data(), k1.data());
+      for (int64_t i = 0; i < M * N; ++i) {
+        INFO("M=" << M << " N=" << N << " K=" << K << " threads=" << nt << " at " << i);
+        REQUIRE(C.get(i) == full.get(i));  // the same sums, bit for bit (up to a zero's sign)
+        REQUIRE(C.get(i) == Approx(R.get(i) + bias.get(i % N)).epsilon(1e-4).margin(1e-3 * std::sqrt(double(K))));
+      }
+    }
+  }
+  set_num_threads(saved);
+  float a = 1, c = 0;
+  const PackedWeight P(&a, 1, 1, 1);
+  CHECK_THROWS_AS(gemm_packed(kSmallGemmRows + 1, &a, 1, P, nullptr, &c, 1), diva::Error);
+}
+
+TEST_CASE("conv1d_packed_frames: any frame range equals conv1d, frames on the padding alone give zero",
+          "[gemm]") {
+  Rng rng(29);
+  struct Case {
+    int64_t C, O, K, P, T;
+  };
+  // The paper's decoder shape scaled down, an even kernel, padding past the kernel (the
+  // edge frames see only zeros), one channel.
+  for (const Case& c : {Case{16, 24, 29, 14, 29}, Case{5, 40, 4, 1, 9}, Case{3, 7, 3, 4, 6}, Case{1, 33, 5, 2, 8}}) {
+    INFO("C=" << c.C << " O=" << c.O << " K=" << c.K << " P=" << c.P << " T=" << c.T);
+    Tensor x = randn({1, c.C, c.T}, rng), w = randn({c.O, c.C, c.K}, rng);
+    NoGrad ng;
+    const Tensor ref = ops::conv1d_reference(x, w, Tensor(), c.P);  // (1, O, To)
+    const int64_t To = ref.size(2);
+    std::vector<float> xp(size_t((c.T + 2 * c.P) * c.C), 0.0f);
+    for (int64_t ch = 0; ch < c.C; ++ch)
+      for (int64_t t = 0; t < c.T; ++t) xp[size_t((t + c.P) * c.C + ch)] = float(x.get(ch * c.T + t));
+    for (auto [t0, t1] : {std::pair<int64_t, int64_t>{0, To}, {To - 1, To}, {1, std::max<int64_t>(1, To - 2)}}) {
+      std::vector<float> out(size_t((t1 - t0) * c.O), std::nanf(""));
+      const bool packed = ops::conv1d_packed_frames(w, xp.data(), c.T, c.P, t0, t1, out.data());
+      REQUIRE(packed == small_gemm_enabled());  // false, writing nothing, where the kernels are off
+      if (!packed) return;
+      for (int64_t t = t0; t < t1; ++t)
+        for (int64_t o = 0; o < c.O; ++o) {
+          const double want = ref.get(o * To + t);
+          REQUIRE(out[size_t((t - t0) * c.O + o)] == Approx(want).epsilon(1e-5).margin(1e-5 * std::sqrt(double(c.C * c.K))));
+          if (t + c.K <= c.P || t >= c.T + c.P) REQUIRE(out[size_t((t - t0) * c.O + o)] == 0.0f);
+        }
+    }
+    std::vector<float> out(size_t(c.O));
+    CHECK_THROWS_AS(ops::conv1d_packed_frames(w, xp.data(), c.T, c.P, 0, To + 1, out.data()), diva::Error);
+  }
 }

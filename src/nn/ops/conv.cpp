@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <cstring>
 #include <type_traits>
+#include <vector>
 
 #include "nn/gemm.h"
 #include "nn/ops/matmul.h"
@@ -109,6 +110,30 @@ int64_t chunk_size(const ConvDims& d) {
 
 }  // namespace
 
+bool conv1d_packed_frames(const Tensor& weight, const float* xp, int64_t T, int64_t padding, int64_t t0,
+                          int64_t t1, float* out) {
+  DIVA_CHECK(weight.dim() == 3, "conv1d_packed_frames: weight must be (Cout, Cin, K), got ", weight.shape());
+  const ConvDims d{1, weight.shape()[1], T, weight.shape()[0], weight.shape()[2], padding,
+                   T + 2 * padding - weight.shape()[2] + 1};
+  DIVA_CHECK(padding >= 0 && 0 <= t0 && t0 <= t1 && t1 <= d.To, "conv1d_packed_frames: frames [", t0, ", ", t1,
+             ") of ", d.To, " (T ", T, ", padding ", padding, ", weight ", weight.shape(), ")");
+  const int64_t rows = t1 - t0;
+  if (rows == 0) return true;
+  if (rows > kSmallGemmRows) return false;
+  const auto pw = packed_weight(weight, d.K);
+  if (!pw) return false;
+  // Output frame t's receptive field starts at padded frame t; its taps [k0, k1) are the
+  // columns [k0 C, k1 C) of the tap-major row.
+  int64_t k0[kSmallGemmRows], k1[kSmallGemmRows];
+  for (int64_t r = 0; r < rows; ++r) {
+    valid_taps(d, t0 + r, k0[r], k1[r]);
+    k0[r] *= d.C;
+    k1[r] *= d.C;
+  }
+  gemm_packed(rows, xp + t0 * d.C, d.C, *pw, nullptr, out, d.O, k0, k1);
+  return true;
+}
+
 Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias, int64_t padding) {
   const ConvDims d = conv_dims("conv1d", x, weight, bias, padding);
   const int64_t CK = d.C * d.K, Bc = chunk_size(d);
@@ -117,21 +142,36 @@ Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias, int64_t
   const bool record = tape.wants({&x, &weight, &bias});
   dispatch(x.dtype(), [&](auto z) {
     using T_ = decltype(z);
-    Tensor colt = Tensor::empty(Shape{Bc * d.To * CK}, x.dtype());
+    Tensor colt;  // the im2col chunk, made when a chunk takes the GEMM
     Tensor yt = Tensor::empty(Shape{Bc * d.To * d.O}, x.dtype());
     const T_* px = x.data<T_>();
     const T_* pw = weight.data<T_>();
     const T_* pb = bias.defined() ? bias.data<T_>() : nullptr;
-    T_* col = colt.data<T_>();
     T_* Y = yt.data<T_>();
     T_* po = out.data<T_>();
     for (int64_t b0 = 0; b0 < d.B; b0 += Bc) {
       const int64_t nb = std::min(Bc, d.B - b0), M = nb * d.To;
-      im2col<T_>(d, px, b0, nb, col);
       bool done = false;
-      if constexpr (std::is_same_v<T_, float>)  // per-frame inference: the packed weight
-        if (!record) done = packed_product(weight, M, col, nullptr, Y);
-      if (!done) gemm(false, true, M, d.O, CK, T_(1), col, CK, pw, CK, T_(0), Y, d.O);
+      if constexpr (std::is_same_v<T_, float>) {
+        // Per-frame inference: each entry's padded frame-major input is its own im2col
+        // matrix for the tap-major packed weight.
+        if (!record && M <= kSmallGemmRows) {
+          thread_local std::vector<float> xp;
+          xp.assign(size_t((d.T + 2 * d.P) * d.C), 0.0f);
+          for (int64_t bl = 0; bl < nb && (bl == 0 || done); ++bl) {
+            const float* xb = px + (b0 + bl) * d.C * d.T;
+            for (int64_t c = 0; c < d.C; ++c)
+              for (int64_t t = 0; t < d.T; ++t) xp[size_t((t + d.P) * d.C + c)] = xb[c * d.T + t];
+            done = conv1d_packed_frames(weight, xp.data(), d.T, d.P, 0, d.To, Y + bl * d.To * d.O);
+          }
+        }
+      }
+      if (!done) {
+        if (!colt.defined()) colt = Tensor::empty(Shape{Bc * d.To * CK}, x.dtype());
+        T_* col = colt.data<T_>();
+        im2col<T_>(d, px, b0, nb, col);
+        gemm(false, true, M, d.O, CK, T_(1), col, CK, pw, CK, T_(0), Y, d.O);
+      }
       // Y (nb, To, O) -> out (nb, O, To), adding the bias.
 #pragma omp parallel for schedule(static) if (M * d.O > kParallelElems)
       for (int64_t bo = 0; bo < nb * d.O; ++bo) {

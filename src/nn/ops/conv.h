@@ -14,6 +14,15 @@ namespace diva::nn::ops {
 Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor(),
               int64_t padding = 0);
 
+// Output frames [t0, t1) of conv1d for one batch entry at inference, through the weight's
+// tap-major packed form (ops::packed_weight): xp is the entry's input frame-major and
+// padded, (T + 2 padding) x Cin row-major with zero frames at both ends, and is read in
+// place as its own im2col matrix; the taps that fall on the padding are skipped. out:
+// (t1 - t0) x Cout row-major, without the bias. Returns false, writing nothing, where the
+// packed kernels are off or t1 - t0 exceeds kSmallGemmRows. Not recorded.
+bool conv1d_packed_frames(const Tensor& weight, const float* xp, int64_t T, int64_t padding, int64_t t0,
+                          int64_t t1, float* out);
+
 // Same contract, plain direct loops forward and backward: the reference the fast path is
 // tested against.
 Tensor conv1d_reference(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor(),

@@ -252,17 +252,26 @@ Tensor linear_impl(const char* op, const Tensor& x, const Tensor& w, const Tenso
 
 }  // namespace
 
-bool packed_product(const Tensor& w, int64_t rows, const float* A, const float* bias, float* C) {
-  DIVA_CHECK(w.dim() >= 2 && w.dtype() == DType::F32, "packed_product: weight ", w.shape(), " is not float (N, K...)");
+std::shared_ptr<const PackedWeight> packed_weight(const Tensor& w, int64_t taps) {
+  DIVA_CHECK(w.dim() >= 2 && w.dtype() == DType::F32, "packed_weight: weight ", w.shape(), " is not float (N, K...)");
   const int64_t N = w.shape()[0], K = w.numel() / std::max<int64_t>(N, 1);
-  if (rows > kSmallGemmRows || rows <= 0 || K <= 0 || !small_gemm_enabled()) return false;
-  // Keyed by the weight's place and shape in its storage (a storage may hold several).
+  DIVA_CHECK(taps == 1 || (w.dim() == 3 && w.shape()[2] == taps), "packed_weight: weight ", w.shape(),
+             " does not have ", taps, " taps");
+  if (K <= 0 || !small_gemm_enabled()) return nullptr;
+  // Keyed by the weight's place and shape in its storage (a storage may hold several),
+  // and by the layout.
   const uint64_t key = 0x7061636b65645731ull ^ (uint64_t(w.impl()->offset) * 0x9E3779B97F4A7C15ull) ^
-                       (uint64_t(N) << 32) ^ uint64_t(K);
-  const auto pw = std::static_pointer_cast<const PackedWeight>(w.derived(key, [&] {
-    return std::static_pointer_cast<const void>(std::make_shared<const PackedWeight>(w.data<float>(), N, K, K));
+                       (uint64_t(N) << 32) ^ uint64_t(K) ^ (uint64_t(taps) << 56);
+  return std::static_pointer_cast<const PackedWeight>(w.derived(key, [&] {
+    return std::static_pointer_cast<const void>(std::make_shared<const PackedWeight>(w.data<float>(), N, K, K, taps));
   }));
-  gemm_packed(rows, A, K, *pw, bias, C, N);
+}
+
+bool packed_product(const Tensor& w, int64_t rows, const float* A, const float* bias, float* C) {
+  if (rows > kSmallGemmRows || rows <= 0) return false;
+  const auto pw = packed_weight(w);
+  if (!pw) return false;
+  gemm_packed(rows, A, pw->K, *pw, bias, C, pw->N);
   return true;
 }
 

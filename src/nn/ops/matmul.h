@@ -1,5 +1,8 @@
 #pragma once
 // Matrix products: batched matmul with optional transposes, and Linear (x W^T + b).
+#include <memory>
+
+#include "nn/gemm.h"
 #include "nn/rng.h"
 #include "nn/tensor.h"
 
@@ -17,12 +20,16 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor
 // its backward gates the gradient by the output, so no pre-activation is stored.
 Tensor linear_relu(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor());
 
-// The per-frame inference product C (rows, N) = A (rows, K) W^T + bias through W's
-// packed form (nn::PackedWeight, made once and cached with W's storage until W is written),
-// when rows <= kSmallGemmRows and the AVX-512 kernel is compiled in; otherwise returns false
-// and does nothing. W: float, (N, ...) contiguous, its trailing dims flattened into K (a
-// Conv1d weight (O, C, k) serves im2col rows); bias: N values or null. For products that
+// W's packed form for per-frame inference (nn::PackedWeight, made once and cached with W's
+// storage until W is written): W float, (N, ...) contiguous, its trailing dims flattened
+// into K. taps > 1: a Conv1d weight (O, C, taps) packed tap-major (see PackedWeight).
+// Null where the packed kernels are off (not compiled in, or turned off). For products that
 // are not recorded: a weight being trained is written every step and would be repacked.
+std::shared_ptr<const PackedWeight> packed_weight(const Tensor& weight, int64_t taps = 1);
+
+// The per-frame inference product C (rows, N) = A (rows, K) W^T + bias through W's packed
+// form, when rows <= kSmallGemmRows and the packed kernels are on; otherwise returns false
+// and does nothing. bias: N values or null.
 bool packed_product(const Tensor& weight, int64_t rows, const float* A, const float* bias, float* C);
 
 // dropout(relu(linear(x, weight, bias)), p, training, rng) as one op, bit for bit: the same

@@ -194,7 +194,7 @@ void packed_rows(int R, int64_t K, const float* A, int64_t lda, const float* P, 
 }
 
 void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias,
-                        float* C, int64_t ldc, const int64_t* k0, const int64_t* k1) {
+                        float* C, int64_t ldc, const int64_t* k0, const int64_t* k1, const PackedWeight* then) {
   const int64_t N = W.N, K = W.K, panels = W.panels();
   // Row blocks of at most kMaxRows, as even as possible (29 rows: 10, 10, 9).
   constexpr int64_t kMaxRows = 12;
@@ -233,8 +233,13 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
       const int64_t c0 = c * kChunk, c1 = std::min(K, c0 + kChunk);
       // The piece read after this one (the next chunk, else the next panel's first), its
       // rows shared out among the blocks that have work in this chunk.
-      const float* next = c1 < K ? P + 32 * c1 : p + 1 < panels ? P + PackedWeight::kPanel * K : nullptr;
-      const int64_t next_rows = next ? std::min(kChunk, c1 < K ? K - c1 : K) : 0;
+      // Under the last panel's last piece: the first piece of `then`, the next product's.
+      const float* next = c1 < K ? P + 32 * c1
+                          : p + 1 < panels ? P + PackedWeight::kPanel * K
+                          : then ? then->data() : nullptr;
+      const int64_t next_rows = !next ? 0
+                                : c1 < K || p + 1 < panels ? std::min(kChunk, c1 < K ? K - c1 : K)
+                                : std::min(kChunk, then->K);
       int64_t busy = 0;
       for (int64_t b = 0; b < blocks; ++b) busy += std::max(lo[b], c0) < std::min(hi[b], c1);
       for (int64_t b = 0, nth = 0; b < blocks; ++b) {
@@ -368,14 +373,25 @@ PackedWeight::PackedWeight(const float* W, int64_t n, int64_t k, int64_t ldw, in
     }
 }
 
+std::shared_ptr<const PackedWeight> PackedWeight::followed_by() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return followed_by_.lock();
+}
+
+void PackedWeight::set_followed_by(const std::shared_ptr<const PackedWeight>& next) const {
+  std::lock_guard<std::mutex> lk(mu_);
+  followed_by_ = next;
+}
+
 void gemm_packed(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
-                 int64_t ldc, const int64_t* k0, const int64_t* k1) {
+                 int64_t ldc, const int64_t* k0, const int64_t* k1, const PackedWeight* then) {
   check_dims(M, W.N, W.K);
   DIVA_CHECK(M <= kSmallGemmRows, "gemm_packed: ", M, " rows; the packed product takes at most ", kSmallGemmRows);
   if (M == 0) return;
 #ifdef DIVA_SMALL_GEMM
-  gemm_packed_avx512(M, A, lda, W, bias, C, ldc, k0, k1);
+  gemm_packed_avx512(M, A, lda, W, bias, C, ldc, k0, k1, then);
 #else
+  (void)then;
   // Portable form of the same sums: bias, then the products in ascending k.
   for (int64_t i = 0; i < M; ++i)
     for (int64_t j = 0; j < W.N; ++j) {

@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <cstdlib>
 #include <memory>
+#include <mutex>
 #include <string>
 
 namespace diva::nn {
@@ -46,11 +47,18 @@ struct PackedWeight {
   const float* data() const { return data_.get(); }
   int64_t N = 0, K = 0;
 
+  // The packed weight whose product followed this one's on the same thread last time (a
+  // frame's products come in the same order every frame), for gemm_packed's `then`.
+  std::shared_ptr<const PackedWeight> followed_by() const;
+  void set_followed_by(const std::shared_ptr<const PackedWeight>& next) const;
+
  private:
   struct Free {
     void operator()(float* p) const { std::free(p); }
   };
   std::unique_ptr<float[], Free> data_;
+  mutable std::mutex mu_;
+  mutable std::weak_ptr<const PackedWeight> followed_by_;
 };
 
 // C (M x N) = A (M x K) W^T + bias (bias: N values, or null for none), M <= kSmallGemmRows.
@@ -60,8 +68,11 @@ struct PackedWeight {
 // k0 / k1 (M values each, or null): row i of A is zero outside [k0[i], k1[i]), and the
 // products there may be skipped (a row block skips what is zero in all its rows); the
 // result is the same up to the sign of a zero.
+// then (or null): the weight of the product the caller runs next; its first piece is
+// fetched into L2 under this product's last panel, so it does not start from memory.
 void gemm_packed(int64_t M, const float* A, int64_t lda, const PackedWeight& W, const float* bias, float* C,
-                 int64_t ldc, const int64_t* k0 = nullptr, const int64_t* k1 = nullptr);
+                 int64_t ldc, const int64_t* k0 = nullptr, const int64_t* k1 = nullptr,
+                 const PackedWeight* then = nullptr);
 
 void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
           const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C,

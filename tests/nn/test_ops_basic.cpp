@@ -358,6 +358,32 @@ TEST_CASE("gemm_packed: rows zero outside their k0..k1 range may skip those prod
   CHECK_THROWS_AS(gemm_packed(kSmallGemmRows + 1, &a, 1, P, nullptr, &c, 1), diva::Error);
 }
 
+TEST_CASE("run_packed: learns which product follows which on a thread; the hint never changes a result",
+          "[gemm]") {
+  Rng rng(27);
+  const int64_t M = 29, K = 1300, N = 70;  // two pieces of K, three panels
+  Tensor A = randn({M * K}, rng), W1 = randn({N * K}, rng), W2 = randn({N * K}, rng);
+  const auto p1 = std::make_shared<const PackedWeight>(W1.data<float>(), N, K, K);
+  const auto p2 = std::make_shared<const PackedWeight>(W2.data<float>(), N, K, K);
+  Tensor want1 = Tensor::empty({M * N}), want2 = Tensor::empty({M * N});
+  gemm_packed(M, A.data<float>(), K, *p1, nullptr, want1.data<float>(), N);
+  gemm_packed(M, A.data<float>(), K, *p2, nullptr, want2.data<float>(), N);
+  for (int frame = 0; frame < 3; ++frame) {  // p1 then p2, as a frame's products come
+    Tensor c1 = Tensor::empty({M * N}), c2 = Tensor::empty({M * N});
+    ops::run_packed(p1, M, A.data<float>(), K, nullptr, c1.data<float>(), N);
+    ops::run_packed(p2, M, A.data<float>(), K, nullptr, c2.data<float>(), N);
+    for (int64_t i = 0; i < M * N; ++i) {
+      REQUIRE(c1.get(i) == want1.get(i));
+      REQUIRE(c2.get(i) == want2.get(i));
+    }
+    CHECK(p1->followed_by() == p2);
+    CHECK(p2->followed_by() == (frame == 0 ? nullptr : p1));
+  }
+  Tensor c = Tensor::empty({M * N});
+  gemm_packed(M, A.data<float>(), K, *p1, nullptr, c.data<float>(), N, nullptr, nullptr, p2.get());
+  for (int64_t i = 0; i < M * N; ++i) REQUIRE(c.get(i) == want1.get(i));
+}
+
 TEST_CASE("conv1d_packed_frames: any frame range equals conv1d, frames on the padding alone give zero",
           "[gemm]") {
   Rng rng(29);

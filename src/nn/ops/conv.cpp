@@ -130,7 +130,7 @@ bool conv1d_packed_frames(const Tensor& weight, const float* xp, int64_t T, int6
     k0[r] *= d.C;
     k1[r] *= d.C;
   }
-  gemm_packed(rows, xp + t0 * d.C, d.C, *pw, nullptr, out, d.O, k0, k1);
+  run_packed(pw, rows, xp + t0 * d.C, d.C, nullptr, out, d.O, k0, k1);
   return true;
 }
 

@@ -267,11 +267,20 @@ std::shared_ptr<const PackedWeight> packed_weight(const Tensor& w, int64_t taps)
   }));
 }
 
+void run_packed(const std::shared_ptr<const PackedWeight>& w, int64_t rows, const float* A, int64_t lda,
+                const float* bias, float* C, int64_t ldc, const int64_t* k0, const int64_t* k1) {
+  thread_local std::weak_ptr<const PackedWeight> last;
+  if (const auto prev = last.lock(); prev && prev != w) prev->set_followed_by(w);
+  last = w;
+  const auto then = w->followed_by();
+  gemm_packed(rows, A, lda, *w, bias, C, ldc, k0, k1, then.get());
+}
+
 bool packed_product(const Tensor& w, int64_t rows, const float* A, const float* bias, float* C) {
   if (rows > kSmallGemmRows || rows <= 0) return false;
   const auto pw = packed_weight(w);
   if (!pw) return false;
-  gemm_packed(rows, A, pw->K, *pw, bias, C, pw->N);
+  run_packed(pw, rows, A, pw->K, bias, C, pw->N);
   return true;
 }
 

@@ -27,6 +27,13 @@ Tensor linear_relu(const Tensor& x, const Tensor& weight, const Tensor& bias = T
 // are not recorded: a weight being trained is written every step and would be repacked.
 std::shared_ptr<const PackedWeight> packed_weight(const Tensor& weight, int64_t taps = 1);
 
+// gemm_packed through w, learning the order of a frame's products as it goes: the packed
+// product run last on this thread records w as its follower, and w's follower from last
+// time has its first panel fetched under w's last (gemm_packed's `then`). The results are
+// gemm_packed's; only the memory traffic is scheduled.
+void run_packed(const std::shared_ptr<const PackedWeight>& w, int64_t rows, const float* A, int64_t lda,
+                const float* bias, float* C, int64_t ldc, const int64_t* k0 = nullptr, const int64_t* k1 = nullptr);
+
 // The per-frame inference product C (rows, N) = A (rows, K) W^T + bias through W's packed
 // form, when rows <= kSmallGemmRows and the packed kernels are on; otherwise returns false
 // and does nothing. bias: N values or null.

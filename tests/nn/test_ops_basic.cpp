@@ -2,7 +2,9 @@
 // reduction, shape and matrix ops, with forward values checked on hand cases.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <utility>
 #include <vector>
 
@@ -65,6 +67,37 @@ TEST_CASE("gradcheck: unary elementwise ops", "[ops][grad]") {
   CHECK_GRAD("clamp", [](const V& v) { return ops::clamp(v[0], -0.05, 1.5); }, V{nz});
   CHECK_GRAD("neg", [](const V& v) { return -v[0]; }, V{x});
   CHECK_GRAD("scalar ops", [](const V& v) { return (v[0] * 3.0 + 1.0) / 2.0 - 0.5; }, V{x});
+}
+
+TEST_CASE("tanh in float: within 3 ulp of the double tanh everywhere, exact at 0, +-1 far out, NaN kept", "[ops]") {
+  // A sweep over [-12, 12] (both branches of the vector kernel and the switch at 0.625),
+  // tiny and subnormal magnitudes, and an odd count so the masked tail is used.
+  std::vector<float> xs;
+  for (int i = -120001; i <= 120001; ++i) xs.push_back(float(i) * 1e-4f);
+  for (float v : {1e-30f, 1e-40f, 3e-8f, 0.6249999f, 0.625f, 0.6250001f, 9.0f, 20.0f, 90.0f, 1e30f})
+    xs.push_back(v), xs.push_back(-v);
+  xs.push_back(0.0f);
+  xs.push_back(-0.0f);
+  Tensor x = Tensor::empty({int64_t(xs.size())});
+  std::copy(xs.begin(), xs.end(), x.data<float>());
+  const Tensor y = ops::tanh(x);
+  for (size_t i = 0; i < xs.size(); ++i) {  // 1.5 ulp at worst when written
+    const double want = std::tanh(double(xs[i]));
+    const float got = y.data<float>()[i];
+    const double ulp = std::nextafter(float(std::fabs(want)), 2.0f) - float(std::fabs(want));
+    const double err = std::fabs(double(got) - want) / std::max(ulp, 1e-45);
+    INFO("x = " << xs[i] << ": tanh " << got << ", double " << want << " (" << err << " ulp)");
+    REQUIRE(err <= 3.0);
+    REQUIRE(std::signbit(got) == std::signbit(xs[i]));
+  }
+  Tensor special = Tensor::empty({3});
+  special.data<float>()[0] = std::nanf("");
+  special.data<float>()[1] = std::numeric_limits<float>::infinity();
+  special.data<float>()[2] = -std::numeric_limits<float>::infinity();
+  const Tensor ys = ops::tanh(special);
+  CHECK(std::isnan(ys.data<float>()[0]));
+  CHECK(ys.data<float>()[1] == 1.0f);
+  CHECK(ys.data<float>()[2] == -1.0f);
 }
 
 TEST_CASE("gradcheck: reductions", "[ops][grad]") {

@@ -82,24 +82,7 @@ inline void copy_row(T* __restrict dst, const T* __restrict src, int64_t n) {
 #endif
 
 #if defined(__AVX512F__)
-// e^x for 16 floats (x <= 0 here: scores minus their row maximum), within ~2 ulp: x = n ln 2
-// + r with |r| <= ln 2 / 2, a degree-6 polynomial for e^r (the classic Cephes expf
-// coefficients), scaled by 2^n. Below -88.38 the result is the smallest normal or 0.
-inline __m512 exp16(__m512 x) {
-  x = _mm512_max_ps(x, _mm512_set1_ps(-88.3762626647949f));
-  const __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
-                                        _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
-  r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
-  __m512 y = _mm512_set1_ps(1.9875691500e-4f);
-  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(1.3981999507e-3f));
-  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(8.3334519073e-3f));
-  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(4.1665795894e-2f));
-  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(1.6666665459e-1f));
-  y = _mm512_fmadd_ps(y, r, _mm512_set1_ps(5.0000001201e-1f));
-  y = _mm512_fmadd_ps(_mm512_mul_ps(y, r), r, _mm512_add_ps(r, _mm512_set1_ps(1.0f)));
-  return _mm512_scalef_ps(y, n);
-}
+using detail::exp16;
 
 // Horizontal reduction of 16 floats (op: max or add) by a butterfly of in-register
 // shuffles (GCC 12's _mm512_reduce_* intrinsics trip its own -Wmaybe-uninitialized).

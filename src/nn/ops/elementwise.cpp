@@ -2,6 +2,7 @@
 #include "nn/ops/elementwise.h"
 
 #include <cmath>
+#include <type_traits>
 
 #include "nn/ops/kernel_util.h"
 #include "nn/ops/reduce.h"
@@ -78,15 +79,27 @@ Tensor binary(const char* op, const Tensor& a, const Tensor& b, F f) {
   return out;
 }
 
-// y = f(x); backward gx = g * df(x, y).
-template <class F, class DF>
-Tensor unary(const char* op, const Tensor& a, F f, DF df) {
+// y = f(x); backward gx = g * df(x, y). vf, where given: f for 16 floats at once (AVX-512),
+// used for float tensors.
+struct NoVector {};
+template <class F, class DF, class VF = NoVector>
+Tensor unary(const char* op, const Tensor& a, F f, DF df, VF vf = {}) {
   Tensor out = Tensor::empty(a.shape(), a.dtype());
   const int64_t n = a.numel();
   dispatch(a.dtype(), [&](auto z) {
     using T = decltype(z);
     const T* x = a.data<T>();
     T* y = out.data<T>();
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<T, float> && !std::is_same_v<VF, NoVector>) {
+#pragma omp parallel for schedule(static) if (n > kParallelElems)
+      for (int64_t i = 0; i < n; i += 16) {
+        const __mmask16 m = n - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (n - i)) - 1);
+        _mm512_mask_storeu_ps(y + i, m, vf(_mm512_maskz_loadu_ps(m, x + i)));
+      }
+      return;
+    }
+#endif
 #pragma omp parallel for schedule(static) if (n > kParallelElems)
     for (int64_t i = 0; i < n; ++i) y[i] = f(x[i]);
   });
@@ -199,8 +212,13 @@ Tensor square(const Tensor& a) {
 }
 
 Tensor tanh(const Tensor& a) {
-  return unary("tanh", a, [](auto x) { return std::tanh(x); },
-               [](auto, auto y) { return decltype(y)(1) - y * y; });
+  auto f = [](auto x) { return std::tanh(x); };
+  auto df = [](auto, auto y) { return decltype(y)(1) - y * y; };
+#if defined(__AVX512F__)
+  return unary("tanh", a, f, df, [](__m512 x) { return detail::tanh16(x); });
+#else
+  return unary("tanh", a, f, df);
+#endif
 }
 
 Tensor sigmoid(const Tensor& a) {

@@ -118,67 +118,60 @@ inline void softmax_row16(float* si, int64_t chunks, const __mmask16* valid) {
 }
 #endif
 
+// R rows of C = A B (or A^T B): column blocks of two registers, then single registers;
+// 2R (or R) accumulators. The entry (row r, k) of the logical A is A[r si + k sk].
+template <class T, int R>
+inline void small_rows(int64_t N, int64_t K, const T* A, int64_t si, int64_t sk, const T* B, int64_t ldb, T* C,
+                       int64_t ldc) {
+  using V = typename Simd<T>::V;
+  constexpr int64_t W = Simd<T>::W;
+  int64_t j = 0;
+  for (; j + 2 * W <= N; j += 2 * W) {
+    V c0[R], c1[R];
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) c0[r] = V{}, c1[r] = V{};
+    for (int64_t k = 0; k < K; ++k) {
+      const V b0 = vload(B + k * ldb + j), b1 = vload(B + k * ldb + j + W);
+#pragma GCC unroll 8
+      for (int r = 0; r < R; ++r) {
+        const T x = A[r * si + k * sk];
+        c0[r] += x * b0;
+        c1[r] += x * b1;
+      }
+    }
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) vstore(C + r * ldc + j, c0[r]), vstore(C + r * ldc + j + W, c1[r]);
+  }
+  for (; j < N; j += W) {
+    V c[R];
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) c[r] = V{};
+    for (int64_t k = 0; k < K; ++k) {
+      const V b = vload(B + k * ldb + j);
+#pragma GCC unroll 8
+      for (int r = 0; r < R; ++r) c[r] += A[r * si + k * sk] * b;
+    }
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) vstore(C + r * ldc + j, c[r]);
+  }
+}
+
 // C (M, N) = A (M, K) B (K, N) for the tiny per-head products (29 x 32 x 32 in the paper
 // config), row-major with row strides lda, ldb, ldc; N is a multiple of the SIMD width.
 // With TA, A is stored transposed, (K, M) with row stride lda, and C = A^T B: the same
-// kernel, only the broadcast entries of A are read down a column. Blocks of 4 rows x 2
-// registers keep 8 accumulators in registers. Every C element sums over k in ascending
-// order whichever block computes it, so the result does not depend on M, on the blocking
-// or on the thread that runs it.
+// kernel, only the broadcast entries of A are read down a column. Blocks of 8 rows x 2
+// registers (16 accumulators, enough to cover the FMA latency), then 4, then 1. Every C
+// element sums over k in ascending order whichever block computes it, so the result does
+// not depend on M, on the blocking or on the thread that runs it.
 template <class T, bool TA = false>
 void small_gemm(int64_t M, int64_t N, int64_t K, const T* A, int64_t lda, const T* B, int64_t ldb, T* C,
                 int64_t ldc) {
-  using V = typename Simd<T>::V;
-  constexpr int64_t W = Simd<T>::W;
   // Entry (row i, k) of the logical A.
   const int64_t si = TA ? 1 : lda, sk = TA ? lda : 1;
   int64_t i = 0;
-  for (; i + 4 <= M; i += 4) {
-    const T* a0 = A + i * si;
-    const T* a1 = a0 + si;
-    const T* a2 = a1 + si;
-    const T* a3 = a2 + si;
-    int64_t j = 0;
-    for (; j + 2 * W <= N; j += 2 * W) {
-      V c00{}, c01{}, c10{}, c11{}, c20{}, c21{}, c30{}, c31{};
-      for (int64_t k = 0; k < K; ++k) {
-        const V b0 = vload(B + k * ldb + j), b1 = vload(B + k * ldb + j + W);
-        const T x0 = a0[k * sk], x1 = a1[k * sk], x2 = a2[k * sk], x3 = a3[k * sk];
-        c00 += x0 * b0;
-        c01 += x0 * b1;
-        c10 += x1 * b0;
-        c11 += x1 * b1;
-        c20 += x2 * b0;
-        c21 += x2 * b1;
-        c30 += x3 * b0;
-        c31 += x3 * b1;
-      }
-      T* c = C + i * ldc + j;
-      vstore(c, c00), vstore(c + W, c01), vstore(c + ldc, c10), vstore(c + ldc + W, c11);
-      vstore(c + 2 * ldc, c20), vstore(c + 2 * ldc + W, c21), vstore(c + 3 * ldc, c30),
-          vstore(c + 3 * ldc + W, c31);
-    }
-    for (; j < N; j += W) {
-      V c0{}, c1{}, c2{}, c3{};
-      for (int64_t k = 0; k < K; ++k) {
-        const V b = vload(B + k * ldb + j);
-        c0 += a0[k * sk] * b;
-        c1 += a1[k * sk] * b;
-        c2 += a2[k * sk] * b;
-        c3 += a3[k * sk] * b;
-      }
-      T* c = C + i * ldc + j;
-      vstore(c, c0), vstore(c + ldc, c1), vstore(c + 2 * ldc, c2), vstore(c + 3 * ldc, c3);
-    }
-  }
-  for (; i < M; ++i) {
-    const T* a = A + i * si;
-    for (int64_t j = 0; j < N; j += W) {
-      V c0{};
-      for (int64_t k = 0; k < K; ++k) c0 += a[k * sk] * vload(B + k * ldb + j);
-      vstore(C + i * ldc + j, c0);
-    }
-  }
+  for (; i + 8 <= M; i += 8) small_rows<T, 8>(N, K, A + i * si, si, sk, B, ldb, C + i * ldc, ldc);
+  for (; i + 4 <= M; i += 4) small_rows<T, 4>(N, K, A + i * si, si, sk, B, ldb, C + i * ldc, ldc);
+  for (; i < M; ++i) small_rows<T, 1>(N, K, A + i * si, si, sk, B, ldb, C + i * ldc, ldc);
 }
 
 struct Dims {

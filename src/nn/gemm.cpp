@@ -215,41 +215,47 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
     }
   }
   const bool par = !omp_in_parallel() && omp_get_max_threads() > 1 && M * N * K >= kParallelWork;
-#pragma omp parallel for schedule(static) if (par)
-  for (int64_t p = 0; p < panels; ++p) {
-    const int64_t j = p * PackedWeight::kPanel, cols = std::min<int64_t>(PackedWeight::kPanel, N - j);
-    const __mmask16 m0 = __mmask16(cols >= 16 ? 0xFFFF : (1u << cols) - 1);
-    const __mmask16 m1 = __mmask16(cols >= 32 ? 0xFFFF : cols > 16 ? (1u << (cols - 16)) - 1 : 0);
-    const __m512 b0 = bias ? _mm512_maskz_loadu_ps(m0, bias + j) : _mm512_setzero_ps();
-    const __m512 b1 = bias ? _mm512_maskz_loadu_ps(m1, bias + j + 16) : _mm512_setzero_ps();
-    const float* P = W.data() + p * PackedWeight::kPanel * K;
-    for (int64_t b = 0; b < blocks; ++b)  // rows that are zero throughout: just the bias
-      if (lo[b] >= hi[b])
-        for (int64_t i = row0[b]; i < row0[b + 1]; ++i) {
-          _mm512_mask_storeu_ps(C + i * ldc + j, m0, b0);
-          _mm512_mask_storeu_ps(C + i * ldc + j + 16, m1, b1);
+#pragma omp parallel if (par)
+  {
+    // Thread t takes panels [p_begin, p_end) here, and the same share of `then`'s panels in
+    // the next product (the same split): that is the piece its last panel fetches, into its
+    // own core's L2.
+    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+    const int64_t p_begin = panels * t / nt, p_end = panels * (t + 1) / nt;
+    const float* then_first = then ? then->data() + (then->panels() * t / nt) * PackedWeight::kPanel * then->K : nullptr;
+    for (int64_t p = p_begin; p < p_end; ++p) {
+      const int64_t j = p * PackedWeight::kPanel, cols = std::min<int64_t>(PackedWeight::kPanel, N - j);
+      const __mmask16 m0 = __mmask16(cols >= 16 ? 0xFFFF : (1u << cols) - 1);
+      const __mmask16 m1 = __mmask16(cols >= 32 ? 0xFFFF : cols > 16 ? (1u << (cols - 16)) - 1 : 0);
+      const __m512 b0 = bias ? _mm512_maskz_loadu_ps(m0, bias + j) : _mm512_setzero_ps();
+      const __m512 b1 = bias ? _mm512_maskz_loadu_ps(m1, bias + j + 16) : _mm512_setzero_ps();
+      const float* P = W.data() + p * PackedWeight::kPanel * K;
+      for (int64_t b = 0; b < blocks; ++b)  // rows that are zero throughout: just the bias
+        if (lo[b] >= hi[b])
+          for (int64_t i = row0[b]; i < row0[b + 1]; ++i) {
+            _mm512_mask_storeu_ps(C + i * ldc + j, m0, b0);
+            _mm512_mask_storeu_ps(C + i * ldc + j + 16, m1, b1);
+          }
+      for (int64_t c = 0; c < chunks; ++c) {
+        const int64_t c0 = c * kChunk, c1 = std::min(K, c0 + kChunk);
+        // The piece read after this one (the next chunk, else the next panel's first), its
+        // rows shared out among the blocks that have work in this chunk.
+        // Under the last panel's last piece: the first piece of `then`, the next product's.
+        const float* next = c1 < K ? P + 32 * c1 : p + 1 < p_end ? P + PackedWeight::kPanel * K : then_first;
+        const int64_t next_rows = !next ? 0
+                                  : c1 < K || p + 1 < p_end ? std::min(kChunk, c1 < K ? K - c1 : K)
+                                  : std::min(kChunk, then->K);
+        int64_t busy = 0;
+        for (int64_t b = 0; b < blocks; ++b) busy += std::max(lo[b], c0) < std::min(hi[b], c1);
+        for (int64_t b = 0, nth = 0; b < blocks; ++b) {
+          const int64_t s = std::max(lo[b], c0), e = std::min(hi[b], c1);
+          if (s >= e) continue;
+          const int64_t f0 = next_rows * nth / busy, f1 = next_rows * (nth + 1) / busy;
+          ++nth;
+          packed_rows(int(row0[b + 1] - row0[b]), e - s, A + row0[b] * lda + s, lda, P + 32 * s,
+                      next ? next + 32 * f0 : nullptr, next ? f1 - f0 : 0, s > lo[b], b0, b1, m0, m1,
+                      C + row0[b] * ldc + j, ldc);
         }
-    for (int64_t c = 0; c < chunks; ++c) {
-      const int64_t c0 = c * kChunk, c1 = std::min(K, c0 + kChunk);
-      // The piece read after this one (the next chunk, else the next panel's first), its
-      // rows shared out among the blocks that have work in this chunk.
-      // Under the last panel's last piece: the first piece of `then`, the next product's.
-      const float* next = c1 < K ? P + 32 * c1
-                          : p + 1 < panels ? P + PackedWeight::kPanel * K
-                          : then ? then->data() : nullptr;
-      const int64_t next_rows = !next ? 0
-                                : c1 < K || p + 1 < panels ? std::min(kChunk, c1 < K ? K - c1 : K)
-                                : std::min(kChunk, then->K);
-      int64_t busy = 0;
-      for (int64_t b = 0; b < blocks; ++b) busy += std::max(lo[b], c0) < std::min(hi[b], c1);
-      for (int64_t b = 0, nth = 0; b < blocks; ++b) {
-        const int64_t s = std::max(lo[b], c0), e = std::min(hi[b], c1);
-        if (s >= e) continue;
-        const int64_t f0 = next_rows * nth / busy, f1 = next_rows * (nth + 1) / busy;
-        ++nth;
-        packed_rows(int(row0[b + 1] - row0[b]), e - s, A + row0[b] * lda + s, lda, P + 32 * s,
-                    next ? next + 32 * f0 : nullptr, next ? f1 - f0 : 0, s > lo[b], b0, b1, m0, m1,
-                    C + row0[b] * ldc + j, ldc);
       }
     }
   }

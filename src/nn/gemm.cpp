@@ -217,10 +217,16 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
   const bool par = !omp_in_parallel() && omp_get_max_threads() > 1 && M * N * K >= kParallelWork;
 #pragma omp parallel if (par)
   {
-    // Thread t takes panels [p_begin, p_end) here, and the same share of `then`'s panels in
-    // the next product (the same split): that is the piece its last panel fetches, into its
-    // own core's L2.
-    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+    // Several threads split the row blocks when there are at least 4 (37 rows and more):
+    // they then read the same panel at about the same time, which comes from memory once
+    // into the shared L3. With fewer row blocks they split the panels: thread t takes panels
+    // [p_begin, p_end), and fetches the same share of `then`'s panels (the next product
+    // splits the same way) under its last one, into its own core's L2.
+    const int nthreads = omp_get_num_threads();
+    const bool by_rows = nthreads > 1 && blocks >= 4;
+    const int t = by_rows ? 0 : omp_get_thread_num(), nt = by_rows ? 1 : nthreads;
+    const int64_t b_begin = by_rows ? blocks * omp_get_thread_num() / nthreads : 0;
+    const int64_t b_end = by_rows ? blocks * (omp_get_thread_num() + 1) / nthreads : blocks;
     const int64_t p_begin = panels * t / nt, p_end = panels * (t + 1) / nt;
     const float* then_first = then ? then->data() + (then->panels() * t / nt) * PackedWeight::kPanel * then->K : nullptr;
     for (int64_t p = p_begin; p < p_end; ++p) {
@@ -230,7 +236,7 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
       const __m512 b0 = bias ? _mm512_maskz_loadu_ps(m0, bias + j) : _mm512_setzero_ps();
       const __m512 b1 = bias ? _mm512_maskz_loadu_ps(m1, bias + j + 16) : _mm512_setzero_ps();
       const float* P = W.data() + p * PackedWeight::kPanel * K;
-      for (int64_t b = 0; b < blocks; ++b)  // rows that are zero throughout: just the bias
+      for (int64_t b = b_begin; b < b_end; ++b)  // rows that are zero throughout: just the bias
         if (lo[b] >= hi[b])
           for (int64_t i = row0[b]; i < row0[b + 1]; ++i) {
             _mm512_mask_storeu_ps(C + i * ldc + j, m0, b0);
@@ -246,8 +252,8 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
                                   : c1 < K || p + 1 < p_end ? std::min(kChunk, c1 < K ? K - c1 : K)
                                   : std::min(kChunk, then->K);
         int64_t busy = 0;
-        for (int64_t b = 0; b < blocks; ++b) busy += std::max(lo[b], c0) < std::min(hi[b], c1);
-        for (int64_t b = 0, nth = 0; b < blocks; ++b) {
+        for (int64_t b = b_begin; b < b_end; ++b) busy += std::max(lo[b], c0) < std::min(hi[b], c1);
+        for (int64_t b = b_begin, nth = 0; b < b_end; ++b) {
           const int64_t s = std::max(lo[b], c0), e = std::min(hi[b], c1);
           if (s >= e) continue;
           const int64_t f0 = next_rows * nth / busy, f1 = next_rows * (nth + 1) / busy;

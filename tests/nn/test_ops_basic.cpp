@@ -261,7 +261,10 @@ TEST_CASE("gemm_packed: matches the reference on odd shapes, with and without bi
   Rng rng(21);
   const int saved = num_threads();
   const int64_t shapes[][3] = {{1, 1, 1},   {5, 17, 7},   {12, 32, 33}, {13, 33, 256},
-                               {29, 100, 64}, {96, 65, 129}, {1, 128, 7424}};
+                               {29, 100, 64}, {96, 65, 129}, {1, 128, 7424},
+                               // enough work for two threads: split by panels (3 row
+                               // blocks), by rows (4 and 8 blocks), K in pieces
+                               {29, 130, 1100}, {40, 70, 1500}, {96, 100, 300}};
   for (auto& s : shapes) {
     const int64_t M = s[0], N = s[1], K = s[2];
     const int64_t lda = K + 3, ldc = N + 2, ldw = K + 1;  // padded strides (ldw: the packer's input)
@@ -358,7 +361,7 @@ TEST_CASE("gemm_packed: rows zero outside their k0..k1 range may skip those prod
   Rng rng(23);
   const int saved = num_threads();
   // {M, N, K}: ragged ranges in one row block and across blocks, K over one 1024 piece.
-  const int64_t shapes[][3] = {{7, 40, 50}, {29, 33, 2600}, {96, 64, 300}, {1, 128, 7424}};
+  const int64_t shapes[][3] = {{7, 40, 50}, {29, 33, 2600}, {96, 64, 300}, {1, 128, 7424}, {60, 64, 2100}};
   for (auto& s : shapes) {
     const int64_t M = s[0], N = s[1], K = s[2];
     Tensor A = randn({M * K}, rng), W = randn({N * K}, rng), bias = randn({N}, rng);

@@ -10,6 +10,9 @@
 // A chunk's col buffer is bounded (kColElems) so memory stays flat in B, and backward
 // rebuilds col rather than keeping it from forward. Every parallel loop writes disjoint
 // outputs, so results do not depend on the thread count.
+// Per-frame inference (nothing recorded, float, a chunk of at most kSmallGemmRows rows)
+// skips im2col: each entry's input, transposed frame-major and zero-padded, is read in
+// place through the weight packed tap-major (conv1d_packed_frames).
 #include "nn/ops/conv.h"
 
 #include <algorithm>

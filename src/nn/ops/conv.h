@@ -10,7 +10,8 @@ namespace diva::nn::ops {
 // x: (B, Cin, T); weight: (Cout, Cin, K); bias: (Cout) or undefined; padding >= 0.
 // out: (B, Cout, To) with To = T + 2 * padding - K + 1 (must be >= 1), and
 //   out[b, o, t] = bias[o] + sum_{c, k} weight[o, c, k] * x[b, c, t + k - padding],
-// x read as zero outside [0, T). im2col + one GEMM per batch chunk, backward via col2im.
+// x read as zero outside [0, T). im2col + one GEMM per batch chunk, backward via col2im;
+// unrecorded float chunks of at most kSmallGemmRows rows go through conv1d_packed_frames.
 Tensor conv1d(const Tensor& x, const Tensor& weight, const Tensor& bias = Tensor(),
               int64_t padding = 0);
 

@@ -203,9 +203,9 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
   // KiB); C carries the partial sums from one piece to the next.
   constexpr int64_t kChunk = 1024;
   const int64_t blocks = (M + kMaxRows - 1) / kMaxRows, chunks = (K + kChunk - 1) / kChunk;
-  // Each block's rows are zero outside [lo, hi): the union of its rows' ranges.
+  // Each block's rows are zero outside [lo, hi): the union of its rows' ranges. (M is at
+  // most kSmallGemmRows, checked by gemm_packed.)
   int64_t row0[kSmallGemmRows / kMaxRows + 2], lo[kSmallGemmRows / kMaxRows + 2], hi[kSmallGemmRows / kMaxRows + 2];
-  DIVA_CHECK(blocks <= kSmallGemmRows / kMaxRows + 1, "gemm_packed: ", M, " rows is more than ", kSmallGemmRows);
   for (int64_t b = 0; b <= blocks; ++b) row0[b] = M * b / blocks;
   for (int64_t b = 0; b < blocks; ++b) {
     lo[b] = K, hi[b] = 0;

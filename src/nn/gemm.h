@@ -63,8 +63,9 @@ struct PackedWeight {
 
 // C (M x N) = A (M x K) W^T + bias (bias: N values, or null for none), M <= kSmallGemmRows.
 // Each output is its bias plus the K products in ascending k, whatever the blocking and
-// thread count. With AVX-512: register blocks of up to 12 rows x 32 columns, panels split
-// across threads, K in pieces of 1024 (partial sums carried in C).
+// thread count. With AVX-512: register blocks of up to 12 rows x 32 columns, threads
+// splitting the row blocks (from 4 blocks up) or else the panels, K in pieces of 1024
+// (partial sums carried in C).
 // k0 / k1 (M values each, or null): row i of A is zero outside [k0[i], k1[i]), and the
 // products there may be skipped (a row block skips what is zero in all its rows); the
 // result is the same up to the sign of a zero.

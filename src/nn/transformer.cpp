@@ -27,10 +27,13 @@ MultiheadAttention::MultiheadAttention(const AttentionOptions& o, Rng& rng)
 }
 
 namespace {
-void check_rows(const char* who, const Tensor& x, int64_t q0, int64_t q1) {
+// forward_rows' preconditions: rows inside x, and inference (no dropout to draw).
+void check_rows(const char* who, const Module& m, double dropout, const Tensor& x, int64_t q0, int64_t q1) {
   DIVA_CHECK(x.dim() == 3, who, ": input ", x.shape(), " is not (B, T, E)");
   DIVA_CHECK(0 <= q0 && q0 < q1 && q1 <= x.size(1), who, ": rows [", q0, ", ", q1, ") outside the ", x.size(1),
              " rows of ", x.shape());
+  DIVA_CHECK(!m.is_training() || dropout == 0.0, who, " is for inference; this module trains with dropout ",
+             dropout);
 }
 // Rows [q0, q1) of t along dim 1; t itself when q1 < 0 (every row).
 Tensor rows_of(const Tensor& t, int64_t q0, int64_t q1) { return q1 < 0 ? t : ops::slice(t, 1, q0, q1); }
@@ -42,9 +45,7 @@ Tensor MultiheadAttention::forward(const Tensor& x, const Tensor& key_mask, Rng*
 }
 
 Tensor MultiheadAttention::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
-  check_rows("MultiheadAttention::forward_rows", x, q0, q1);
-  DIVA_CHECK(!is_training() || options.dropout == 0.0,
-             "MultiheadAttention::forward_rows is for inference; this module trains with dropout ", options.dropout);
+  check_rows("MultiheadAttention::forward_rows", *this, options.dropout, x, q0, q1);
   return forward_impl(x, key_mask, nullptr, q0, q1);
 }
 
@@ -81,9 +82,7 @@ Tensor TransformerEncoderLayer::forward(const Tensor& x, const Tensor& key_mask,
 }
 
 Tensor TransformerEncoderLayer::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
-  check_rows("TransformerEncoderLayer::forward_rows", x, q0, q1);
-  DIVA_CHECK(!is_training() || options.dropout == 0.0,
-             "TransformerEncoderLayer::forward_rows is for inference; this layer trains with dropout ", options.dropout);
+  check_rows("TransformerEncoderLayer::forward_rows", *this, options.dropout, x, q0, q1);
   return forward_impl(x, key_mask, nullptr, q0, q1);
 }
 
@@ -132,10 +131,7 @@ Tensor TransformerEncoder::forward(const Tensor& x, const Tensor& key_mask, Rng*
 }
 
 Tensor TransformerEncoder::forward_rows(const Tensor& x, const Tensor& key_mask, int64_t q0, int64_t q1) const {
-  check_rows("TransformerEncoder::forward_rows", x, q0, q1);
-  DIVA_CHECK(!is_training() || options.layer.dropout == 0.0,
-             "TransformerEncoder::forward_rows is for inference; this encoder trains with dropout ",
-             options.layer.dropout);
+  check_rows("TransformerEncoder::forward_rows", *this, options.layer.dropout, x, q0, q1);
   Tensor h = x;
   for (size_t i = 0; i + 1 < layers.size(); ++i) h = layers[i]->forward(h, key_mask, nullptr);
   h = layers.back()->forward_rows(h, key_mask, q0, q1);

@@ -73,8 +73,7 @@ __attribute__((noinline)) float fma_loop(int64_t iters, float seed) {
 }
 
 // GFLOP/s of all `threads` running the loop at once (the best of `reps` runs).
-double measure_peak(int threads, int reps) {
-  const int64_t iters = 20'000'000;  // ~0.1 s per run at ~3.5 GHz
+double measure_peak(int threads, int reps, int64_t iters = 20'000'000) {  // 20M: ~0.1 s per run at ~3.5 GHz
   double best = 0;
   volatile float sink = 0;
   fma_loop(iters / 10, 1.0f);  // warm up clocks
@@ -115,6 +114,40 @@ double time_gflops(const std::function<void()>& f, double flops, double secs, in
   }
   std::sort(g.begin(), g.end());
   return g[g.size() / 2];
+}
+
+// Two routes timed in turns with the FMA peak (per rep: a short peak run, a batch of f, a
+// batch of g), so that a slow spell of the machine falls on all three. Medians of f's and
+// g's GFLOP/s, and of f's and g's fraction of the peak measured in the same turn.
+struct Turns {
+  double f = 0, g = 0, f_of_peak = 0, g_of_peak = 0;
+};
+Turns time_turns(const std::function<void()>& f, const std::function<void()>& g, double flops, double secs,
+                 int reps, int threads) {
+  f(), g();
+  int64_t per = 1;
+  {
+    const auto t0 = Clock::now();
+    f();
+    per = std::max<int64_t>(1, int64_t(secs / std::max(seconds_since(t0), 1e-7)));
+  }
+  std::vector<double> a, b, ap, bp;
+  for (int r = 0; r < reps; ++r) {
+    const double peak = measure_peak(threads, 1, 4'000'000);
+    auto t0 = Clock::now();
+    for (int64_t i = 0; i < per; ++i) f();
+    a.push_back(flops * double(per) / seconds_since(t0) * 1e-9);
+    t0 = Clock::now();
+    for (int64_t i = 0; i < per; ++i) g();
+    b.push_back(flops * double(per) / seconds_since(t0) * 1e-9);
+    ap.push_back(a.back() / peak);
+    bp.push_back(b.back() / peak);
+  }
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  return {median(a), median(b), median(ap), median(bp)};
 }
 
 using RowMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -237,6 +270,39 @@ int main(int argc, char** argv) {
     const double so = small_flops / small_t_ours, sb = small_flops / small_t_blas;
     std::printf("%-44s %9.1f %6.1f%% %9.1f %6.1f%% %9s %7s %6.2fx\n", "all six per-frame (time-weighted)", so,
                 100 * so / peak, sb, 100 * sb / peak, "", "", so / sb);
+
+    // The large products through nn::gemm with our large-product routes (blocked engine,
+    // transposed A^T B) on and off, in turns: what those routes add over the split BLAS.
+    std::printf("\nlarge products, nn::gemm with our large-product routes on / off, in turns with a peak run "
+                "(GFLOP/s; %% of the first peak; %% of the peak in the same turn)\n");
+    double ab_t[2] = {0, 0}, ab_flops = 0, ab_peak_t[2] = {0, 0};
+    for (const Shape3& s : shapes) {
+      if (s.M <= 128) continue;
+      std::vector<float> A(size_t(s.M * s.K)), B(size_t(s.K * s.N)), C(size_t(s.M * s.N));
+      fill(A);
+      fill(B);
+      const double flops = 2.0 * double(s.M) * double(s.N) * double(s.K);
+      const int64_t lda = s.ta ? s.M : s.K, ldb = s.tb ? s.K : s.N;
+      auto run = [&](bool on) {
+        return [&, on] {
+          nn::set_large_gemm_routes_enabled(on);
+          nn::gemm(s.ta, s.tb, s.M, s.N, s.K, 1.0f, A.data(), lda, B.data(), ldb, 0.0f, C.data(), s.N);
+        };
+      };
+      const Turns t = time_turns(run(true), run(false), flops, secs, reps, nt);
+      nn::set_large_gemm_routes_enabled(true);
+      std::printf("%-44s on %7.1f %6.1f%% %6.1f%%   off %7.1f %6.1f%% %6.1f%%   %5.2fx\n", s.name, t.f,
+                  100 * t.f / peak, 100 * t.f_of_peak, t.g, 100 * t.g / peak, 100 * t.g_of_peak, t.f / t.g);
+      ab_flops += flops;
+      ab_t[0] += flops / t.f;
+      ab_t[1] += flops / t.g;
+      ab_peak_t[0] += flops / t.f_of_peak;  // time-weighted: the flops over the sum of peak-seconds
+      ab_peak_t[1] += flops / t.g_of_peak;
+    }
+    std::printf("%-44s on %7.1f %6.1f%% %6.1f%%   off %7.1f %6.1f%% %6.1f%%   %5.2fx\n",
+                "all six large (time-weighted)", ab_flops / ab_t[0], 100 * ab_flops / ab_t[0] / peak,
+                100 * ab_flops / ab_peak_t[0], ab_flops / ab_t[1], 100 * ab_flops / ab_t[1] / peak,
+                100 * ab_flops / ab_peak_t[1], ab_t[1] / ab_t[0]);
 
     // The per-frame products three ways: nn::gemm's small route (W read in place),
     // nn::gemm_packed (W packed once, as ops::linear does at inference) and OpenBLAS; warm

@@ -26,6 +26,7 @@ void check_dims(int64_t M, int64_t N, int64_t K) {
 }
 
 std::atomic<bool> g_small_gemm{true};
+std::atomic<bool> g_large_routes{true};
 
 // Work (multiply-adds) below which a product runs on one thread: a fork costs more.
 constexpr int64_t kParallelWork = int64_t(1) << 21;
@@ -266,8 +267,147 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
     }
   }
 }
+
+// ---- Blocked engine for large products C (+)= A op(B), A not transposed.
+// op(B) is packed once into panels of 32 columns (the layout PackedWeight uses); then C is
+// computed in blocks of kBlockRows rows, kBlockDepth rows of K at a time, so each block of
+// C stays in L2 across K (OpenBLAS sweeps all of C once per piece of K, from memory).
+// Within a block, each strip of up to 12 rows of A is copied as it is into a 13 KiB buffer
+// (L1) and run against every panel in turn (packed_rows, the kernel of gemm_packed): A is
+// never transposed into micro-panels, which is what the BLAS spends ~9 % of these products
+// on.
+constexpr int64_t kBlockDepth = 256, kBlockRows = 192;
+
+inline __mmask16 low_lanes(int64_t n) { return __mmask16(n >= 16 ? 0xFFFF : n <= 0 ? 0 : (1u << n) - 1); }
+
+// r[i] (row i, 16 lanes) -> r[j] holds column j: lane i of r[j] is the old r[i][j].
+__attribute__((always_inline)) inline void transpose16x16(__m512 (&r)[16]) {
+  __m512 a[16], b[16];
+  for (int i = 0; i < 8; ++i) {
+    a[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+    a[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+  }
+  for (int i = 0; i < 4; ++i) {  // b[4i + c], 128-bit lane l: rows 4i..4i+3 of column 4l + c
+    b[4 * i + 0] = _mm512_shuffle_ps(a[4 * i], a[4 * i + 2], 0x44);
+    b[4 * i + 1] = _mm512_shuffle_ps(a[4 * i], a[4 * i + 2], 0xEE);
+    b[4 * i + 2] = _mm512_shuffle_ps(a[4 * i + 1], a[4 * i + 3], 0x44);
+    b[4 * i + 3] = _mm512_shuffle_ps(a[4 * i + 1], a[4 * i + 3], 0xEE);
+  }
+  for (int c = 0; c < 4; ++c) {  // a 4 x 4 transpose of 128-bit lanes
+    const __m512 t0 = _mm512_shuffle_f32x4(b[c], b[4 + c], 0x44), t1 = _mm512_shuffle_f32x4(b[c], b[4 + c], 0xEE);
+    const __m512 t2 = _mm512_shuffle_f32x4(b[8 + c], b[12 + c], 0x44), t3 = _mm512_shuffle_f32x4(b[8 + c], b[12 + c], 0xEE);
+    r[c] = _mm512_shuffle_f32x4(t0, t2, 0x88);
+    r[4 + c] = _mm512_shuffle_f32x4(t0, t2, 0xDD);
+    r[8 + c] = _mm512_shuffle_f32x4(t1, t3, 0x88);
+    r[12 + c] = _mm512_shuffle_f32x4(t1, t3, 0xDD);
+  }
+}
+
+// n <= 16 rows of a row-major matrix (row stride ld), kc columns, into a 16-column stripe
+// of a panel: dst[k * PackedWeight::kPanel + i] = src[i * ld + k], zero for rows past n.
+void pack_transposed(const float* src, int64_t ld, int n, int64_t kc, float* dst) {
+  for (int64_t k = 0; k < kc; k += 16) {
+    const int64_t q = std::min<int64_t>(16, kc - k);
+    __m512 r[16];
+    for (int i = 0; i < 16; ++i) r[i] = i < n ? _mm512_maskz_loadu_ps(low_lanes(q), src + i * ld + k) : _mm512_setzero_ps();
+    transpose16x16(r);
+    for (int64_t j = 0; j < q; ++j) _mm512_store_ps(dst + (k + j) * PackedWeight::kPanel, r[j]);
+  }
+}
+
+// op(B)[p0 : p0 + kc, 0 : N] into panels of 32 columns, each kc x 32, zero past N.
+void pack_b(bool tb, const float* B, int64_t ldb, int64_t p0, int64_t kc, int64_t N, float* dst) {
+  constexpr int64_t kPanel = PackedWeight::kPanel;
+  if (!tb) {  // op(B) = B: rows of B, 16 at a time, dealt out to the panels
+    for (int64_t kb = 0; kb < kc; kb += 16)
+      for (int64_t jb = 0; jb < N; jb += kPanel) {
+        const __mmask16 m0 = low_lanes(N - jb), m1 = low_lanes(N - jb - 16);
+        float* d = dst + jb * kc;
+        for (int64_t k = kb; k < std::min(kc, kb + 16); ++k) {
+          const float* src = B + (p0 + k) * ldb + jb;
+          _mm512_store_ps(d + k * kPanel, _mm512_maskz_loadu_ps(m0, src));
+          _mm512_store_ps(d + k * kPanel + 16, _mm512_maskz_loadu_ps(m1, src + 16));
+        }
+      }
+    return;
+  }
+  for (int64_t jb = 0; jb < N; jb += kPanel) {  // op(B)(k, j) = B[j ldb + k]: 16 x 16 transposes
+    const int64_t n = std::min(kPanel, N - jb);
+    const float* src = B + jb * ldb + p0;
+    pack_transposed(src, ldb, int(std::min<int64_t>(n, 16)), kc, dst + jb * kc);
+    pack_transposed(n > 16 ? src + 16 * ldb : src, ldb, int(std::max<int64_t>(0, n - 16)), kc, dst + jb * kc + 16);
+  }
+}
+
+// Single-threaded C = A op(B) (accumulate: C += A op(B)) through the blocked engine.
+void blocked_sgemm_1t(bool tb, int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
+                      int64_t ldb, bool accumulate, float* C, int64_t ldc) {
+  struct Free {
+    void operator()(float* p) const { std::free(p); }
+  };
+  // The packed op(B), 64-byte aligned, grown on demand and kept per thread across calls.
+  thread_local std::unique_ptr<float[], Free> packed;
+  thread_local size_t capacity = 0;
+  const int64_t np = (N + PackedWeight::kPanel - 1) / PackedWeight::kPanel * PackedWeight::kPanel;
+  if (size_t(K * np) > capacity) {
+    packed.reset(static_cast<float*>(std::aligned_alloc(64, size_t(K * np) * sizeof(float))));
+    DIVA_CHECK(packed != nullptr, "gemm: out of memory for a packed operand of ", K * np, " floats");
+    capacity = size_t(K * np);
+  }
+  float* bp = packed.get();
+  for (int64_t p0 = 0; p0 < K; p0 += kBlockDepth) pack_b(tb, B, ldb, p0, std::min(kBlockDepth, K - p0), N, bp + p0 * np);
+  const __m512 zero = _mm512_setzero_ps();
+  // Each strip of A is first copied to a small buffer whose rows are kStripStride apart: A's
+  // own rows are often a multiple of 4 KiB apart (K = 1024), which puts a strip's 12 rows in
+  // the same L1 and L2 sets, where they evict each other and the panels.
+  constexpr int64_t kStripStride = kBlockDepth + 16;
+  alignas(64) float strip[12 * kStripStride];
+  for (int64_t i0 = 0; i0 < M; i0 += kBlockRows) {
+    const int64_t mc = std::min(kBlockRows, M - i0);
+    for (int64_t p0 = 0; p0 < K; p0 += kBlockDepth) {
+      const int64_t kc = std::min(kBlockDepth, K - p0);
+      const float* panels = bp + p0 * np;
+      for (int64_t ib = 0; ib < mc; ib += 12) {
+        const int rows = int(std::min<int64_t>(12, mc - ib));
+        for (int r = 0; r < rows; ++r) {
+          const float* src = A + (i0 + ib + r) * lda + p0;
+          for (int64_t k = 0; k < kc; k += 16)
+            _mm512_store_ps(strip + r * kStripStride + k, _mm512_maskz_loadu_ps(low_lanes(kc - k), src + k));
+        }
+        for (int64_t jb = 0; jb < N; jb += PackedWeight::kPanel)
+          packed_rows(rows, kc, strip, kStripStride, panels + jb * kc, nullptr, 0, accumulate || p0 > 0, zero, zero,
+                      low_lanes(N - jb), low_lanes(N - jb - 16), C + (i0 + ib) * ldc + jb, ldc);
+      }
+    }
+  }
+}
 #pragma GCC diagnostic pop
 #endif
+
+// Whether a single-threaded product takes the blocked engine: C = A op(B) or C += A op(B)
+// (the forward, dX and accumulated products of training), with K and op(B) small enough
+// that op(B) packed once fits in the L3 (at most 2048 x 1024) and rows enough to amortise
+// the packing. bench_gemm, 1 thread: 1.07x OpenBLAS at the 256-deep training products,
+// ~1.03x at 1024-deep ones.
+bool blocked_route(bool ta, int64_t M, int64_t N, int64_t K, float alpha, float beta) {
+#ifdef DIVA_SMALL_GEMM
+  return !ta && alpha == 1.0f && (beta == 0.0f || beta == 1.0f) && K > 0 && K <= 2048 && N <= 1024 &&
+         M >= 4 * kBlockRows && g_large_routes.load(std::memory_order_relaxed);
+#else
+  (void)ta, (void)M, (void)N, (void)K, (void)alpha, (void)beta;
+  return false;
+#endif
+}
+
+// One thread's product: the blocked engine where it wins, else the BLAS (single-threaded
+// here: inside our parallel regions, or with one thread).
+void sgemm_1t(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda,
+              const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+#ifdef DIVA_SMALL_GEMM
+  if (blocked_route(ta, M, N, K, alpha, beta)) return blocked_sgemm_1t(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc);
+#endif
+  blas_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+}
 
 // Rows (or columns) of C split across the threads, each block one single-threaded BLAS
 // call (OpenBLAS's OpenMP build runs single-threaded inside our parallel region). At the
@@ -322,13 +462,41 @@ void split_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
     const int64_t s = std::min(total, u0 * unit), e = std::min(total, u1 * unit);
     if (e > s) {
       if (by_rows)
-        blas_sgemm(ta, tb, e - s, N, K, alpha, ta ? A + s : A + s * lda, lda, B, ldb, beta,
+        sgemm_1t(ta, tb, e - s, N, K, alpha, ta ? A + s : A + s * lda, lda, B, ldb, beta,
                    C + s * ldc, ldc);
       else
-        blas_sgemm(ta, tb, M, e - s, K, alpha, A, lda, tb ? B + s * ldb : B + s, ldb, beta, C + s,
+        sgemm_1t(ta, tb, M, e - s, K, alpha, A, lda, tb ? B + s * ldb : B + s, ldb, beta, C + s,
                    ldc);
     }
   }
+}
+
+// C = alpha A^T B + beta C with C much wider than tall (M rows, N >= 2M columns): the
+// weight gradient G^T X of a Linear that narrows (linear2: 256 x 1024 over 7424 tokens).
+// The BLAS is slower at few rows (at 1 and 2 threads, ~70 % of peak against ~77 % for the
+// same product transposed), so this computes T = B^T A (N x M, the same flags) into a
+// scratch and writes C from T's transpose in 32 x 32 tiles.
+void transposed_sgemm(int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda, const float* B,
+                      int64_t ldb, float beta, float* C, int64_t ldc) {
+  thread_local std::vector<float> scratch;  // the caller's (taken outside any parallel region)
+  std::vector<float>& T = scratch;
+  if (T.size() < size_t(M * N)) T.resize(size_t(M * N));
+  gemm(true, false, N, M, K, alpha, B, ldb, A, lda, 0.0f, T.data(), M);  // N >= 2M: not this route again
+  const float* t = T.data();
+  constexpr int64_t kTile = 32;
+  const int64_t tiles = (M + kTile - 1) / kTile;
+  const bool par = !omp_in_parallel() && omp_get_max_threads() > 1 && M * N >= (int64_t(1) << 16);
+#pragma omp parallel for schedule(static) if (par)
+  for (int64_t ib = 0; ib < tiles; ++ib)
+    for (int64_t j0 = 0; j0 < N; j0 += kTile)
+      for (int64_t i = ib * kTile; i < std::min(M, (ib + 1) * kTile); ++i) {
+        float* c = C + i * ldc;
+        const int64_t j1 = std::min(N, j0 + kTile);
+        if (beta == 0.0f)
+          for (int64_t j = j0; j < j1; ++j) c[j] = t[j * M + i];
+        else
+          for (int64_t j = j0; j < j1; ++j) c[j] = t[j * M + i] + beta * c[j];
+      }
 }
 }  // namespace
 
@@ -342,11 +510,30 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
     return;
   }
 #endif
+  if (ta && !tb && N >= 2 * M && M * N * K >= kParallelWork && g_large_routes.load(std::memory_order_relaxed)) {
+    transposed_sgemm(M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+    return;
+  }
   const int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
   if (nt > 1 && M * N * K >= kParallelWork * nt && std::max(M, N) >= 64 * nt)
     split_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc, nt);
+  else if (nt == 1)
+    sgemm_1t(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
   else
     blas_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
+}
+
+void gemm_blocked(bool tb, int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B, int64_t ldb,
+                  bool accumulate, float* C, int64_t ldc) {
+  check_dims(M, N, K);
+  DIVA_CHECK(small_gemm_available(), "gemm_blocked: compiled without AVX-512");
+  DIVA_CHECK(K > 0, "gemm_blocked: K=", K, "; the engine needs K >= 1");
+  if (M == 0 || N == 0) return;
+#ifdef DIVA_SMALL_GEMM
+  blocked_sgemm_1t(tb, M, N, K, A, lda, B, ldb, accumulate, C, ldc);
+#else
+  (void)tb, (void)A, (void)lda, (void)B, (void)ldb, (void)accumulate, (void)C, (void)ldc;
+#endif
 }
 
 void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, double alpha, const double* A,
@@ -366,6 +553,7 @@ bool small_gemm_available() {
 }
 
 void set_small_gemm_enabled(bool on) { g_small_gemm.store(on); }
+void set_large_gemm_routes_enabled(bool on) { g_large_routes.store(on); }
 bool small_gemm_enabled() { return small_gemm_available() && g_small_gemm.load(std::memory_order_relaxed); }
 
 PackedWeight::PackedWeight(const float* W, int64_t n, int64_t k, int64_t ldw, int64_t taps) : N(n), K(k) {

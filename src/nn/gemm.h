@@ -2,12 +2,19 @@
 // GEMM: the one route every matrix product takes.
 //
 // Row-major C (M x N) = alpha * op(A) * op(B) + beta * C, op = transpose when the flag
-// is set; lda/ldb/ldc are row strides. Three routes, all for float:
+// is set; lda/ldb/ldc are row strides. The routes for float:
 //  - A W^T with at most kSmallGemmRows rows (the Linear forward at per-frame inference):
 //    our AVX-512 dot-product kernel, which reads W in place instead of packing it on
 //    every call as OpenBLAS does (src/nn/gemm.cpp; compiled only with AVX-512);
 //  - large products outside a parallel region with several threads: rows (or columns) of
-//    C split across our OpenMP threads, one single-threaded OpenBLAS call each;
+//    C split across our OpenMP threads (or, for a long K, K split into partial sums), one
+//    single-threaded product each;
+//  - a single-threaded product (one thread, or a share of the split) C = A op(B) or
+//    C += A op(B) with K <= 2048, N <= 1024 and 768+ rows: our blocked AVX-512 engine
+//    (gemm_blocked), which packs op(B) once, reads A in place and keeps each block of C in
+//    L2 across K; other single-threaded shapes take OpenBLAS;
+//  - A^T B with N >= 2M (a weight gradient wider than tall): computed transposed, as
+//    B^T A, into a scratch, which the BLAS runs faster at these shapes;
 //  - everything else, and all of double: OpenBLAS (its OpenMP build, which shares our
 //    libgomp runtime and turns itself single-threaded inside our parallel regions).
 // bench/bench_gemm compares the routes with Eigen's GEMM and the machine's peak. The
@@ -28,6 +35,9 @@ bool small_gemm_available();
 // time both routes in one process. On by default where compiled.
 void set_small_gemm_enabled(bool on);
 bool small_gemm_enabled();
+// Turns our two large-product routes (the blocked engine and the transposed A^T B) off or
+// back on, for the same kind of in-process comparison; off, those products take OpenBLAS.
+void set_large_gemm_routes_enabled(bool on);
 
 // A weight W (N x K, row-major) packed once for C = A W^T at few rows, the Linear forward
 // of per-frame inference (ops::linear takes this route when it records nothing): column
@@ -81,6 +91,12 @@ void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alp
 void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, double alpha,
           const double* A, int64_t lda, const double* B, int64_t ldb, double beta, double* C,
           int64_t ldc);
+
+// The blocked engine behind the third route alone, on the calling thread (for tests and
+// benchmarks; nn::gemm picks it by shape): C = A op(B), or C += A op(B) with accumulate,
+// A (M x K) not transposed, K >= 1. Throws where compiled without AVX-512.
+void gemm_blocked(bool trans_b, int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
+                  int64_t ldb, bool accumulate, float* C, int64_t ldc);
 
 // Reference triple loop (double accumulation), same contract.
 template <class T>

@@ -188,17 +188,21 @@ TEST_CASE("gemm: BLAS matches the reference loop on odd shapes, both dtypes", "[
 namespace {
 // nn::gemm against the reference loop on one float shape with padded row strides; C starts
 // as NaN when beta is 0 (it must be overwritten, not scaled).
-void check_gemm_route(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float beta, Rng& rng) {
+void check_gemm_route(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float beta, Rng& rng,
+                      bool blocked_engine = false, float alpha = 0.75f) {
   const int64_t lda = (ta ? M : K) + 3, ldb = (tb ? K : N) + 5, ldc = N + 2;
   Tensor A = randn({(ta ? K : M) * lda}, rng), B = randn({(tb ? N : K) * ldb}, rng);
   Tensor C = beta == 0.0f ? Tensor::full({M * ldc}, std::nanf("")) : randn({M * ldc}, rng);
   Tensor C2 = C.clone();
-  gemm(ta, tb, M, N, K, 0.75f, A.data<float>(), lda, B.data<float>(), ldb, beta, C.data<float>(), ldc);
-  gemm_reference<float>(ta, tb, M, N, K, 0.75f, A.data<float>(), lda, B.data<float>(), ldb, beta,
+  if (blocked_engine)  // C = A op(B) (beta 0) or C += A op(B) (beta 1)
+    gemm_blocked(tb, M, N, K, A.data<float>(), lda, B.data<float>(), ldb, beta != 0.0f, C.data<float>(), ldc);
+  else
+    gemm(ta, tb, M, N, K, alpha, A.data<float>(), lda, B.data<float>(), ldb, beta, C.data<float>(), ldc);
+  gemm_reference<float>(ta, tb, M, N, K, alpha, A.data<float>(), lda, B.data<float>(), ldb, beta,
                         C2.data<float>(), ldc);
   for (int64_t i = 0; i < M; ++i)
     for (int64_t j = 0; j < N; ++j) {
-      INFO("ta=" << ta << " tb=" << tb << " M=" << M << " N=" << N << " K=" << K << " beta=" << beta
+      INFO((blocked_engine ? "gemm_blocked" : "gemm") << " ta=" << ta << " tb=" << tb << " M=" << M << " N=" << N << " K=" << K << " beta=" << beta
                  << " at (" << i << ", " << j << ")");
       REQUIRE(C.get(i * ldc + j) == Approx(C2.get(i * ldc + j)).epsilon(1e-4).margin(1e-4));
     }
@@ -230,9 +234,34 @@ TEST_CASE("gemm: the small-product kernel and the threaded split match the refer
         check_gemm_route(ta, tb, 60, 290, 170, 1.0f, rng);
         // A long inner dimension (the weight-gradient shape): K split, partials added.
         for (float beta : {0.0f, 0.5f}) check_gemm_route(ta, tb, 130, 60, 1203, beta, rng);
+        // C = A op(B) and C += A op(B) with K <= 2048, N <= 1024 and 768+ rows a thread: the
+        // blocked engine (where compiled) at one thread and in each half of the row split
+        // at two; with alpha 0.75 or a transposed A, the BLAS.
+        for (float beta : {0.0f, 1.0f}) check_gemm_route(ta, tb, 1560, 40, 530, beta, rng, false, 1.0f);
+        check_gemm_route(ta, tb, 1560, 40, 530, 0.0f, rng);
       }
+    // A^T B much wider than tall: computed as B^T A and transposed back, beta 0 over NaN.
+    for (float beta : {0.0f, 1.0f}) check_gemm_route(true, false, 60, 290, 170, beta, rng);
   }
   set_num_threads(saved);
+}
+
+TEST_CASE("gemm_blocked: the blocked engine matches the reference on odd shapes and strides", "[gemm]") {
+  if (!small_gemm_available()) {
+    float a = 0, c = 0;
+    CHECK_THROWS_AS(gemm_blocked(false, 1, 1, 1, &a, 1, &a, 1, false, &c, 1), diva::Error);
+    return;
+  }
+  Rng rng(21);
+  // Tails of the 12-row strip, the 32-column panel, the 16 x 16 packing transposes, the
+  // 256-deep and 192-row blocks. Not accumulating, C starts as NaN and must be overwritten.
+  const int64_t shapes[][3] = {{1, 1, 1},      {11, 17, 15},   {12, 32, 16},  {13, 33, 17},  {25, 31, 255},
+                               {200, 70, 257}, {193, 16, 600}, {401, 65, 40}, {5, 100, 513}, {30, 9, 1}};
+  for (auto& s : shapes)
+    for (bool tb : {false, true})
+      for (float beta : {0.0f, 1.0f}) check_gemm_route(false, tb, s[0], s[1], s[2], beta, rng, true, 1.0f);
+  float a = 0, c = 0;
+  CHECK_THROWS_AS(gemm_blocked(false, 1, 1, 0, &a, 1, &a, 1, false, &c, 1), diva::Error);
 }
 
 TEST_CASE("gemm: results do not depend on the thread count", "[gemm]") {
@@ -253,6 +282,18 @@ TEST_CASE("gemm: results do not depend on the thread count", "[gemm]") {
     } else {
       for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == Approx(C2.get(i)).epsilon(1e-4).margin(1e-3));  // sums of 300 terms ~ 17
     }
+  }
+  // C = A B through the blocked engine: one whole call at 1 thread, two row halves at 2;
+  // each output is summed the same way in both, so the results are equal bit for bit.
+  if (small_gemm_available()) {
+    const int64_t M = 1560, N = 40, K = 530;
+    Tensor A = randn({M * K}, rng), B = randn({K * N}, rng);
+    Tensor C1 = Tensor::zeros({M * N}), C2 = Tensor::zeros({M * N});
+    set_num_threads(1);
+    gemm(false, false, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), N, 0.0f, C1.data<float>(), N);
+    set_num_threads(2);
+    gemm(false, false, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), N, 0.0f, C2.data<float>(), N);
+    for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == C2.get(i));
   }
   set_num_threads(saved);
 }

@@ -339,31 +339,18 @@ void pack_b(bool tb, const float* B, int64_t ldb, int64_t p0, int64_t kc, int64_
   }
 }
 
-// Single-threaded C = A op(B) (accumulate: C += A op(B)) through the blocked engine.
-void blocked_sgemm_1t(bool tb, int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
-                      int64_t ldb, bool accumulate, float* C, int64_t ldc) {
-  struct Free {
-    void operator()(float* p) const { std::free(p); }
-  };
-  // The packed op(B), 64-byte aligned, grown on demand and kept per thread across calls.
-  thread_local std::unique_ptr<float[], Free> packed;
-  thread_local size_t capacity = 0;
-  const int64_t np = (N + PackedWeight::kPanel - 1) / PackedWeight::kPanel * PackedWeight::kPanel;
-  if (size_t(K * np) > capacity) {
-    packed.reset(static_cast<float*>(std::aligned_alloc(64, size_t(K * np) * sizeof(float))));
-    DIVA_CHECK(packed != nullptr, "gemm: out of memory for a packed operand of ", K * np, " floats");
-    capacity = size_t(K * np);
-  }
-  float* bp = packed.get();
-  for (int64_t p0 = 0; p0 < K; p0 += kBlockDepth) pack_b(tb, B, ldb, p0, std::min(kBlockDepth, K - p0), N, bp + p0 * np);
+// Rows [r0, r1) of C = A op(B) (accumulate: C += A op(B)) from the packed op(B) (np
+// columns with the padding), in blocks of kBlockRows rows.
+void blocked_rows(int64_t r0, int64_t r1, int64_t N, int64_t K, const float* A, int64_t lda, const float* bp,
+                  int64_t np, bool accumulate, float* C, int64_t ldc) {
   const __m512 zero = _mm512_setzero_ps();
   // Each strip of A is first copied to a small buffer whose rows are kStripStride apart: A's
   // own rows are often a multiple of 4 KiB apart (K = 1024), which puts a strip's 12 rows in
   // the same L1 and L2 sets, where they evict each other and the panels.
   constexpr int64_t kStripStride = kBlockDepth + 16;
   alignas(64) float strip[12 * kStripStride];
-  for (int64_t i0 = 0; i0 < M; i0 += kBlockRows) {
-    const int64_t mc = std::min(kBlockRows, M - i0);
+  for (int64_t i0 = r0; i0 < r1; i0 += kBlockRows) {
+    const int64_t mc = std::min(kBlockRows, r1 - i0);
     for (int64_t p0 = 0; p0 < K; p0 += kBlockDepth) {
       const int64_t kc = std::min(kBlockDepth, K - p0);
       const float* panels = bp + p0 * np;
@@ -381,14 +368,55 @@ void blocked_sgemm_1t(bool tb, int64_t M, int64_t N, int64_t K, const float* A, 
     }
   }
 }
+
+// C = A op(B) (accumulate: C += A op(B)) through the blocked engine on nt threads (1: the
+// calling thread alone). With several, the threads pack shares of op(B) into one buffer,
+// then take the row blocks one at a time as they finish, so a core that runs slower for a
+// while (this machine's do) does not hold the other up at the end. Which thread computes a
+// block does not change its sums: the result is the same at any thread count.
+void blocked_sgemm(bool tb, int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
+                   int64_t ldb, bool accumulate, float* C, int64_t ldc, int nt) {
+  struct Free {
+    void operator()(float* p) const { std::free(p); }
+  };
+  // The packed op(B), 64-byte aligned, grown on demand and kept per calling thread across
+  // calls (taken here, outside any parallel region of ours, so thread_local is the caller's).
+  thread_local std::unique_ptr<float[], Free> packed;
+  thread_local size_t capacity = 0;
+  const int64_t np = (N + PackedWeight::kPanel - 1) / PackedWeight::kPanel * PackedWeight::kPanel;
+  if (size_t(K * np) > capacity) {
+    packed.reset(static_cast<float*>(std::aligned_alloc(64, size_t(K * np) * sizeof(float))));
+    DIVA_CHECK(packed != nullptr, "gemm: out of memory for a packed operand of ", K * np, " floats");
+    capacity = size_t(K * np);
+  }
+  float* bp = packed.get();
+  const int64_t slices = (K + kBlockDepth - 1) / kBlockDepth, blocks = (M + kBlockRows - 1) / kBlockRows;
+  if (nt <= 1) {
+    for (int64_t p0 = 0; p0 < K; p0 += kBlockDepth) pack_b(tb, B, ldb, p0, std::min(kBlockDepth, K - p0), N, bp + p0 * np);
+    blocked_rows(0, M, N, K, A, lda, bp, np, accumulate, C, ldc);
+    return;
+  }
+#pragma omp parallel num_threads(nt)
+  {
+#pragma omp for schedule(static)
+    for (int64_t q = 0; q < slices; ++q) {
+      const int64_t p0 = q * kBlockDepth;
+      pack_b(tb, B, ldb, p0, std::min(kBlockDepth, K - p0), N, bp + p0 * np);
+    }  // the loop's implied barrier: all of op(B) is packed past this point
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t b = 0; b < blocks; ++b)
+      blocked_rows(b * kBlockRows, std::min(M, (b + 1) * kBlockRows), N, K, A, lda, bp, np, accumulate, C, ldc);
+  }
+}
 #pragma GCC diagnostic pop
 #endif
 
-// Whether a single-threaded product takes the blocked engine: C = A op(B) or C += A op(B)
-// (the forward, dX and accumulated products of training), with K and op(B) small enough
-// that op(B) packed once fits in the L3 (at most 2048 x 1024) and rows enough to amortise
-// the packing. bench_gemm, 1 thread: 1.07x OpenBLAS at the 256-deep training products,
-// ~1.03x at 1024-deep ones.
+// Whether a product with M rows per thread takes the blocked engine: C = A op(B) or
+// C += A op(B) (the forward, dX and accumulated products of training), with K and op(B)
+// small enough that op(B) packed once fits in the L3 (at most 2048 x 1024) and rows
+// enough to amortise the packing. bench_gemm (session 6 in bench/README.md): 1.05-1.09x
+// our routes off at these shapes, 1 thread; the weight gradients (A transposed) measured
+// slower in this engine and stay with the BLAS.
 bool blocked_route(bool ta, int64_t M, int64_t N, int64_t K, float alpha, float beta) {
 #ifdef DIVA_SMALL_GEMM
   return !ta && alpha == 1.0f && (beta == 0.0f || beta == 1.0f) && K > 0 && K <= 2048 && N <= 1024 &&
@@ -404,7 +432,7 @@ bool blocked_route(bool ta, int64_t M, int64_t N, int64_t K, float alpha, float 
 void sgemm_1t(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda,
               const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
 #ifdef DIVA_SMALL_GEMM
-  if (blocked_route(ta, M, N, K, alpha, beta)) return blocked_sgemm_1t(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc);
+  if (blocked_route(ta, M, N, K, alpha, beta)) return blocked_sgemm(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc, 1);
 #endif
   blas_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }
@@ -515,6 +543,12 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
     return;
   }
   const int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
+#ifdef DIVA_SMALL_GEMM
+  if (nt > 1 && M * N * K >= kParallelWork * nt && blocked_route(ta, M / nt, N, K, alpha, beta)) {
+    blocked_sgemm(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc, nt);
+    return;
+  }
+#endif
   if (nt > 1 && M * N * K >= kParallelWork * nt && std::max(M, N) >= 64 * nt)
     split_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc, nt);
   else if (nt == 1)
@@ -530,7 +564,7 @@ void gemm_blocked(bool tb, int64_t M, int64_t N, int64_t K, const float* A, int6
   DIVA_CHECK(K > 0, "gemm_blocked: K=", K, "; the engine needs K >= 1");
   if (M == 0 || N == 0) return;
 #ifdef DIVA_SMALL_GEMM
-  blocked_sgemm_1t(tb, M, N, K, A, lda, B, ldb, accumulate, C, ldc);
+  blocked_sgemm(tb, M, N, K, A, lda, B, ldb, accumulate, C, ldc, 1);
 #else
   (void)tb, (void)A, (void)lda, (void)B, (void)ldb, (void)accumulate, (void)C, (void)ldc;
 #endif

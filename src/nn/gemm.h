@@ -6,13 +6,15 @@
 //  - A W^T with at most kSmallGemmRows rows (the Linear forward at per-frame inference):
 //    our AVX-512 dot-product kernel, which reads W in place instead of packing it on
 //    every call as OpenBLAS does (src/nn/gemm.cpp; compiled only with AVX-512);
-//  - large products outside a parallel region with several threads: rows (or columns) of
-//    C split across our OpenMP threads (or, for a long K, K split into partial sums), one
-//    single-threaded product each;
-//  - a single-threaded product (one thread, or a share of the split) C = A op(B) or
-//    C += A op(B) with K <= 2048, N <= 1024 and 768+ rows: our blocked AVX-512 engine
-//    (gemm_blocked), which packs op(B) once, reads A in place and keeps each block of C in
-//    L2 across K; other single-threaded shapes take OpenBLAS;
+//  - other large products outside a parallel region with several threads: rows (or
+//    columns) of C split across our OpenMP threads (or, for a long K, K split into partial
+//    sums), one single-threaded product each;
+//  - C = A op(B) or C += A op(B) with K <= 2048, N <= 1024 and 768+ rows per thread (the
+//    forward and dX products of training): our blocked AVX-512 engine (gemm_blocked),
+//    which packs op(B) once, copies A a 12-row strip at a time and keeps each block of C
+//    in L2 across K; with several threads they share the packed op(B) and take the row
+//    blocks as they finish (the sums do not depend on the thread count); other
+//    single-threaded shapes take OpenBLAS;
 //  - A^T B with N >= 2M (a weight gradient wider than tall): computed transposed, as
 //    B^T A, into a scratch, which the BLAS runs faster at these shapes;
 //  - everything else, and all of double: OpenBLAS (its OpenMP build, which shares our

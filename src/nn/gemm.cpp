@@ -506,7 +506,7 @@ void split_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
 // scratch and writes C from T's transpose in 32 x 32 tiles.
 void transposed_sgemm(int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda, const float* B,
                       int64_t ldb, float beta, float* C, int64_t ldc) {
-  thread_local std::vector<float> scratch;  // the caller's (taken outside any parallel region)
+  thread_local std::vector<float> scratch;  // per calling thread, kept across calls
   std::vector<float>& T = scratch;
   if (T.size() < size_t(M * N)) T.resize(size_t(M * N));
   gemm(true, false, N, M, K, alpha, B, ldb, A, lda, 0.0f, T.data(), M);  // N >= 2M: not this route again

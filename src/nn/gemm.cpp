@@ -15,6 +15,7 @@
 #endif
 
 #include "nn/error.h"
+#include "nn/ops/kernel_util.h"
 
 namespace diva::nn {
 
@@ -38,6 +39,8 @@ void blas_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, 
 }
 
 #ifdef DIVA_SMALL_GEMM
+using ops::detail::tail_mask16;
+
 // GCC 12 flags its own _mm512_undefined_ps() idiom ("__Y = __Y") inside the unpack
 // intrinsics: a false positive in the compiler's header, not our code.
 #pragma GCC diagnostic push
@@ -102,7 +105,7 @@ __attribute__((always_inline)) inline void dot_block(int64_t K, const float* A, 
     step(av, wv);
   }
   if (k < K) {
-    const __mmask16 m = __mmask16((1u << (K - k)) - 1);
+    const __mmask16 m = tail_mask16(K - k);
     __m512 av[4], wv[4];
     for (int i = 0; i < 4; ++i) av[i] = _mm512_maskz_loadu_ps(m, a[i] + k);
     for (int j = 0; j < 4; ++j) wv[j] = _mm512_maskz_loadu_ps(m, w[j] + k);
@@ -232,8 +235,7 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
     const float* then_first = then ? then->data() + (then->panels() * t / nt) * PackedWeight::kPanel * then->K : nullptr;
     for (int64_t p = p_begin; p < p_end; ++p) {
       const int64_t j = p * PackedWeight::kPanel, cols = std::min<int64_t>(PackedWeight::kPanel, N - j);
-      const __mmask16 m0 = __mmask16(cols >= 16 ? 0xFFFF : (1u << cols) - 1);
-      const __mmask16 m1 = __mmask16(cols >= 32 ? 0xFFFF : cols > 16 ? (1u << (cols - 16)) - 1 : 0);
+      const __mmask16 m0 = tail_mask16(cols), m1 = tail_mask16(cols - 16);
       const __m512 b0 = bias ? _mm512_maskz_loadu_ps(m0, bias + j) : _mm512_setzero_ps();
       const __m512 b1 = bias ? _mm512_maskz_loadu_ps(m1, bias + j + 16) : _mm512_setzero_ps();
       const float* P = W.data() + p * PackedWeight::kPanel * K;
@@ -278,8 +280,6 @@ void gemm_packed_avx512(int64_t M, const float* A, int64_t lda, const PackedWeig
 // on.
 constexpr int64_t kBlockDepth = 256, kBlockRows = 192;
 
-inline __mmask16 low_lanes(int64_t n) { return __mmask16(n >= 16 ? 0xFFFF : n <= 0 ? 0 : (1u << n) - 1); }
-
 // r[i] (row i, 16 lanes) -> r[j] holds column j: lane i of r[j] is the old r[i][j].
 __attribute__((always_inline)) inline void transpose16x16(__m512 (&r)[16]) {
   __m512 a[16], b[16];
@@ -309,7 +309,7 @@ void pack_transposed(const float* src, int64_t ld, int n, int64_t kc, float* dst
   for (int64_t k = 0; k < kc; k += 16) {
     const int64_t q = std::min<int64_t>(16, kc - k);
     __m512 r[16];
-    for (int i = 0; i < 16; ++i) r[i] = i < n ? _mm512_maskz_loadu_ps(low_lanes(q), src + i * ld + k) : _mm512_setzero_ps();
+    for (int i = 0; i < 16; ++i) r[i] = i < n ? _mm512_maskz_loadu_ps(tail_mask16(q), src + i * ld + k) : _mm512_setzero_ps();
     transpose16x16(r);
     for (int64_t j = 0; j < q; ++j) _mm512_store_ps(dst + (k + j) * PackedWeight::kPanel, r[j]);
   }
@@ -321,7 +321,7 @@ void pack_b(bool tb, const float* B, int64_t ldb, int64_t p0, int64_t kc, int64_
   if (!tb) {  // op(B) = B: rows of B, 16 at a time, dealt out to the panels
     for (int64_t kb = 0; kb < kc; kb += 16)
       for (int64_t jb = 0; jb < N; jb += kPanel) {
-        const __mmask16 m0 = low_lanes(N - jb), m1 = low_lanes(N - jb - 16);
+        const __mmask16 m0 = tail_mask16(N - jb), m1 = tail_mask16(N - jb - 16);
         float* d = dst + jb * kc;
         for (int64_t k = kb; k < std::min(kc, kb + 16); ++k) {
           const float* src = B + (p0 + k) * ldb + jb;
@@ -359,11 +359,11 @@ void blocked_rows(int64_t r0, int64_t r1, int64_t N, int64_t K, const float* A, 
         for (int r = 0; r < rows; ++r) {
           const float* src = A + (i0 + ib + r) * lda + p0;
           for (int64_t k = 0; k < kc; k += 16)
-            _mm512_store_ps(strip + r * kStripStride + k, _mm512_maskz_loadu_ps(low_lanes(kc - k), src + k));
+            _mm512_store_ps(strip + r * kStripStride + k, _mm512_maskz_loadu_ps(tail_mask16(kc - k), src + k));
         }
         for (int64_t jb = 0; jb < N; jb += PackedWeight::kPanel)
           packed_rows(rows, kc, strip, kStripStride, panels + jb * kc, nullptr, 0, accumulate || p0 > 0, zero, zero,
-                      low_lanes(N - jb), low_lanes(N - jb - 16), C + (i0 + ib) * ldc + jb, ldc);
+                      tail_mask16(N - jb), tail_mask16(N - jb - 16), C + (i0 + ib) * ldc + jb, ldc);
       }
     }
   }
@@ -427,16 +427,6 @@ bool blocked_route(bool ta, int64_t M, int64_t N, int64_t K, float alpha, float 
 #endif
 }
 
-// One thread's product: the blocked engine where it wins, else the BLAS (single-threaded
-// here: inside our parallel regions, or with one thread).
-void sgemm_1t(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda,
-              const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
-#ifdef DIVA_SMALL_GEMM
-  if (blocked_route(ta, M, N, K, alpha, beta)) return blocked_sgemm(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc, 1);
-#endif
-  blas_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
-}
-
 // Rows (or columns) of C split across the threads, each block one single-threaded BLAS
 // call (OpenBLAS's OpenMP build runs single-threaded inside our parallel region). At the
 // training shapes this scales better than OpenBLAS's own partitioning. Products with a
@@ -490,10 +480,10 @@ void split_sgemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha,
     const int64_t s = std::min(total, u0 * unit), e = std::min(total, u1 * unit);
     if (e > s) {
       if (by_rows)
-        sgemm_1t(ta, tb, e - s, N, K, alpha, ta ? A + s : A + s * lda, lda, B, ldb, beta,
+        blas_sgemm(ta, tb, e - s, N, K, alpha, ta ? A + s : A + s * lda, lda, B, ldb, beta,
                    C + s * ldc, ldc);
       else
-        sgemm_1t(ta, tb, M, e - s, K, alpha, A, lda, tb ? B + s * ldb : B + s, ldb, beta, C + s,
+        blas_sgemm(ta, tb, M, e - s, K, alpha, A, lda, tb ? B + s * ldb : B + s, ldb, beta, C + s,
                    ldc);
     }
   }
@@ -543,16 +533,15 @@ void gemm(bool ta, bool tb, int64_t M, int64_t N, int64_t K, float alpha, const 
     return;
   }
   const int nt = omp_in_parallel() ? 1 : omp_get_max_threads();
+  const bool threaded = nt > 1 && M * N * K >= kParallelWork * nt;
 #ifdef DIVA_SMALL_GEMM
-  if (nt > 1 && M * N * K >= kParallelWork * nt && blocked_route(ta, M / nt, N, K, alpha, beta)) {
-    blocked_sgemm(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc, nt);
+  if (const int bt = threaded ? nt : 1; blocked_route(ta, M / bt, N, K, alpha, beta)) {
+    blocked_sgemm(tb, M, N, K, A, lda, B, ldb, beta != 0.0f, C, ldc, bt);
     return;
   }
 #endif
-  if (nt > 1 && M * N * K >= kParallelWork * nt && std::max(M, N) >= 64 * nt)
+  if (threaded && std::max(M, N) >= 64 * nt)
     split_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc, nt);
-  else if (nt == 1)
-    sgemm_1t(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
   else
     blas_sgemm(ta, tb, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);
 }

@@ -8,7 +8,7 @@
 //    every call as OpenBLAS does (src/nn/gemm.cpp; compiled only with AVX-512);
 //  - other large products outside a parallel region with several threads: rows (or
 //    columns) of C split across our OpenMP threads (or, for a long K, K split into partial
-//    sums), one single-threaded product each;
+//    sums), one single-threaded OpenBLAS call each;
 //  - C = A op(B) or C += A op(B) with K <= 2048, N <= 1024 and 768+ rows per thread (the
 //    forward and dX products of training): our blocked AVX-512 engine (gemm_blocked),
 //    which packs op(B) once, copies A a 12-row strip at a time and keeps each block of C

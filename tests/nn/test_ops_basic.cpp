@@ -267,33 +267,29 @@ TEST_CASE("gemm_blocked: the blocked engine matches the reference on odd shapes 
 TEST_CASE("gemm: results do not depend on the thread count", "[gemm]") {
   Rng rng(12);
   const int saved = num_threads();
-  const int64_t shapes[][3] = {{29, 1024, 256}, {87, 256, 1024}, {700, 256, 300}, {64, 700, 300}};
-  for (auto& s : shapes) {
-    const int64_t M = s[0], N = s[1], K = s[2];
+  // A W^T at few rows (the small-product kernel), large A W^T (the BLAS split), and A B
+  // through the blocked engine (one call at 1 thread, row blocks shared out at 2). Where
+  // our kernels run, each output is summed in one fixed order: equal bit for bit.
+  struct Case {
+    int64_t M, N, K;
+    bool tb, exact;
+  };
+  const Case cases[] = {{29, 1024, 256, true, true},  {87, 256, 1024, true, true},  {700, 256, 300, true, false},
+                        {64, 700, 300, true, true},   {1560, 40, 530, false, true}};
+  for (const Case& c : cases) {
+    const int64_t M = c.M, N = c.N, K = c.K, ldb = c.tb ? K : N;
     Tensor A = randn({M * K}, rng), B = randn({N * K}, rng);
     Tensor C1 = Tensor::zeros({M * N}), C2 = Tensor::zeros({M * N});
     set_num_threads(1);
-    gemm(false, true, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), K, 0.0f, C1.data<float>(), N);
+    gemm(false, c.tb, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), ldb, 0.0f, C1.data<float>(), N);
     set_num_threads(2);
-    gemm(false, true, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), K, 0.0f, C2.data<float>(), N);
+    gemm(false, c.tb, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), ldb, 0.0f, C2.data<float>(), N);
     INFO("M=" << M << " N=" << N << " K=" << K);
-    if (M <= kSmallGemmRows && small_gemm_available()) {  // one fixed summation order per output
+    if (c.exact && small_gemm_available()) {
       for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == C2.get(i));
     } else {
       for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == Approx(C2.get(i)).epsilon(1e-4).margin(1e-3));  // sums of 300 terms ~ 17
     }
-  }
-  // C = A B through the blocked engine: one whole call at 1 thread, two row halves at 2;
-  // each output is summed the same way in both, so the results are equal bit for bit.
-  if (small_gemm_available()) {
-    const int64_t M = 1560, N = 40, K = 530;
-    Tensor A = randn({M * K}, rng), B = randn({K * N}, rng);
-    Tensor C1 = Tensor::zeros({M * N}), C2 = Tensor::zeros({M * N});
-    set_num_threads(1);
-    gemm(false, false, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), N, 0.0f, C1.data<float>(), N);
-    set_num_threads(2);
-    gemm(false, false, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), N, 0.0f, C2.data<float>(), N);
-    for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == C2.get(i));
   }
   set_num_threads(saved);
 }

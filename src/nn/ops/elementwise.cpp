@@ -11,6 +11,9 @@
 namespace diva::nn::ops {
 
 using detail::kParallelElems;
+#if defined(__AVX512F__)
+using detail::tail_mask16;
+#endif
 
 Shape broadcast_shapes(const Shape& a, const Shape& b, const char* op) {
   const int r = std::max(a.size(), b.size());
@@ -94,7 +97,7 @@ Tensor unary(const char* op, const Tensor& a, F f, DF df, VF vf = {}) {
     if constexpr (std::is_same_v<T, float> && !std::is_same_v<VF, NoVector>) {
 #pragma omp parallel for schedule(static) if (n > kParallelElems)
       for (int64_t i = 0; i < n; i += 16) {
-        const __mmask16 m = n - i >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << (n - i)) - 1);
+        const __mmask16 m = tail_mask16(n - i);
         _mm512_mask_storeu_ps(y + i, m, vf(_mm512_maskz_loadu_ps(m, x + i)));
       }
       return;

@@ -1,6 +1,6 @@
 #pragma once
 // Internal helpers shared by the op families: broadcast strides, threading thresholds,
-// the scalar softmax row, and (with AVX-512) e^x and tanh for 16 floats.
+// the scalar softmax row, and (with AVX-512) tail masks, e^x and tanh for 16 floats.
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -68,6 +68,9 @@ inline void softmax_row(T* y, int64_t N) {
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+// The first n of 16 lanes (none for n <= 0, all for n >= 16): the mask of a loop's tail.
+inline __mmask16 tail_mask16(int64_t n) { return __mmask16(n >= 16 ? 0xFFFF : n <= 0 ? 0 : (1u << n) - 1); }
+
 // e^x for 16 floats with x <= 0 (softmax: scores minus their row maximum; tanh: -2|x|),
 // within ~2 ulp: x = n ln 2 + r with |r| <= ln 2 / 2, a degree-6 polynomial for e^r (the
 // classic Cephes expf coefficients), scaled by 2^n. Below -88.38 the result is the

@@ -1,7 +1,10 @@
 cmake_minimum_required(VERSION 3.18)
 project(DivaTrack LANGUAGES C CXX VERSION 0.1.0)
 
-# Release is the default: -O3 -march=native (CI builds it so the tests run fast).
+# Release is the default: -O3 for the baseline ISA of the target (x86-64, ARMv8-A), so one
+# binary runs on every machine of its architecture; the kernels for wider ISAs are compiled
+# on their own (src/nn/kernels) and chosen at run time. CI builds Release so the tests run
+# fast.
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
@@ -11,7 +14,7 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
-option(DIVA_NATIVE "Compile with -march=native" ON)
+option(DIVA_NATIVE "Compile everything with -march=native (the binary then runs only on CPUs like this one)" OFF)
 option(DIVA_SANITIZE "Build with AddressSanitizer + UBSan (use with Debug)" OFF)
 # This tree may also be a subdirectory of an application (add_subdirectory): paths are
 # relative to it, and tests and benchmarks are off unless it is the top-level project.
@@ -43,12 +46,17 @@ find_package(CLI11 QUIET CONFIG)
 find_package(EXPAT REQUIRED)  # MVNX import (src/data), streamed
 
 # GEMM route: OpenBLAS (OpenMP build, same libgomp runtime as ours). Its runtime CPU
-# detection picks the AVX-512 kernels when the environment sets nothing (see bench/).
+# detection picks its kernels when the environment sets nothing (see bench/). Debian puts
+# the OpenMP build under the multiarch directory of the target (x86_64-linux-gnu,
+# aarch64-linux-gnu, ...); a cross build's sysroot or CMAKE_PREFIX_PATH is searched too.
+set(_diva_multiarch ${CMAKE_LIBRARY_ARCHITECTURE})
 find_path(OPENBLAS_INCLUDE_DIR cblas.h
-  PATHS /usr/include/x86_64-linux-gnu/openblas-openmp /usr/include/openblas
-  NO_DEFAULT_PATH)
+  PATH_SUFFIXES include/${_diva_multiarch}/openblas-openmp include/openblas-openmp
+                include/${_diva_multiarch}/openblas-pthread include/${_diva_multiarch} include/openblas include
+  PATHS /usr)
 find_library(OPENBLAS_LIBRARY NAMES openblas
-  PATHS /usr/lib/x86_64-linux-gnu/openblas-openmp /usr/lib/x86_64-linux-gnu)
+  PATH_SUFFIXES lib/${_diva_multiarch}/openblas-openmp lib/${_diva_multiarch} lib
+  PATHS /usr)
 if(NOT OPENBLAS_INCLUDE_DIR OR NOT OPENBLAS_LIBRARY)
   message(FATAL_ERROR "OpenBLAS (OpenMP build) not found: apt-get install libopenblas-openmp-dev")
 endif()
@@ -65,6 +73,11 @@ function(diva_library name dir)
 endfunction()
 
 diva_library(diva_nn nn Eigen3::Eigen OpenMP::OpenMP_CXX ${HDF5_C_LIBRARIES} ${OPENBLAS_LIBRARY})
+# The kernel tables (src/nn/kernels): each ISA's file with its own target flags, nothing
+# else with them; all without FMA contraction, so the only FMAs are the written ones (the
+# tables are held bit for bit to the scalar reference).
+include(${DIVA_ROOT}/cmake/DivaKernels.cmake)
+diva_kernel_flags(diva_nn)
 target_include_directories(diva_nn SYSTEM PRIVATE ${OPENBLAS_INCLUDE_DIR})
 target_include_directories(diva_nn SYSTEM PUBLIC ${HDF5_C_INCLUDE_DIRS})
 

@@ -15,13 +15,13 @@
 // Haswell core type forces AVX2 kernels at half speed; the first line says which core
 // OpenBLAS picked.
 //
-// Usage: bench_gemm [--threads 1,2] [--seconds 0.6] [--reps 5]
-#include <immintrin.h>
+// Every table of kernels this CPU runs is measured in turn (--kernels picks some), each
+// against its own ISA's FMA peak: AVX-512 against a 16-lane loop, AVX2 against an 8-lane
+// one. OpenBLAS and Eigen do not change with the table (they pick their own kernels), so
+// their columns are the same route in every table's section.
+//
+// Usage: bench_gemm [--threads 1,2] [--seconds 0.6] [--reps 5] [--kernels avx512,avx2]
 #include <omp.h>
-
-// GCC 12 flags its own _mm512_undefined_ps() idiom ("__Y = __Y") once Eigen's AVX-512
-// GEMM packing is inlined here: a false positive in the compiler's header, not our code.
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 #include <Eigen/Core>
 #include <algorithm>
@@ -49,42 +49,22 @@ double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-// fp32 FMA peak: every thread runs a chain of _mm512_fmadd_ps on kAcc independent
-// accumulators, enough to cover FMA latency x FMA ports on current cores (4 x 2 = 8;
-// 16 leaves margin). FLOPs = 2 per lane per FMA, 16 lanes.
-constexpr int kAcc = 16;
-
-__attribute__((noinline)) float fma_loop(int64_t iters, float seed) {
-  __m512 acc[kAcc];
-  for (int i = 0; i < kAcc; ++i) acc[i] = _mm512_set1_ps(seed + 0.001f * float(i));
-  // Multiplier slightly below 1 and a small addend keep the values finite forever.
-  const __m512 a = _mm512_set1_ps(0.999999f), b = _mm512_set1_ps(1e-7f);
-  for (int64_t it = 0; it < iters; ++it) {
-#pragma GCC unroll 16
-    for (int i = 0; i < kAcc; ++i) acc[i] = _mm512_fmadd_ps(acc[i], a, b);
-  }
-  alignas(64) float lanes[16];
-  __m512 s = acc[0];
-  for (int i = 1; i < kAcc; ++i) s = _mm512_add_ps(s, acc[i]);
-  _mm512_store_ps(lanes, s);
-  float r = 0;
-  for (float v : lanes) r += v;
-  return r;
-}
-
-// GFLOP/s of all `threads` running the loop at once (the best of `reps` runs).
+// fp32 FMA peak of the active kernel table's ISA: every thread runs the table's register
+// loop of independent FMA chains (enough to cover FMA latency x FMA ports on current
+// cores). GFLOP/s of all `threads` running it at once, the best of `reps` runs.
 double measure_peak(int threads, int reps, int64_t iters = 20'000'000) {  // 20M: ~0.1 s per run at ~3.5 GHz
+  const nn::kernels::Kernels& k = nn::kernels::active();
   double best = 0;
-  volatile float sink = 0;
-  fma_loop(iters / 10, 1.0f);  // warm up clocks
+  volatile double sink = 0;
+  sink = sink + k.fma_peak(iters / 10);  // warm up clocks
   for (int r = 0; r < reps; ++r) {
     const auto t0 = Clock::now();
-    float s = 0;
+    double s = 0;
 #pragma omp parallel num_threads(threads) reduction(+ : s)
-    s += fma_loop(iters, 1.0f + float(omp_get_thread_num()));
+    s += k.fma_peak(iters);
     const double dt = seconds_since(t0);
     sink = sink + s;
-    best = std::max(best, double(threads) * iters * kAcc * 16 * 2 / dt * 1e-9);
+    best = std::max(best, double(threads) * k.fma_peak_flops(iters) / dt * 1e-9);
   }
   (void)sink;
   return best;
@@ -165,6 +145,21 @@ void eigen_gemm(const Shape3& s, const float* A, const float* B, float* C) {
   else c.noalias() = a.transpose() * b.transpose();
 }
 
+std::vector<std::string> parse_names(const char* s) {
+  std::vector<std::string> v;
+  std::string cur;
+  for (const char* p = s;; ++p) {
+    if (*p == ',' || !*p) {
+      if (!cur.empty()) v.push_back(cur);
+      cur.clear();
+      if (!*p) break;
+    } else {
+      cur += *p;
+    }
+  }
+  return v;
+}
+
 std::vector<int> parse_list(const char* s) {
   std::vector<int> v;
   for (const char* p = s; *p;) {
@@ -181,18 +176,31 @@ int main(int argc, char** argv) {
   std::vector<int> threads = {1, 2};
   double secs = 0.6;
   int reps = 5;
+  std::vector<std::string> names;
+  for (const nn::kernels::Kernels* k : nn::kernels::available())
+    if (k->products) names.push_back(k->name);
+  const char* usage = "usage: %s [--threads 1,2] [--seconds 0.6] [--reps 5] [--kernels avx512,avx2,...]\n";
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = parse_list(argv[++i]);
     else if (!std::strcmp(argv[i], "--seconds") && i + 1 < argc) secs = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--reps") && i + 1 < argc) reps = std::atoi(argv[++i]);
-    else {
-      std::fprintf(stderr, "usage: %s [--threads 1,2] [--seconds 0.6] [--reps 5]\n", argv[0]);
+    else if (!std::strcmp(argv[i], "--kernels") && i + 1 < argc) names = parse_names(argv[++i]);
+    else if (!std::strcmp(argv[i], "--help") || !std::strcmp(argv[i], "-h")) {
+      std::printf(usage, argv[0]);
+      return 0;
+    } else {
+      std::fprintf(stderr, usage, argv[0]);
       return 2;
     }
   }
-  if (!__builtin_cpu_supports("avx512f")) {
-    std::fprintf(stderr, "bench_gemm: this CPU has no AVX-512; the peak loop needs it\n");
-    return 1;
+  std::vector<const nn::kernels::Kernels*> tables;
+  for (const std::string& n : names) {
+    const nn::kernels::Kernels* k = nn::kernels::find(n);
+    if (!k) {
+      std::fprintf(stderr, "bench_gemm: this CPU cannot run kernels '%s'\n", n.c_str());
+      return 2;
+    }
+    tables.push_back(k);
   }
   std::printf("BLAS: %s\n", nn::blas_info().c_str());
   std::printf("Eigen %d.%d.%d, %s\n", EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION, EIGEN_MINOR_VERSION,
@@ -222,12 +230,14 @@ int main(int argc, char** argv) {
     for (auto& x : v) x = float(rng.uniform(-1, 1));
   };
 
+  for (const nn::kernels::Kernels* table : tables)
   for (int nt : threads) {
+    nn::kernels::set_active(*table);
     nn::set_num_threads(nt);
     Eigen::setNbThreads(nt);
     const double peak = measure_peak(nt, reps);
-    std::printf("\n== %d thread%s: fp32 FMA peak %.1f GFLOP/s (%.1f per core)\n", nt, nt > 1 ? "s" : "",
-                peak, peak / nt);
+    std::printf("\n== kernels %s (%s), %d thread%s: fp32 FMA peak %.1f GFLOP/s (%.1f per core)\n", table->name,
+                table->describe, nt, nt > 1 ? "s" : "", peak, peak / nt);
     std::printf("%-44s %9s %7s %9s %7s %9s %7s %7s\n", "shape", "nn::gemm", "%peak", "OpenBLAS", "%peak",
                 "Eigen", "%peak", "vs BLAS");
     double sum_flops = 0, sum_t_ours = 0, sum_t_blas = 0, sum_t_eigen = 0;

@@ -2,23 +2,29 @@
 // GEMM: the one route every matrix product takes.
 //
 // Row-major C (M x N) = alpha * op(A) * op(B) + beta * C, op = transpose when the flag
-// is set; lda/ldb/ldc are row strides. The routes for float:
-//  - A W^T with at most kSmallGemmRows rows (the Linear forward at per-frame inference):
-//    our AVX-512 dot-product kernel, which reads W in place instead of packing it on
-//    every call as OpenBLAS does (src/nn/gemm.cpp; compiled only with AVX-512);
+// is set; lda/ldb/ldc are row strides. This file is the driver: it picks a route by shape,
+// blocks, threads and prefetches, and runs the micro-kernels of the active kernel table
+// (nn/kernels/kernels.h: AVX-512, AVX2, NEON or the scalar reference, chosen at run time).
+// The routes for float:
+//  - A W^T with at most kSmallGemmRows rows (the Linear forward at few rows): the table's
+//    small-product kernel, which reads W in place instead of packing it on every call as
+//    OpenBLAS does; threads split the columns;
 //  - other large products outside a parallel region with several threads: rows (or
 //    columns) of C split across our OpenMP threads (or, for a long K, K split into partial
 //    sums), one single-threaded OpenBLAS call each;
 //  - C = A op(B) or C += A op(B) with K <= 2048, N <= 1024 and 768+ rows per thread (the
-//    forward and dX products of training): our blocked AVX-512 engine (gemm_blocked),
-//    which packs op(B) once, copies A a 12-row strip at a time and keeps each block of C
-//    in L2 across K; with several threads they share the packed op(B) and take the row
-//    blocks as they finish (the sums do not depend on the thread count); other
-//    single-threaded shapes take OpenBLAS;
+//    forward and dX products of training), where the table's `blocked` says our engine
+//    beats the BLAS on that ISA: the blocked engine (gemm_blocked), which packs op(B)
+//    once, copies A a strip at a time and keeps each block of C in L2 across K; with
+//    several threads they share the packed op(B) and take the row blocks as they finish
+//    (the sums do not depend on the thread count); other single-threaded shapes take
+//    OpenBLAS;
 //  - A^T B with N >= 2M (a weight gradient wider than tall): computed transposed, as
 //    B^T A, into a scratch, which the BLAS runs faster at these shapes;
 //  - everything else, and all of double: OpenBLAS (its OpenMP build, which shares our
-//    libgomp runtime and turns itself single-threaded inside our parallel regions).
+//    libgomp runtime and turns itself single-threaded inside our parallel regions; it picks
+//    its own kernels for the CPU at run time).
+// With the scalar table active (a CPU without AVX2 or NEON) every product takes the BLAS.
 // bench/bench_gemm compares the routes with Eigen's GEMM and the machine's peak. The
 // plain triple loop beside it is the reference the tests hold them to.
 #include <cstdint>
@@ -27,14 +33,15 @@
 #include <mutex>
 #include <string>
 
+#include "nn/kernels/kernels.h"
+
 namespace diva::nn {
 
 constexpr int64_t kSmallGemmRows = 96;
-// Whether the small-product kernel was compiled in (the CPU target has AVX-512).
-bool small_gemm_available();
 // Turns our per-frame product kernels off (the small route here and the packed weights of
 // ops::packed_product; those products then take the BLAS) or back on, so a benchmark can
-// time both routes in one process. On by default where compiled.
+// time both routes in one process. On by default; off in effect while the scalar table is
+// active (small_gemm_enabled() says which).
 void set_small_gemm_enabled(bool on);
 bool small_gemm_enabled();
 // Turns our two large-product routes (the blocked engine and the transposed A^T B) off or
@@ -43,9 +50,11 @@ void set_large_gemm_routes_enabled(bool on);
 
 // A weight W (N x K, row-major) packed once for C = A W^T at few rows, the Linear forward
 // of per-frame inference (ops::linear takes this route when it records nothing): column
-// panels of kPanel, panel p holding W[kPanel p + c][k] at [k][c], contiguous in k, zero
-// past N. The kernel then streams each panel once and reuses it from cache for every row
-// block, with no per-call packing and no horizontal sums.
+// panels of `panel` columns (the packing table's width: 32 for AVX-512, 16 for AVX2 and
+// NEON), panel p holding W[panel p + c][k] at [k][c], contiguous in k, zero past N. The
+// kernel then streams each panel once and reuses it from cache for every row block, with
+// no per-call packing and no horizontal sums. A packed weight belongs to the kernel table
+// that packed it, and gemm_packed runs that table's kernel.
 //
 // With taps > 1, W is a Conv1d weight (N, C, taps) viewed as N x K (K = C taps) and is
 // packed tap-major: packed column tap C + c holds W[j][c taps + tap]. A frame-major input
@@ -53,11 +62,12 @@ void set_large_gemm_routes_enabled(bool on);
 // output frame t's row starts at frame t, lda = C, and the taps that fall on the padding
 // are one contiguous range of K at either end (gemm_packed's k0 / k1 skip them).
 struct PackedWeight {
-  static constexpr int64_t kPanel = 32;
-  PackedWeight(const float* W, int64_t N, int64_t K, int64_t ldw, int64_t taps = 1);
-  int64_t panels() const { return (N + kPanel - 1) / kPanel; }
+  PackedWeight(const float* W, int64_t N, int64_t K, int64_t ldw, int64_t taps = 1,
+               const kernels::Kernels& table = kernels::active());
+  int64_t panels() const { return (N + panel - 1) / panel; }
   const float* data() const { return data_.get(); }
-  int64_t N = 0, K = 0;
+  int64_t N = 0, K = 0, panel = 0;
+  const kernels::Kernels* table = nullptr;
 
   // The packed weight whose product followed this one's on the same thread last time (a
   // frame's products come in the same order every frame), for gemm_packed's `then`.
@@ -74,10 +84,10 @@ struct PackedWeight {
 };
 
 // C (M x N) = A (M x K) W^T + bias (bias: N values, or null for none), M <= kSmallGemmRows.
-// Each output is its bias plus the K products in ascending k, whatever the blocking and
-// thread count. With AVX-512: register blocks of up to 12 rows x 32 columns, threads
-// splitting the row blocks (from 4 blocks up) or else the panels, K in pieces of 1024
-// (partial sums carried in C).
+// Each output is its bias plus the K products in ascending k, whatever the blocking, the
+// thread count and the ISA. Register blocks of up to the table's block_rows rows x one
+// panel, threads splitting the row blocks (from 4 blocks up) or else the panels, K in
+// pieces of 1024 (partial sums carried in C).
 // k0 / k1 (M values each, or null): row i of A is zero outside [k0[i], k1[i]), and the
 // products there may be skipped (a row block skips what is zero in all its rows); the
 // result is the same up to the sign of a zero.
@@ -94,9 +104,9 @@ void gemm(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, double al
           const double* A, int64_t lda, const double* B, int64_t ldb, double beta, double* C,
           int64_t ldc);
 
-// The blocked engine behind the third route alone, on the calling thread (for tests and
-// benchmarks; nn::gemm picks it by shape): C = A op(B), or C += A op(B) with accumulate,
-// A (M x K) not transposed, K >= 1. Throws where compiled without AVX-512.
+// The blocked engine behind the third route alone, on the calling thread, with the active
+// table's kernels whatever its `blocked` (for tests and benchmarks; nn::gemm picks it by
+// shape): C = A op(B), or C += A op(B) with accumulate, A (M x K) not transposed, K >= 1.
 void gemm_blocked(bool trans_b, int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
                   int64_t ldb, bool accumulate, float* C, int64_t ldc);
 
@@ -119,8 +129,8 @@ void gemm_reference(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K,
 // Threads used by our OpenMP loops and by the BLAS. 0 or less: leave as is.
 void set_num_threads(int n);
 int num_threads();
-// "OpenBLAS 0.3.21 ... core SkylakeX, 2 threads" and a warning when the environment
-// forces slower kernels than the CPU supports.
+// "kernels avx2 (...), chosen from the CPU; OpenBLAS 0.3.21 ... core Haswell, 2 threads",
+// and a warning when the environment forces slower BLAS kernels than the CPU supports.
 std::string blas_info();
 
 }  // namespace diva::nn

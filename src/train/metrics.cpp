@@ -108,9 +108,12 @@ void MetricAccumulator::add(const model::Pose& pred, const model::Pose& gt, cons
     double jp = 0, jg = 0;
     const double f3 = fps_ * fps_ * fps_ / 100.0;  // 10^2 m/s^3
     for (int j = 0; j < kNumSegments; ++j) {
+      // The third difference as differences of differences: exactly zero for a joint that
+      // holds still (p - 3p + 3p - p is not, in floating point).
       auto jerk = [&](const std::vector<model::Positions>& h) {
-        return (h[n - 1][size_t(j)] - 3.0 * h[n - 2][size_t(j)] + 3.0 * h[n - 3][size_t(j)] - h[n - 4][size_t(j)])
-                   .norm() * f3;
+        const model::Vec3 d1 = h[n - 1][size_t(j)] - h[n - 2][size_t(j)], d2 = h[n - 2][size_t(j)] - h[n - 3][size_t(j)],
+                          d3 = h[n - 3][size_t(j)] - h[n - 4][size_t(j)];
+        return ((d1 - d2) - (d2 - d3)).norm() * f3;
       };
       jp += jerk(hist_pred_);
       jg += jerk(hist_gt_);

@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include "nn/nn.h"
+#include "support/helpers.h"
 #include "nn/transformer.h"
 #include "support/gradcheck.h"
 
@@ -176,7 +177,12 @@ TEST_CASE("encoder forward_rows: the chosen rows of the full forward, bit for bi
         const Tensor rows = enc.forward_rows(x, mask, 25, 40);
         INFO("norm_first " << norm_first << ", " << threads << " threads, grad " << grad);
         REQUIRE(rows.shape() == Shape{1, 15, 32});
-        CHECK(rows.to_vector() == ops::slice(full, 1, 25, 40).to_vector());
+        // Bit for bit where the active kernels run these products (every table but the
+        // scalar reference, which leaves them to the BLAS: its sums depend on the row count).
+        if (kernels::active().products)
+          CHECK(rows.to_vector() == ops::slice(full, 1, 25, 40).to_vector());
+        else
+          CHECK(diva::test::max_abs_diff(rows, ops::slice(full, 1, 25, 40)) < 1e-5);
       }
     set_num_threads(saved);
     CHECK_THROWS_AS(enc.forward_rows(x, mask, 30, 41), diva::Error);

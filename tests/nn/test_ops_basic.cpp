@@ -219,8 +219,8 @@ TEST_CASE("gemm: the small-product kernel and the threaded split match the refer
   const int saved = num_threads();
   for (int nt : {1, 2}) {
     set_num_threads(nt);
-    // A W^T at few rows: the AVX-512 kernel where compiled (tails in M, N and K, the
-    // threshold itself), the BLAS otherwise.
+    // A W^T at few rows: the active table's small-product kernel (tails in M, N and K, the
+    // threshold itself), the BLAS with the scalar table.
     for (int64_t M : {int64_t(1), int64_t(3), int64_t(4), int64_t(5), int64_t(29), kSmallGemmRows})
       for (int64_t N : {1, 3, 4, 7, 130})
         for (int64_t K : {1, 15, 16, 17, 100})
@@ -235,7 +235,7 @@ TEST_CASE("gemm: the small-product kernel and the threaded split match the refer
         // A long inner dimension (the weight-gradient shape): K split, partials added.
         for (float beta : {0.0f, 0.5f}) check_gemm_route(ta, tb, 130, 60, 1203, beta, rng);
         // C = A op(B) and C += A op(B) with K <= 2048, N <= 1024 and 768+ rows a thread: the
-        // blocked engine (where compiled) at one thread and in each half of the row split
+        // blocked engine (where the table uses it) at one thread and in each half of the row split
         // at two; with alpha 0.75 or a transposed A, the BLAS.
         for (float beta : {0.0f, 1.0f}) check_gemm_route(ta, tb, 1560, 40, 530, beta, rng, false, 1.0f);
         check_gemm_route(ta, tb, 1560, 40, 530, 0.0f, rng);
@@ -247,14 +247,9 @@ TEST_CASE("gemm: the small-product kernel and the threaded split match the refer
 }
 
 TEST_CASE("gemm_blocked: the blocked engine matches the reference on odd shapes and strides", "[gemm]") {
-  if (!small_gemm_available()) {
-    float a = 0, c = 0;
-    CHECK_THROWS_AS(gemm_blocked(false, 1, 1, 1, &a, 1, &a, 1, false, &c, 1), diva::Error);
-    return;
-  }
   Rng rng(21);
-  // Tails of the 12-row strip, the 32-column panel, the 16 x 16 packing transposes, the
-  // 256-deep and 192-row blocks. Not accumulating, C starts as NaN and must be overwritten.
+  // Tails of the strip (12 rows with AVX-512, 6 with AVX2), the panel (32 or 16 columns),
+  // the 16 x 16 packing transposes, the 256-deep and 192-row blocks. Not accumulating, C starts as NaN and must be overwritten.
   const int64_t shapes[][3] = {{1, 1, 1},      {11, 17, 15},   {12, 32, 16},  {13, 33, 17},  {25, 31, 255},
                                {200, 70, 257}, {193, 16, 600}, {401, 65, 40}, {5, 100, 513}, {30, 9, 1}};
   for (auto& s : shapes)
@@ -285,7 +280,7 @@ TEST_CASE("gemm: results do not depend on the thread count", "[gemm]") {
     set_num_threads(2);
     gemm(false, c.tb, M, N, K, 1.0f, A.data<float>(), K, B.data<float>(), ldb, 0.0f, C2.data<float>(), N);
     INFO("M=" << M << " N=" << N << " K=" << K);
-    if (c.exact && small_gemm_available()) {
+    if (c.exact && kernels::active().products) {
       for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == C2.get(i));
     } else {
       for (int64_t i = 0; i < M * N; ++i) REQUIRE(C1.get(i) == Approx(C2.get(i)).epsilon(1e-4).margin(1e-3));  // sums of 300 terms ~ 17
@@ -307,7 +302,8 @@ TEST_CASE("gemm_packed: matches the reference on odd shapes, with and without bi
     const int64_t lda = K + 3, ldc = N + 2, ldw = K + 1;  // padded strides (ldw: the packer's input)
     Tensor A = randn({M * lda}, rng), W = randn({N * ldw}, rng), bias = randn({N}, rng);
     const PackedWeight P(W.data<float>(), N, K, ldw);
-    CHECK(P.panels() == (N + PackedWeight::kPanel - 1) / PackedWeight::kPanel);
+    CHECK(P.panel == kernels::active().panel);
+    CHECK(P.panels() == (N + P.panel - 1) / P.panel);
     for (bool with_bias : {false, true}) {
       Tensor C = Tensor::full({M * ldc}, std::nanf("")), R = C.clone(), C2 = C.clone();
       set_num_threads(1);

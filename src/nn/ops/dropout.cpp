@@ -6,10 +6,9 @@
 #include <cmath>
 #include <cstring>
 
-#if defined(__AVX512F__)
-#include <immintrin.h>
-#endif
+#include <type_traits>
 
+#include "nn/kernels/kernels.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/kernel_util.h"
 #include "nn/tape.h"
@@ -141,86 +140,19 @@ State keep_run(State s, int64_t len, uint64_t threshold, T scale, T* keep) {
   return {s0, s1, s2, s3};
 }
 
-// kLanes lanes of `len` draws each, lane l from state st[l] into keep[l * len, ...),
-// advanced together: the lanes are the elements of kVecs 8 x 64-bit SIMD vectors (two
-// independent vectors hide the latency of the xor chain). Decisions are buffered for
-// kTile steps and then written out lane by lane, so each lane's stores stay contiguous.
-typedef uint64_t U64x8 __attribute__((vector_size(64)));
-constexpr int kVecs = 2, kLanes = 8 * kVecs, kTile = 16;
-inline U64x8 vrotl(U64x8 x, int k) { return (x << k) | (x >> (64 - k)); }
-
-#if defined(__AVX512F__)
-// 16 keep-scales from a 16-bit decision mask (bit k = element k kept), in one or two
-// masked vector stores.
-inline void store_keep16(float* o, unsigned m, float scale) {
-  _mm512_storeu_ps(o, _mm512_maskz_mov_ps(__mmask16(m), _mm512_set1_ps(scale)));
-}
-inline void store_keep16(double* o, unsigned m, double scale) {
-  const __m512d s = _mm512_set1_pd(scale);
-  _mm512_storeu_pd(o, _mm512_maskz_mov_pd(__mmask8(m & 0xff), s));
-  _mm512_storeu_pd(o + 8, _mm512_maskz_mov_pd(__mmask8(m >> 8), s));
-}
-#endif
+// The lanes are drawn side by side by the active table's kernel (nn/kernels:
+// keep_lanes), 16 lanes a call: integer work, the same bits on every ISA.
+constexpr int kLanes = 16;
 
 template <class T>
 void keep_lanes(const State* st, int64_t len, uint64_t threshold, T scale, T* keep) {
-  U64x8 s0[kVecs], s1[kVecs], s2[kVecs], s3[kVecs], thr;
-  for (int l = 0; l < 8; ++l) thr[l] = threshold;
-  for (int v = 0; v < kVecs; ++v)
-    for (int l = 0; l < 8; ++l) {
-      const State& x = st[v * 8 + l];
-      s0[v][l] = x[0], s1[v][l] = x[1], s2[v][l] = x[2], s3[v][l] = x[3];
-    }
-#if defined(__AVX512F__)
-  // Step k's decisions for the 8 lanes of vector v are the 8 bits of one compare mask,
-  // kept as byte k of bits[v]. Lane l's 16 decisions are then bit l of each of the 16
-  // bytes: shifted to bit 7 and gathered by one movemask, they are the store mask.
-  static_assert(kTile == 16, "one 16-byte decision row per vector");
-  alignas(16) uint8_t bits[kVecs][kTile];
-#else
-  alignas(64) int64_t tile[kTile][kLanes];
-#endif
-  int64_t i = 0;
-  for (; i + kTile <= len; i += kTile) {
-    for (int k = 0; k < kTile; ++k) {
-#pragma GCC unroll 2
-      for (int v = 0; v < kVecs; ++v) {
-        const U64x8 u = vrotl(s1[v] * 5, 7) * 9;
-        const U64x8 t = s1[v] << 17;
-        s2[v] ^= s0[v];
-        s3[v] ^= s1[v];
-        s1[v] ^= s2[v];
-        s0[v] ^= s3[v];
-        s2[v] ^= t;
-        s3[v] = vrotl(s3[v], 45);
-#if defined(__AVX512F__)
-        bits[v][k] = uint8_t(_mm512_cmpge_epu64_mask(__m512i(u >> 11), __m512i(thr)));
-#else
-        const auto kept = (u >> 11) >= thr;  // -1 = keep, 0 = drop, per lane
-        std::memcpy(&tile[k][v * 8], &kept, sizeof kept);
-#endif
-      }
-    }
-#if defined(__AVX512F__)
-    for (int v = 0; v < kVecs; ++v) {
-      const __m128i row = _mm_load_si128(reinterpret_cast<const __m128i*>(bits[v]));
-#pragma GCC unroll 8
-      for (int l = 0; l < 8; ++l) {
-        const unsigned m = unsigned(_mm_movemask_epi8(_mm_sll_epi64(row, _mm_cvtsi32_si128(7 - l))));
-        store_keep16(keep + (v * 8 + l) * len + i, m, scale);
-      }
-    }
-#else
-    for (int l = 0; l < kLanes; ++l) {
-      T* o = keep + l * len + i;
-      for (int k = 0; k < kTile; ++k) o[k] = tile[k][l] ? scale : T(0);
-    }
-#endif
-  }
-  for (int v = 0; v < kVecs; ++v)  // each lane's last len % kTile draws, one by one
-    for (int l = 0; l < 8; ++l)
-      keep_run<T>({s0[v][l], s1[v][l], s2[v][l], s3[v][l]}, len - i, threshold, scale,
-                  keep + (v * 8 + l) * len + i);
+  uint64_t s[4 * kLanes];
+  for (int l = 0; l < kLanes; ++l)
+    for (int w = 0; w < 4; ++w) s[4 * l + w] = st[l][size_t(w)];
+  if constexpr (std::is_same_v<T, float>)
+    kernels::active().keep_lanes_f32(s, len, threshold, scale, keep);
+  else
+    kernels::active().keep_lanes_f64(s, len, threshold, scale, keep);
 }
 
 }  // namespace

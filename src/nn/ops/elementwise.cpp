@@ -1,9 +1,11 @@
 // Elementwise ops: forward kernels and their backward, side by side.
 #include "nn/ops/elementwise.h"
 
+#include <algorithm>
 #include <cmath>
 #include <type_traits>
 
+#include "nn/kernels/kernels.h"
 #include "nn/ops/kernel_util.h"
 #include "nn/ops/reduce.h"
 #include "nn/tape.h"
@@ -11,9 +13,6 @@
 namespace diva::nn::ops {
 
 using detail::kParallelElems;
-#if defined(__AVX512F__)
-using detail::tail_mask16;
-#endif
 
 Shape broadcast_shapes(const Shape& a, const Shape& b, const char* op) {
   const int r = std::max(a.size(), b.size());
@@ -82,8 +81,8 @@ Tensor binary(const char* op, const Tensor& a, const Tensor& b, F f) {
   return out;
 }
 
-// y = f(x); backward gx = g * df(x, y). vf, where given: f for 16 floats at once (AVX-512),
-// used for float tensors.
+// y = f(x); backward gx = g * df(x, y). vf, where given: f over a float array (a kernel
+// of the active table, nn/kernels), used for float tensors in chunks split over threads.
 struct NoVector {};
 template <class F, class DF, class VF = NoVector>
 Tensor unary(const char* op, const Tensor& a, F f, DF df, VF vf = {}) {
@@ -93,16 +92,12 @@ Tensor unary(const char* op, const Tensor& a, F f, DF df, VF vf = {}) {
     using T = decltype(z);
     const T* x = a.data<T>();
     T* y = out.data<T>();
-#if defined(__AVX512F__)
     if constexpr (std::is_same_v<T, float> && !std::is_same_v<VF, NoVector>) {
+      constexpr int64_t kChunk = 4096;
 #pragma omp parallel for schedule(static) if (n > kParallelElems)
-      for (int64_t i = 0; i < n; i += 16) {
-        const __mmask16 m = tail_mask16(n - i);
-        _mm512_mask_storeu_ps(y + i, m, vf(_mm512_maskz_loadu_ps(m, x + i)));
-      }
+      for (int64_t i = 0; i < n; i += kChunk) vf(x + i, y + i, std::min(kChunk, n - i));
       return;
     }
-#endif
 #pragma omp parallel for schedule(static) if (n > kParallelElems)
     for (int64_t i = 0; i < n; ++i) y[i] = f(x[i]);
   });
@@ -217,11 +212,7 @@ Tensor square(const Tensor& a) {
 Tensor tanh(const Tensor& a) {
   auto f = [](auto x) { return std::tanh(x); };
   auto df = [](auto, auto y) { return decltype(y)(1) - y * y; };
-#if defined(__AVX512F__)
-  return unary("tanh", a, f, df, [](__m512 x) { return detail::tanh16(x); });
-#else
-  return unary("tanh", a, f, df);
-#endif
+  return unary("tanh", a, f, df, [](const float* x, float* y, int64_t n) { kernels::active().tanh(x, y, n); });
 }
 
 Tensor sigmoid(const Tensor& a) {

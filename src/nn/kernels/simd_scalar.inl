@@ -1,0 +1,52 @@
+// The vector layer of the portable scalar reference: one value a "register". Every other
+// ISA's kernels are held to this one bit for bit (tests/nn/test_kernels.cpp), so each
+// operation here is the exact scalar meaning of its vector twin: fma is the fused
+// multiply-add, max is x86's (a > b ? a : b), scale2 two exact multiplies by powers of two.
+// Compiler builtins only (no std:: inline wrappers), as generic.inl asks.
+// Included inside the kernels' ISA namespace by scalar.cpp.
+inline float fma_(float a, float b, float c) { return __builtin_fmaf(a, b, c); }
+inline double fma_(double a, double b, double c) { return __builtin_fma(a, b, c); }
+inline float abs_(float a) { return __builtin_fabsf(a); }
+inline double abs_(double a) { return __builtin_fabs(a); }
+inline float rint_(float a) { return __builtin_nearbyintf(a); }
+inline double rint_(double a) { return __builtin_nearbyint(a); }
+inline float ldexp_(float a, int k) { return __builtin_ldexpf(a, k); }
+inline double ldexp_(double a, int k) { return __builtin_ldexp(a, k); }
+
+template <class T>
+struct Scalar {
+  using Elem = T;
+  using V = T;
+  static constexpr int W = 1;
+  static constexpr int kRegisters = 16;
+  static constexpr const char* kDescribe = "portable scalar reference, 4 x 16 blocks";
+
+  static inline V zero() { return T(0); }
+  static inline V set1(T x) { return x; }
+  static inline V load(const T* p) { return *p; }
+  static inline V load_aligned(const T* p) { return *p; }
+  static inline void store(T* p, V v) { *p = v; }
+  static inline V load_n(const T* p, int64_t n) { return n > 0 ? *p : T(0); }
+  static inline void store_n(T* p, V v, int64_t n) {
+    if (n > 0) *p = v;
+  }
+  static inline V add(V a, V b) { return a + b; }
+  static inline V sub(V a, V b) { return a - b; }
+  static inline V mul(V a, V b) { return a * b; }
+  static inline V div(V a, V b) { return a / b; }
+  static inline V max(V a, V b) { return a > b ? a : b; }
+  static inline V fma(V a, V b, V c) { return fma_(a, b, c); }
+  static inline V fnma(V a, V b, V c) { return fma_(-a, b, c); }
+  static inline V abs(V a) { return abs_(a); }
+  static inline V or_sign(V mag, V s) { return __builtin_signbit(s) ? -mag : mag; }
+  static inline V select_ge(V a, V t, V x, V y) { return a >= t ? x : y; }
+  static inline V round_nearest(V a) { return rint_(a); }
+  static inline V scale2(V y, V n) {
+    const int k = int(n), k1 = k / 2, k2 = k - k1;
+    return (y * ldexp_(T(1), k1)) * ldexp_(T(1), k2);
+  }
+  static inline void prefetch_l1(const void* p) { __builtin_prefetch(p, 0, 3); }
+  static inline void prefetch_l2(const void* p) { __builtin_prefetch(p, 0, 2); }
+};
+using F32 = Scalar<float>;
+using F64 = Scalar<double>;

@@ -1,0 +1,406 @@
+// Every op of the kernel layer on every kernel table this machine can run, in the manner
+// of ggml's test-backend-ops: one table of cases (op, shapes, what it is compared with),
+// each run on every table and compared with the scalar reference bit for bit (the
+// property every table declares, nn/kernels/kernels.h) and with a plain double-precision
+// reference within the case's tolerance. On an AVX-512 machine the AVX2 and scalar tables
+// run too, so one CI machine covers all the x86 ones; under qemu-aarch64 the NEON one.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstring>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "nn/nn.h"
+#include "nn/ops/attention.h"
+#include "nn/ops/dropout.h"
+#include "support/helpers.h"
+
+using namespace diva::nn;
+using kernels::Kernels;
+
+namespace {
+
+// One case: runs the op on the given table and returns its outputs (flattened), and the
+// double-precision reference with the tolerance the outputs must meet against it (an
+// empty reference: the bitwise comparison with the scalar table is the whole check).
+struct OpCase {
+  std::string name;
+  std::function<std::vector<float>(const Kernels&)> run;
+  std::function<std::vector<double>()> reference;
+  double tol = 0;  // |got - want| <= tol * (1 + |want|)
+};
+
+bool same_bits(float a, float b) {
+  if (std::isnan(a) || std::isnan(b)) return std::isnan(a) && std::isnan(b);
+  return std::memcmp(&a, &b, sizeof a) == 0 || (a == 0.0f && b == 0.0f);  // a zero's sign may differ
+}
+
+// The packed product through gemm_packed with a weight packed by table k (bias, ragged
+// zero ranges, threads).
+OpCase packed_case(int64_t M, int64_t N, int64_t K, bool bias, bool ranges, int threads) {
+  OpCase c;
+  c.name = "gemm_packed M=" + std::to_string(M) + " N=" + std::to_string(N) + " K=" + std::to_string(K) +
+           (bias ? " bias" : "") + (ranges ? " k0/k1" : "") + " threads=" + std::to_string(threads);
+  Rng rng(uint64_t(M * 1000003 + N * 1009 + K));
+  Tensor A = randn({M * K}, rng), W = randn({N * K}, rng), b = randn({N}, rng);
+  auto k0 = std::make_shared<std::vector<int64_t>>(size_t(M)), k1 = std::make_shared<std::vector<int64_t>>(size_t(M));
+  for (int64_t i = 0; i < M; ++i) {
+    (*k0)[size_t(i)] = ranges ? (i * 37) % K : 0;
+    (*k1)[size_t(i)] = ranges ? std::min(K, (*k0)[size_t(i)] + 1 + (i * 101) % K) : K;
+    for (int64_t k = 0; k < K; ++k)
+      if (k < (*k0)[size_t(i)] || k >= (*k1)[size_t(i)]) A.set(i * K + k, 0.0);
+  }
+  c.run = [=](const Kernels& kt) {
+    const PackedWeight P(W.data<float>(), N, K, K, 1, kt);
+    std::vector<float> C(size_t(M * N), std::nanf(""));
+    const int saved = num_threads();
+    set_num_threads(threads);
+    gemm_packed(M, A.data<float>(), K, P, bias ? b.data<float>() : nullptr, C.data(), N,
+                ranges ? k0->data() : nullptr, ranges ? k1->data() : nullptr);
+    set_num_threads(saved);
+    return C;
+  };
+  c.reference = [=] {
+    std::vector<double> R(size_t(M * N));
+    for (int64_t i = 0; i < M; ++i)
+      for (int64_t j = 0; j < N; ++j) {
+        double s = bias ? b.get(j) : 0.0;
+        for (int64_t k = 0; k < K; ++k) s += A.get(i * K + k) * W.get(j * K + k);
+        R[size_t(i * N + j)] = s;
+      }
+    return R;
+  };
+  c.tol = 1e-5 * std::sqrt(double(K));
+  return c;
+}
+
+// The blocked engine (C = A op(B), or C += A op(B)) on table k.
+OpCase blocked_case(int64_t M, int64_t N, int64_t K, bool tb, bool accumulate) {
+  OpCase c;
+  c.name = "gemm_blocked M=" + std::to_string(M) + " N=" + std::to_string(N) + " K=" + std::to_string(K) +
+           (tb ? " B^T" : "") + (accumulate ? " C+=" : "");
+  Rng rng(uint64_t(M * 7919 + N * 31 + K + tb));
+  const int64_t ldb = tb ? K + 3 : N + 5;
+  Tensor A = randn({M * K}, rng), B = randn({(tb ? N : K) * ldb}, rng), C0 = randn({M * N}, rng);
+  auto b_at = [=](int64_t k, int64_t j) { return tb ? B.get(j * ldb + k) : B.get(k * ldb + j); };
+  c.run = [=](const Kernels& kt) {
+    kernels::ScopedKernels use(kt);
+    std::vector<float> C(size_t(M * N));
+    for (int64_t i = 0; i < M * N; ++i) C[size_t(i)] = accumulate ? float(C0.get(i)) : std::nanf("");
+    gemm_blocked(tb, M, N, K, A.data<float>(), K, B.data<float>(), ldb, accumulate, C.data(), N);
+    return C;
+  };
+  c.reference = [=] {
+    std::vector<double> R(size_t(M * N));
+    for (int64_t i = 0; i < M; ++i)
+      for (int64_t j = 0; j < N; ++j) {
+        double s = accumulate ? C0.get(i * N + j) : 0.0;
+        for (int64_t k = 0; k < K; ++k) s += A.get(i * K + k) * b_at(k, j);
+        R[size_t(i * N + j)] = s;
+      }
+    return R;
+  };
+  c.tol = 1e-5 * std::sqrt(double(K));
+  return c;
+}
+
+// The small A W^T product (the table's dot_nt, columns [j0, N) as a thread's share),
+// alpha and beta.
+OpCase dot_case(int64_t M, int64_t N, int64_t K, int64_t j0, float alpha, float beta) {
+  OpCase c;
+  c.name = "dot_nt M=" + std::to_string(M) + " N=" + std::to_string(N) + " K=" + std::to_string(K) +
+           " from column " + std::to_string(j0) + " alpha=" + std::to_string(alpha) + " beta=" + std::to_string(beta);
+  Rng rng(uint64_t(M * 17 + N * 13 + K * 11 + j0));
+  const int64_t lda = K + 1, ldw = K + 2;
+  Tensor A = randn({M * lda}, rng), W = randn({N * ldw}, rng), C0 = randn({M * N}, rng);
+  c.run = [=](const Kernels& kt) {
+    std::vector<float> C(size_t(M * N));
+    for (int64_t i = 0; i < M * N; ++i) C[size_t(i)] = float(C0.get(i));
+    kt.dot_nt(M, j0, N, K, alpha, A.data<float>(), lda, W.data<float>(), ldw, beta, C.data(), N);
+    return C;
+  };
+  c.reference = [=] {
+    std::vector<double> R(size_t(M * N));
+    for (int64_t i = 0; i < M; ++i)
+      for (int64_t j = 0; j < N; ++j) {
+        double s = 0;
+        for (int64_t k = 0; k < K; ++k) s += A.get(i * lda + k) * W.get(j * ldw + k);
+        R[size_t(i * N + j)] = j < j0 ? C0.get(i * N + j) : alpha * s + (beta == 0.0f ? 0.0 : beta * C0.get(i * N + j));
+      }
+    return R;
+  };
+  c.tol = 1e-5 * std::sqrt(double(K));
+  return c;
+}
+
+// pack_panels: op(B) into the table's panels (checked element by element: the layout
+// differs by table, so each table's is compared with what it must hold, not bitwise).
+void check_pack(const Kernels& kt, bool tb, int64_t kc, int64_t N) {
+  Rng rng(uint64_t(kc * 3 + N));
+  const int64_t ldb = tb ? kc + 2 : N + 3;
+  Tensor B = randn({(tb ? N : kc) * ldb}, rng);
+  const int64_t P = kt.panel, panels = (N + P - 1) / P;
+  std::vector<float, std::allocator<float>> raw(size_t(panels * P * kc + 16), std::nanf(""));
+  float* dst = raw.data();
+  while (reinterpret_cast<uintptr_t>(dst) % 64) ++dst;
+  kt.pack_panels(tb, B.data<float>(), ldb, kc, N, dst);
+  for (int64_t q = 0; q < panels; ++q)
+    for (int64_t k = 0; k < kc; ++k)
+      for (int64_t c = 0; c < P; ++c) {
+        const int64_t j = q * P + c;
+        const float want = j >= N ? 0.0f : float(tb ? B.get(j * ldb + k) : B.get(k * ldb + j));
+        INFO(kt.name << " pack_panels trans=" << tb << " kc=" << kc << " N=" << N << " at panel " << q << " k " << k
+                     << " c " << c);
+        REQUIRE(dst[q * P * kc + k * P + c] == want);
+      }
+}
+
+OpCase tanh_case() {
+  OpCase c;
+  c.name = "tanh (a sweep of 200k values and the edge cases)";
+  auto xs = std::make_shared<std::vector<float>>();
+  for (int i = -100000; i < 100000; ++i) xs->push_back(float(i) * 1.3e-4f);
+  for (float v : {0.0f, -0.0f, 0.625f, -0.625f, 0.62499994f, 9.0f, -9.0f, 20.0f, 1e-30f, -1e-30f, 88.0f, 1e30f,
+                  -1e30f, INFINITY, -INFINITY, NAN})
+    xs->push_back(v);
+  c.run = [=](const Kernels& kt) {
+    std::vector<float> y(xs->size());
+    kt.tanh(xs->data(), y.data(), int64_t(xs->size()));
+    return y;
+  };
+  c.reference = [=] {
+    std::vector<double> r;
+    for (float x : *xs) r.push_back(std::tanh(double(x)));
+    return r;
+  };
+  c.tol = 4e-7;  // 1.5 ulp of values up to 1 (tested tightly in test_ops_basic)
+  return c;
+}
+
+// The fused attention forward (out, probs) and backward (dqkv) through ops::attention on
+// table k, with a key mask and dropout.
+OpCase attention_case(int64_t B, int64_t T, int64_t E, int64_t H, double p, bool mask) {
+  OpCase c;
+  c.name = "attention B=" + std::to_string(B) + " T=" + std::to_string(T) + " E=" + std::to_string(E) +
+           " H=" + std::to_string(H) + " dropout=" + std::to_string(p) + (mask ? " key mask" : "");
+  Rng rng(uint64_t(B * 131 + T * 7 + E + H));
+  Tensor qkv = randn({B, T, 3 * E}, rng), g = randn({B, T, E}, rng);
+  Tensor key_mask;
+  if (mask) {
+    key_mask = Tensor::zeros({B, T});
+    for (int64_t b = 0; b < B; ++b) key_mask.set(b * T + (T - 1 - b % T), 1.0);
+    if (B > 1) key_mask.set(T + 0, 1.0);
+  }
+  auto run = [=](bool fused, const Kernels* kt) {
+    std::unique_ptr<kernels::ScopedKernels> use(kt ? new kernels::ScopedKernels(*kt) : nullptr);
+    Tensor x = qkv.clone();
+    x.set_requires_grad(true);
+    Rng drop(99);
+    Tensor y = fused ? ops::attention(x, H, key_mask, p, &drop) : ops::attention_reference(x, H, key_mask, p, &drop);
+    backward(ops::sum(ops::mul(y, g)));
+    std::vector<float> out;
+    for (int64_t i = 0; i < y.numel(); ++i) out.push_back(float(y.get(i)));
+    for (int64_t i = 0; i < x.grad().numel(); ++i) out.push_back(float(x.grad().get(i)));
+    return out;
+  };
+  c.run = [=](const Kernels& kt) { return run(true, &kt); };
+  c.reference = [=] {  // the composite of primitives (float), as the reference
+    const std::vector<float> r = run(false, nullptr);
+    return std::vector<double>(r.begin(), r.end());
+  };
+  c.tol = 2e-5;
+  return c;
+}
+
+// dropout_keep (the mask stream) on table k: long enough for the jumped SIMD lanes.
+OpCase dropout_case(int64_t n, double p, bool f64) {
+  OpCase c;
+  c.name = std::string("dropout_keep n=") + std::to_string(n) + " p=" + std::to_string(p) + (f64 ? " double" : "");
+  c.run = [=](const Kernels& kt) {
+    kernels::ScopedKernels use(kt);
+    Rng rng(5);
+    std::vector<float> out;
+    if (f64) {
+      std::vector<double> keep(static_cast<size_t>(n));
+      ops::dropout_keep<double>(rng, p, n, keep.data());
+      for (double v : keep) out.push_back(float(v));
+    } else {
+      out.resize(size_t(n));
+      ops::dropout_keep<float>(rng, p, n, out.data());
+    }
+    out.push_back(float(rng.uniform()));  // the stream continues where the sequential one would
+    return out;
+  };
+  c.reference = [=] {  // n sequential Rng::uniform() draws
+    Rng rng(5);
+    std::vector<double> r;
+    const double scale = 1.0 / (1.0 - p);
+    for (int64_t i = 0; i < n; ++i) r.push_back(rng.uniform() >= p ? scale : 0.0);
+    r.push_back(rng.uniform());
+    return r;
+  };
+  c.tol = 1e-6;
+  return c;
+}
+
+std::vector<OpCase> all_cases() {
+  std::vector<OpCase> cs;
+  for (int threads : {1, 2}) {
+    cs.push_back(packed_case(1, 1, 1, false, false, threads));
+    cs.push_back(packed_case(5, 17, 7, true, false, threads));
+    cs.push_back(packed_case(13, 33, 256, true, false, threads));
+    cs.push_back(packed_case(29, 130, 1100, true, false, threads));  // K in two pieces, split by panels
+    cs.push_back(packed_case(40, 70, 1500, false, true, threads));   // split by rows, ragged ranges
+    cs.push_back(packed_case(96, 100, 300, true, true, threads));
+    cs.push_back(packed_case(7, 48, 2600, false, true, threads));
+  }
+  for (bool tb : {false, true})
+    for (bool acc : {false, true}) {
+      cs.push_back(blocked_case(1, 1, 1, tb, acc));
+      cs.push_back(blocked_case(13, 33, 17, tb, acc));
+      cs.push_back(blocked_case(200, 70, 257, tb, acc));
+      cs.push_back(blocked_case(401, 65, 40, tb, acc));
+      cs.push_back(blocked_case(30, 9, 600, tb, acc));
+    }
+  for (float beta : {0.0f, 2.0f}) {
+    cs.push_back(dot_case(1, 1, 1, 0, 1.0f, beta));
+    cs.push_back(dot_case(5, 7, 15, 0, 0.75f, beta));
+    cs.push_back(dot_case(29, 130, 100, 0, 1.0f, beta));
+    cs.push_back(dot_case(96, 33, 257, 16, 1.0f, beta));
+    cs.push_back(dot_case(3, 64, 16, 32, 1.0f, beta));
+  }
+  cs.push_back(tanh_case());
+  cs.push_back(attention_case(2, 29, 32, 4, 0.0, false));
+  cs.push_back(attention_case(3, 29, 64, 2, 0.1, true));
+  cs.push_back(attention_case(2, 5, 12, 3, 0.5, true));
+  cs.push_back(attention_case(1, 40, 16, 1, 0.0, true));
+  for (bool f64 : {false, true}) {
+    cs.push_back(dropout_case(100, 0.1, f64));
+    cs.push_back(dropout_case(70000, 0.1, f64));  // jumped lanes, with tails
+    cs.push_back(dropout_case(131075, 0.9, f64));
+  }
+  return cs;
+}
+
+}  // namespace
+
+TEST_CASE("kernels: the tables this CPU runs, the scalar reference last, and DIVA_KERNELS's names", "[kernels]") {
+  const auto av = kernels::available();
+  REQUIRE(!av.empty());
+  CHECK(av.back() == &kernels::scalar());
+  CHECK(kernels::find("scalar") == &kernels::scalar());
+  CHECK(kernels::find("no-such-isa") == nullptr);
+  for (const Kernels* k : av) {
+    INFO(k->name);
+    CHECK(kernels::find(k->name) == k);
+    CHECK(k->panel % 16 == 0);
+    CHECK(k->block_rows >= 1);
+    CHECK(k->block_rows <= 12);
+    CHECK(192 % k->block_rows == 0);  // the blocked engine's row blocks are whole register blocks
+  }
+  // The active table is one of them, and the info line names it.
+  bool listed = false;
+  for (const Kernels* k : av) listed = listed || k == &kernels::active();
+  CHECK(listed);
+  CHECK(kernels::info().find(kernels::active().name) == 0);
+#if defined(__x86_64__)
+  CHECK(kernels::find("neon") == nullptr);
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) CHECK(kernels::find("avx2") != nullptr);
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
+      __builtin_cpu_supports("avx512dq"))
+    CHECK(kernels::find("avx512") != nullptr);
+#elif defined(__aarch64__)
+  CHECK(kernels::find("neon") != nullptr);
+#endif
+}
+
+TEST_CASE("kernels: every op on every table equals the scalar reference bit for bit, and the reference",
+          "[kernels]") {
+  const std::vector<OpCase> cases = all_cases();
+  for (const OpCase& c : cases) {
+    const std::vector<float> ref_bits = c.run(kernels::scalar());
+    const std::vector<double> want = c.reference();
+    REQUIRE(want.size() == ref_bits.size());
+    for (size_t i = 0; i < want.size(); ++i) {
+      const float got = ref_bits[i];
+      if (std::isnan(want[i])) {
+        INFO(c.name << " (scalar) element " << i);
+        REQUIRE(std::isnan(got));
+        continue;
+      }
+      INFO(c.name << " (scalar) element " << i << ": " << got << " vs reference " << want[i]);
+      REQUIRE(std::abs(double(got) - want[i]) <= c.tol * (1.0 + std::abs(want[i])));
+    }
+    for (const Kernels* k : kernels::available()) {
+      if (k == &kernels::scalar()) continue;
+      const std::vector<float> got = c.run(*k);
+      REQUIRE(got.size() == ref_bits.size());
+      size_t bad = got.size();
+      for (size_t i = 0; i < got.size() && bad == got.size(); ++i)
+        if (!same_bits(got[i], ref_bits[i])) bad = i;
+      INFO(c.name << " on " << k->name << ": first difference from the scalar reference at element " << bad
+                  << (bad < got.size() ? ": " + std::to_string(got[bad]) + " vs " + std::to_string(ref_bits[bad]) : ""));
+      CHECK(bad == got.size());
+    }
+  }
+}
+
+TEST_CASE("kernels: pack_panels lays op(B) out in each table's panels, zero past N", "[kernels]") {
+  for (const Kernels* k : kernels::available())
+    for (bool tb : {false, true})
+      for (auto [kc, N] : {std::pair<int64_t, int64_t>{1, 1}, {17, 33}, {256, 64}, {70, 100}, {5, 16}})
+        check_pack(*k, tb, kc, N);
+}
+
+TEST_CASE("kernels: products do not depend on the row count (the rows of a product equal the whole's)",
+          "[kernels]") {
+  // Declared by every table: the packed product's and the small product's sums are per
+  // output, so a product over a subset of A's rows gives those rows bit for bit.
+  Rng rng(41);
+  const int64_t M = 40, N = 70, K = 300;
+  Tensor A = randn({M * K}, rng), W = randn({N * K}, rng);
+  for (const Kernels* k : kernels::available()) {
+    INFO(k->name);
+    const PackedWeight P(W.data<float>(), N, K, K, 1, *k);
+    std::vector<float> full(size_t(M * N)), dfull(size_t(M * N));
+    gemm_packed(M, A.data<float>(), K, P, nullptr, full.data(), N);
+    k->dot_nt(M, 0, N, K, 1.0f, A.data<float>(), K, W.data<float>(), K, 0.0f, dfull.data(), N);
+    for (auto [r0, r1] : {std::pair<int64_t, int64_t>{25, 40}, {0, 1}, {3, 16}, {39, 40}}) {
+      std::vector<float> part(size_t((r1 - r0) * N)), dpart(size_t((r1 - r0) * N));
+      gemm_packed(r1 - r0, A.data<float>() + r0 * K, K, P, nullptr, part.data(), N);
+      k->dot_nt(r1 - r0, 0, N, K, 1.0f, A.data<float>() + r0 * K, K, W.data<float>(), K, 0.0f, dpart.data(), N);
+      for (int64_t i = 0; i < (r1 - r0) * N; ++i) {
+        REQUIRE(part[size_t(i)] == full[size_t(r0 * N + i)]);
+        REQUIRE(dpart[size_t(i)] == dfull[size_t(r0 * N + i)]);
+      }
+    }
+  }
+}
+
+TEST_CASE("kernels: the FMA peak loop of every table runs and counts its FLOPs", "[kernels]") {
+  for (const Kernels* k : kernels::available()) {
+    INFO(k->name);
+    const double v = k->fma_peak(1000);
+    CHECK(std::isfinite(v));
+    CHECK(v > 0.0);
+    CHECK(k->fma_peak_flops(1000) >= 2.0 * 1000 * 8);
+  }
+}
+
+TEST_CASE("kernels: a table can be made active for a scope, and only one this CPU runs", "[kernels]") {
+  const Kernels& before = kernels::active();
+  {
+    kernels::ScopedKernels use(kernels::scalar());
+    CHECK(&kernels::active() == &kernels::scalar());
+    CHECK(!small_gemm_enabled());  // the scalar table leaves products to the BLAS
+    CHECK(kernels::info().find("scalar") == 0);
+  }
+  CHECK(&kernels::active() == &before);
+  for (const Kernels* k : kernels::compiled()) {
+    bool runs = false;
+    for (const Kernels* a : kernels::available()) runs = runs || a == k;
+    if (!runs) CHECK_THROWS_AS(kernels::set_active(*k), diva::Error);
+  }
+}

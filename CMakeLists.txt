@@ -16,6 +16,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(DIVA_NATIVE "Compile everything with -march=native (the binary then runs only on CPUs like this one)" OFF)
 option(DIVA_SANITIZE "Build with AddressSanitizer + UBSan (use with Debug)" OFF)
+option(DIVA_WERROR "Treat compiler warnings as errors (CI builds with GCC and clang so)" OFF)
 # This tree may also be a subdirectory of an application (add_subdirectory): paths are
 # relative to it, and tests and benchmarks are off unless it is the top-level project.
 set(DIVA_ROOT ${CMAKE_CURRENT_SOURCE_DIR} CACHE INTERNAL "DivaTrack source tree")
@@ -31,6 +32,9 @@ option(DIVA_BUILD_BENCH "Build the benchmarks in bench/" ${_diva_top})
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 set(CMAKE_CXX_FLAGS_DEBUG "-O0 -g")
 add_compile_options(-Wall -Wextra)
+if(DIVA_WERROR)
+  add_compile_options(-Werror)
+endif()
 if(DIVA_NATIVE)
   add_compile_options(-march=native)
 endif()
@@ -41,7 +45,18 @@ endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
-find_package(HDF5 REQUIRED COMPONENTS C)
+# HDF5's C library. A cross build whose target HDF5 headers cannot be installed beside the
+# host's (Debian's libhdf5-dev is not multi-arch) names an unpacked copy: DIVA_HDF5_ROOT
+# holds usr/include/hdf5/serial, and the target's libhdf5_serial is in its multiarch dir.
+set(DIVA_HDF5_ROOT "" CACHE PATH "Cross builds: root of an unpacked libhdf5-dev of the target")
+if(DIVA_HDF5_ROOT)
+  find_library(DIVA_HDF5_LIBRARY NAMES hdf5_serial libhdf5_serial.so.103 REQUIRED)
+  set(HDF5_C_INCLUDE_DIRS ${DIVA_HDF5_ROOT}/usr/include/hdf5/serial)
+  set(HDF5_C_LIBRARIES ${DIVA_HDF5_LIBRARY})
+  message(STATUS "HDF5 (cross): ${HDF5_C_LIBRARIES}, headers ${HDF5_C_INCLUDE_DIRS}")
+else()
+  find_package(HDF5 REQUIRED COMPONENTS C)
+endif()
 find_package(CLI11 QUIET CONFIG)
 find_package(EXPAT REQUIRED)  # MVNX import (src/data), streamed
 
@@ -167,6 +182,12 @@ if(DIVA_BUILD_TESTS)
       endif()
     endif()
   endforeach()
+endif()
+
+# The kernel tables compiled with wider target flags share no symbol with other code.
+if(DIVA_BUILD_TESTS)
+  add_test(NAME kernel_objects_share_nothing
+    COMMAND bash ${DIVA_ROOT}/cmake/check_kernel_objects.sh ${CMAKE_NM} $<TARGET_OBJECTS:diva_nn>)
 endif()
 
 # The ablation script's miniature (scripts/ablations.sh --mini): every variant trains a few

@@ -87,6 +87,7 @@ int main(int argc, char** argv) {
                  info.source.c_str(), info.config_name.c_str(), static_cast<long long>(info.dim),
                  static_cast<long long>(info.layers), static_cast<long long>(info.parameters),
                  static_cast<long long>(info.step));
+    std::fprintf(log, "divatrack: kernels %s\n", info.kernels.c_str());
     if (info.untrained())
       std::fprintf(log,
                    "divatrack: WARNING: this model is UNTRAINED (random weights): the poses are not meaningful. Build "

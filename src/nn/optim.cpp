@@ -22,7 +22,10 @@ void Adam::step() {
   const double bc1 = 1.0 - std::pow(opt_.beta1, double(step_));
   const double bc2 = 1.0 - std::pow(opt_.beta2, double(step_));
   const double step_size = opt_.lr / bc1, sqrt_bc2 = std::sqrt(bc2);
-  for (auto& [name, p] : params_) {
+  for (auto& entry : params_) {
+    // Named, not a structured binding: a lambda below uses it (C++17 cannot capture bindings).
+    Tensor& p = entry.second;
+    const std::string& name = entry.first;
     Tensor g = p.grad();
     if (!g.defined()) continue;
     Moments& st = state_.at(name);

@@ -15,6 +15,7 @@
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
 #include "nn/hdf5.h"
+#include "nn/kernels/kernels.h"
 #include "nn/ops/conv.h"
 #include "nn/ops/matmul.h"
 #include "nn/ops/shape.h"
@@ -601,6 +602,7 @@ TrackerInfo Tracker::info() const {
   i.dim = impl_->lm.model->options.dim;
   i.layers = impl_->lm.model->options.layers;
   i.heads = impl_->lm.model->options.heads;
+  i.kernels = nn::kernels::info();
   return i;
 }
 

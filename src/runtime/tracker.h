@@ -108,6 +108,7 @@ struct TrackerInfo {
   int64_t step = 0;           // training steps behind the weights; 0: untrained
   int64_t parameters = 0;
   int64_t dim = 0, layers = 0, heads = 0;
+  std::string kernels;        // the kernel table the products run on, and how it was chosen
   bool untrained() const { return step == 0; }
 };
 

@@ -81,8 +81,10 @@ TEST_CASE("features: invariant to rotating about the vertical and moving on the 
         std::vector<float> ya, yb;
         const auto xa = features(a, start, traj, &ya), xb = features(b, start, traj, &yb);
         INFO("yaw " << yaw << " start " << start << " traj " << traj);
-        CHECK(max_abs_diff(xa, xb) < 1e-5);
-        CHECK(max_abs_diff(ya, yb) < 1e-5);
+        // Float rounding bound: positions ~4 m from the origin after the move carry ~5e-7
+        // of rounding, and velocities multiply a difference of two by the frame rate (60).
+        CHECK(max_abs_diff(xa, xb) < 6e-5);
+        CHECK(max_abs_diff(ya, yb) < 6e-5);
       }
     }
   }

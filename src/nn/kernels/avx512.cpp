@@ -18,7 +18,9 @@ constexpr int kDotRows = 4, kDotCols = 4;
 // intrinsics once they are inlined: a false positive in the compiler's header.
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wuninitialized"
+#if !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 
 #include "nn/kernels/simd_avx512.inl"
 using S = F32;

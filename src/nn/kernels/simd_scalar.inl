@@ -8,10 +8,18 @@ inline float fma_(float a, float b, float c) { return __builtin_fmaf(a, b, c); }
 inline double fma_(double a, double b, double c) { return __builtin_fma(a, b, c); }
 inline float abs_(float a) { return __builtin_fabsf(a); }
 inline double abs_(double a) { return __builtin_fabs(a); }
-inline float rint_(float a) { return __builtin_nearbyintf(a); }
-inline double rint_(double a) { return __builtin_nearbyint(a); }
-inline float ldexp_(float a, int k) { return __builtin_ldexpf(a, k); }
-inline double ldexp_(double a, int k) { return __builtin_ldexp(a, k); }
+// Round to nearest, ties to even, as the vector instructions do, for |a| < 2^22 (the range
+// e^x's n lives in): adding and removing 1.5 2^23 leaves the rounded integer (IEEE
+// arithmetic: the compiler may not fold the pair away without -ffast-math, which we never
+// use).
+inline float rint_(float a) { return (a + 12582912.0f) - 12582912.0f; }
+// 2^k for whole k in [-126, 127], exactly, from its bits.
+inline float pow2_(int k) {
+  const uint32_t bits = uint32_t(k + 127) << 23;
+  float f;
+  __builtin_memcpy(&f, &bits, sizeof f);
+  return f;
+}
 
 template <class T>
 struct Scalar {
@@ -40,10 +48,10 @@ struct Scalar {
   static inline V abs(V a) { return abs_(a); }
   static inline V or_sign(V mag, V s) { return __builtin_signbit(s) ? -mag : mag; }
   static inline V select_ge(V a, V t, V x, V y) { return a >= t ? x : y; }
-  static inline V round_nearest(V a) { return rint_(a); }
-  static inline V scale2(V y, V n) {
-    const int k = int(n), k1 = k / 2, k2 = k - k1;
-    return (y * ldexp_(T(1), k1)) * ldexp_(T(1), k2);
+  static inline V round_nearest(V a) { return rint_(a); }  // float only (e^x)
+  static inline V scale2(V y, V n) {  // float only (e^x): two exact powers of two, as AVX2
+    const int k = int(n), k1 = k >> 1, k2 = k - k1;
+    return (y * pow2_(k1)) * pow2_(k2);
   }
   static inline void prefetch_l1(const void* p) { __builtin_prefetch(p, 0, 3); }
   static inline void prefetch_l2(const void* p) { __builtin_prefetch(p, 0, 2); }

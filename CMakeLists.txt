@@ -65,13 +65,13 @@ find_package(EXPAT REQUIRED)  # MVNX import (src/data), streamed
 # the OpenMP build under the multiarch directory of the target (x86_64-linux-gnu,
 # aarch64-linux-gnu, ...); a cross build's sysroot or CMAKE_PREFIX_PATH is searched too.
 set(_diva_multiarch ${CMAKE_LIBRARY_ARCHITECTURE})
+# The OpenMP build first (HINTS come before the default paths, whose libopenblas.so is
+# whichever build update-alternatives points at), then any OpenBLAS.
 find_path(OPENBLAS_INCLUDE_DIR cblas.h
-  PATH_SUFFIXES include/${_diva_multiarch}/openblas-openmp include/openblas-openmp
-                include/${_diva_multiarch}/openblas-pthread include/${_diva_multiarch} include/openblas include
-  PATHS /usr)
+  HINTS /usr/include/${_diva_multiarch}/openblas-openmp /usr/include/openblas-openmp
+  PATH_SUFFIXES openblas)
 find_library(OPENBLAS_LIBRARY NAMES openblas
-  PATH_SUFFIXES lib/${_diva_multiarch}/openblas-openmp lib/${_diva_multiarch} lib
-  PATHS /usr)
+  HINTS /usr/lib/${_diva_multiarch}/openblas-openmp /usr/lib/openblas-openmp)
 if(NOT OPENBLAS_INCLUDE_DIR OR NOT OPENBLAS_LIBRARY)
   message(FATAL_ERROR "OpenBLAS (OpenMP build) not found: apt-get install libopenblas-openmp-dev")
 endif()
@@ -177,8 +177,15 @@ if(DIVA_BUILD_TESTS)
       if(tsrcs)
         add_executable(test_${tname} ${tsrcs})
         target_link_libraries(test_${tname} PRIVATE diva_test_support)
-        catch_discover_tests(test_${tname} WORKING_DIRECTORY ${DIVA_ROOT}
-          PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
+        # Cross builds list a binary's tests when ctest runs (under the emulator), not at
+        # build time.
+        if(CMAKE_CROSSCOMPILING)
+          set(_diva_discovery DISCOVERY_MODE PRE_TEST)
+        else()
+          set(_diva_discovery)
+        endif()
+        catch_discover_tests(test_${tname} WORKING_DIRECTORY ${DIVA_ROOT} ${_diva_discovery}
+          PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2" LABELS ${tname})
       endif()
     endif()
   endforeach()

@@ -20,11 +20,15 @@
 // weights of ops::linear and conv1d, nn::gemm's small route) and without them (every
 // product through OpenBLAS), in this one process.
 //
-// The settings (thread counts x small-gemm) each keep their own Tracker and take turns in
-// --rounds blocks of frames, so a slow spell of this shared machine falls on all of them.
+// --kernels avx512,avx2 times each setting on each kernel table named (default: the one
+// chosen for this CPU; bench_gemm --help lists what the CPU runs).
+//
+// The settings (kernels x thread counts x small-gemm) each keep their own Tracker and take
+// turns in --rounds blocks of frames, so a slow spell of this shared machine falls on all
+// of them.
 //
 // Usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames 3000] [--warmup 200]
-//                      [--small-gemm on,off] [--rounds 10]
+//                      [--small-gemm on,off] [--kernels NAME,...] [--rounds 10]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -77,23 +81,43 @@ std::string make_checkpoint(const std::string& name, const train::TrainConfig& c
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string configs = "paper,quick", threads = "1,2,2s", small = "on";
+  std::string configs = "paper,quick", threads = "1,2,2s", small = "on", kernel_names;
   int frames = 3000, warmup = 200, rounds = 10;
-  for (int i = 1; i + 1 < argc; i += 2) {
+  const char* usage =
+      "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N] "
+      "[--small-gemm on,off] [--kernels avx512,avx2,...] [--rounds N]\n";
+  for (int i = 1; i < argc; i += 2) {
     const std::string k = argv[i];
+    if (k == "--help" || k == "-h") {
+      std::printf("%s", usage);
+      return 0;
+    }
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "bench_latency: %s needs a value\n%s", k.c_str(), usage);
+      return 2;
+    }
     if (k == "--configs") configs = argv[i + 1];
+    else if (k == "--kernels") kernel_names = argv[i + 1];
     else if (k == "--threads") threads = argv[i + 1];
     else if (k == "--frames") frames = std::atoi(argv[i + 1]);
     else if (k == "--warmup") warmup = std::atoi(argv[i + 1]);
     else if (k == "--small-gemm") small = argv[i + 1];
     else if (k == "--rounds") rounds = std::max(1, std::atoi(argv[i + 1]));
     else {
-      std::fprintf(stderr, "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N] "
-                           "[--small-gemm on,off] [--rounds N]\n");
+      std::fprintf(stderr, "bench_latency: unknown option %s\n%s", k.c_str(), usage);
       return 2;
     }
   }
   try {
+    std::vector<const nn::kernels::Kernels*> tables;
+    for (const std::string& n : split(kernel_names.empty() ? std::string(nn::kernels::active().name) : kernel_names)) {
+      const nn::kernels::Kernels* k = nn::kernels::find(n);
+      if (!k) {
+        std::fprintf(stderr, "bench_latency: this CPU cannot run kernels '%s'\n", n.c_str());
+        return 2;
+      }
+      tables.push_back(k);
+    }
     nn::Rng srng(5);
     data::GenClipOptions go;
     go.seconds = double(frames + warmup) / 60.0 + 1.0;
@@ -117,6 +141,7 @@ int main(int argc, char** argv) {
       // `rounds` blocks of frames each, so a slow spell of the machine hits all of them
       // alike and their ratios stay fair.
       struct Setting {
+        const nn::kernels::Kernels* kt;
         std::string ts, sg;
         std::unique_ptr<Tracker> tr;
         std::vector<double> dt;
@@ -124,6 +149,7 @@ int main(int argc, char** argv) {
         int pushed = 0;
       };
       std::vector<Setting> settings;
+      for (const nn::kernels::Kernels* kt : tables)
       for (const std::string& ts : split(threads))
         for (const std::string& sg : split(small)) {
           if (sg != "on" && sg != "off") {
@@ -133,12 +159,13 @@ int main(int argc, char** argv) {
           TrackerOptions o;
           o.threads = std::atoi(ts.c_str());
           o.parallel_streams = ts.find('s') == std::string::npos;
-          settings.push_back({ts, sg, std::make_unique<Tracker>(Tracker::from_file(ckpt, o)), {}, 0, 0, 0});
+          settings.push_back({kt, ts, sg, std::make_unique<Tracker>(Tracker::from_file(ckpt, o)), {}, 0, 0, 0});
           settings.back().dt.reserve(size_t(frames));
         }
       const int total = warmup + frames;
       for (int r = 0; r < rounds; ++r)
         for (Setting& st : settings) {
+          nn::kernels::set_active(*st.kt);
           nn::set_small_gemm_enabled(st.sg == "on");
           const int end = total * (r + 1) / rounds;
           for (; st.pushed < end; ++st.pushed) {
@@ -160,17 +187,19 @@ int main(int argc, char** argv) {
           }
         }
       for (Setting& st : settings) {
+        nn::kernels::set_active(*st.kt);
         nn::set_small_gemm_enabled(st.sg == "on");
         const TrackerInfo info = st.tr->info();
         const std::vector<double>& dt = st.dt;
         const double med = percentile(dt, 0.5), p99 = percentile(dt, 0.99), mx = *std::max_element(dt.begin(), dt.end());
         const int nt = std::max(1, std::atoi(st.ts.c_str()));
-        std::printf("%-5s d=%-3lld %lld params, threads %-2s small-gemm %-3s: median %.3f ms, p99 %.3f ms, max %.3f ms over %d pushes "
+        std::printf("%-5s %-6s d=%-3lld %lld params, threads %-2s small-gemm %-3s: median %.3f ms, p99 %.3f ms, max %.3f ms over %d pushes "
                     "[cpu %.0f%%] (%s)\n",
-                    cname.c_str(), static_cast<long long>(info.dim), static_cast<long long>(info.parameters), st.ts.c_str(),
+                    cname.c_str(), st.kt->name, static_cast<long long>(info.dim), static_cast<long long>(info.parameters), st.ts.c_str(),
                     st.sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, frames, 100 * st.cpu / (st.wall * nt), nn::blas_info().c_str());
-        std::printf("RESULT ours latency config=%s threads=%s small_gemm=%s median_ms=%.3f p99_ms=%.3f max_ms=%.3f cpu_pct=%.0f\n",
-                    cname.c_str(), st.ts.c_str(), st.sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3, 100 * st.cpu / (st.wall * nt));
+        std::printf("RESULT ours latency config=%s kernels=%s threads=%s small_gemm=%s median_ms=%.3f p99_ms=%.3f max_ms=%.3f cpu_pct=%.0f\n",
+                    cname.c_str(), st.kt->name, st.ts.c_str(), st.sg.c_str(), med * 1e3, p99 * 1e3, mx * 1e3,
+                    100 * st.cpu / (st.wall * nt));
         std::fflush(stdout);
       }
       std::remove(ckpt.c_str());

@@ -13,7 +13,10 @@
 // Lines starting with "RESULT" are what the comparison script parses; peak_rss_mb is the
 // process's peak resident set (run one thread count per process to get it per count).
 //
-// Usage: bench_train_step [--threads 1,2] [--batch 256] [--steps 3] [--warmup 1]
+// --kernels avx512,avx2 runs the steps on each kernel table named, in turn (default: the
+// one chosen for this CPU).
+//
+// Usage: bench_train_step [--threads 1,2] [--batch 256] [--steps 3] [--warmup 1] [--kernels NAME,...]
 #include <sys/resource.h>
 
 #include <algorithm>
@@ -116,13 +119,34 @@ int main(int argc, char** argv) {
   std::vector<int> threads = {1, 2};
   int64_t B = 256;
   int steps = 3, warmup = 1;
+  std::vector<const nn::kernels::Kernels*> tables = {&nn::kernels::active()};
+  const char* usage = "usage: %s [--threads 1,2] [--batch 256] [--steps 3] [--warmup 1] [--kernels avx512,avx2,...]\n";
   for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = parse_list(argv[++i]);
+    if (!std::strcmp(argv[i], "--help") || !std::strcmp(argv[i], "-h")) {
+      std::printf(usage, argv[0]);
+      return 0;
+    }
+    if (!std::strcmp(argv[i], "--kernels") && i + 1 < argc) {
+      tables.clear();
+      std::string names = argv[++i];
+      for (size_t a = 0; a <= names.size();) {
+        const size_t b = std::min(names.find(',', a), names.size());
+        const std::string n = names.substr(a, b - a);
+        a = b + 1;
+        if (n.empty()) continue;
+        const nn::kernels::Kernels* k = nn::kernels::find(n);
+        if (!k) {
+          std::fprintf(stderr, "%s: this CPU cannot run kernels '%s'\n", argv[0], n.c_str());
+          return 2;
+        }
+        tables.push_back(k);
+      }
+    } else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = parse_list(argv[++i]);
     else if (!std::strcmp(argv[i], "--batch") && i + 1 < argc) B = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--steps") && i + 1 < argc) steps = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--warmup") && i + 1 < argc) warmup = std::atoi(argv[++i]);
     else {
-      std::fprintf(stderr, "usage: %s [--threads 1,2] [--batch 256] [--steps 3] [--warmup 1]\n", argv[0]);
+      std::fprintf(stderr, usage, argv[0]);
       return 2;
     }
   }
@@ -142,7 +166,9 @@ int main(int argc, char** argv) {
     const LossWeights w;  // the paper's (§3.8)
     std::printf("F-Model paper config: %lld parameters, B=%lld T=%lld, float32\n", (long long)model.num_parameters(),
                 (long long)B, (long long)o.frames);
+    for (const nn::kernels::Kernels* kt : tables)
     for (int nt : threads) {
+      nn::kernels::set_active(*kt);
       nn::set_num_threads(nt);
       std::printf("== %d thread%s; BLAS: %s\n", nt, nt > 1 ? "s" : "", nn::blas_info().c_str());
       nn::Rng drop(3);
@@ -177,8 +203,8 @@ int main(int argc, char** argv) {
                   " [cpu %.0f%%]\n",
                   (long long)B, med * 1e3, *std::min_element(dt.begin(), dt.end()) * 1e3,
                   *std::max_element(dt.begin(), dt.end()) * 1e3, double(B) / med, peak_rss_mb(), share);
-      std::printf("RESULT ours train_step threads=%d samples_per_s=%.3f ms_per_step=%.1f peak_rss_mb=%.0f cpu_pct=%.0f\n",
-                  nt, double(B) / med, med * 1e3, peak_rss_mb(), share);
+      std::printf("RESULT ours train_step kernels=%s threads=%d samples_per_s=%.3f ms_per_step=%.1f peak_rss_mb=%.0f cpu_pct=%.0f\n",
+                  kt->name, nt, double(B) / med, med * 1e3, peak_rss_mb(), share);
       std::fflush(stdout);
     }
   } catch (const std::exception& e) {

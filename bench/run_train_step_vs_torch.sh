@@ -16,8 +16,14 @@
 # allocator, so large tensors are fresh pages every step otherwise) -- and the faster of
 # the two is the one the ratio uses.
 #
+# ISA=avx2 runs both sides as on an AVX2 machine: ours with DIVA_KERNELS=avx2, and the
+# OpenBLAS of both (our weight gradients, all of PyTorch's products) on its Haswell (AVX2)
+# kernels. ISA=avx512 forces our AVX-512 table and OpenBLAS's SkylakeX kernels; ISA=auto
+# (the default) leaves our choice to the CPU and gives PyTorch SkylakeX where the CPU has
+# AVX-512, OpenBLAS's own choice elsewhere.
+#
 # Usage: bench/run_train_step_vs_torch.sh            (from the repository root)
-# Env:   BUILD=build  THREADS="1 2"  BATCH=256  STEPS=3  WARMUP=1  REPEATS=1
+# Env:   BUILD=build  THREADS="1 2"  BATCH=256  STEPS=3  WARMUP=1  REPEATS=1  ISA=auto
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${BUILD:-build}
@@ -26,7 +32,16 @@ BATCH=${BATCH:-256}
 STEPS=${STEPS:-3}
 WARMUP=${WARMUP:-1}
 REPEATS=${REPEATS:-1}
+ISA=${ISA:-auto}
 OURS="$BUILD/bench_train_step"
+case "$ISA" in
+  avx2) OURS_ENV=(DIVA_KERNELS=avx2 OPENBLAS_CORETYPE=Haswell); TORCH_CORE=(OPENBLAS_CORETYPE=Haswell) ;;
+  avx512) OURS_ENV=(DIVA_KERNELS=avx512); TORCH_CORE=(OPENBLAS_CORETYPE=SkylakeX) ;;
+  auto)
+    OURS_ENV=()
+    if grep -qw avx512f /proc/cpuinfo; then TORCH_CORE=(OPENBLAS_CORETYPE=SkylakeX); else TORCH_CORE=(); fi ;;
+  *) echo "ISA=$ISA: avx2, avx512 or auto" >&2; exit 2 ;;
+esac
 [[ -x "$OURS" ]] || { echo "no $OURS: build it first (make -C $BUILD bench_train_step)" >&2; exit 1; }
 ARGS=(--batch "$BATCH" --steps "$STEPS" --warmup "$WARMUP")
 NOMMAP=(MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1099511627776)
@@ -46,10 +61,10 @@ run() {  # label, command...; echoes the output and keeps its RESULT line tagged
 for r in $(seq 1 "$REPEATS"); do
   for t in $THREADS; do
     echo "=== round $r, $t thread(s)"
-    run ours env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "$OURS" --threads "$t" "${ARGS[@]}"
-    run torch env -u OPENBLAS_L2_SIZE OPENBLAS_CORETYPE=SkylakeX \
+    run ours env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "${OURS_ENV[@]}" "$OURS" --threads "$t" "${ARGS[@]}"
+    run torch env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "${TORCH_CORE[@]}" \
       /usr/bin/python3 bench/torch_fmodel.py --bench --threads "$t" "${ARGS[@]}"
-    run torch_nommap env -u OPENBLAS_L2_SIZE OPENBLAS_CORETYPE=SkylakeX "${NOMMAP[@]}" \
+    run torch_nommap env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "${TORCH_CORE[@]}" "${NOMMAP[@]}" \
       /usr/bin/python3 bench/torch_fmodel.py --bench --threads "$t" "${ARGS[@]}"
   done
 done
@@ -57,7 +72,7 @@ done
 # Lines: "<label> <who> train_step threads=N samples_per_s=X ms_per_step=Y peak_rss_mb=Z cpu_pct=C".
 # cpu % = process CPU time / (wall time x threads): well below 100 means the cores were shared.
 echo
-echo "=== summary: B=$BATCH, median of $STEPS steps after $WARMUP warm-up, median over $REPEATS round(s)"
+echo "=== summary: ISA=$ISA, B=$BATCH, median of $STEPS steps after $WARMUP warm-up, median over $REPEATS round(s)"
 awk '
   function median(list,   a, n, i, j, t) {
     n = split(list, a, " ")

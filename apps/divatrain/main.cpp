@@ -2,6 +2,7 @@
 //   divatrain train --config configs/quick.toml [--data DIR] [--out DIR] [--resume [CKPT]] [--set key=value ...]
 //   divatrain calib --config configs/quick.toml
 //   divatrain demo
+//   divatrain kernels [--names]
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -86,6 +87,23 @@ int run_calib(const train::TrainConfig& cfg) {
   return 0;
 }
 
+// The kernel tables: which this binary has, which this CPU runs, which is in use.
+int run_kernels(bool names_only) {
+  const auto av = nn::kernels::available();
+  if (names_only) {
+    for (const nn::kernels::Kernels* k : av) std::printf("%s\n", k->name);
+    return 0;
+  }
+  std::printf("in use: %s\n", nn::kernels::info().c_str());
+  for (const nn::kernels::Kernels* k : nn::kernels::compiled()) {
+    bool runs = false;
+    for (const nn::kernels::Kernels* a : av) runs = runs || a == k;
+    std::printf("  %-7s %-52s %s\n", k->name, k->describe, runs ? "runs on this CPU" : "not on this CPU");
+  }
+  std::printf("DIVA_KERNELS=<name> forces one.\n");
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -116,6 +134,9 @@ int main(int argc, char** argv) {
   d->add_option("--seed", demo.seed, "random seed");
   d->add_option("--threads", demo.threads, "threads (0: OMP_NUM_THREADS or all cores; default 1, the model is tiny)")
       ->check(CLI::NonNegativeNumber);
+  bool names_only = false;
+  CLI::App* ke = app.add_subcommand("kernels", "list the kernel tables (AVX-512, AVX2, NEON, scalar) and the one in use");
+  ke->add_flag("--names", names_only, "only the names of the tables this CPU runs, best first");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -123,6 +144,7 @@ int main(int argc, char** argv) {
   }
   try {
     if (d->parsed()) return run_demo(demo);
+    if (ke->parsed()) return run_kernels(names_only);
     const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
     if (tr->parsed()) return run_train(cfg, resume);
     if (ca->parsed()) return run_calib(cfg);

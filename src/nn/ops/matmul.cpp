@@ -258,12 +258,13 @@ std::shared_ptr<const PackedWeight> packed_weight(const Tensor& w, int64_t taps)
   DIVA_CHECK(taps == 1 || (w.dim() == 3 && w.shape()[2] == taps), "packed_weight: weight ", w.shape(),
              " does not have ", taps, " taps");
   if (K <= 0 || !small_gemm_enabled()) return nullptr;
-  // Keyed by the weight's place and shape in its storage (a storage may hold several),
-  // and by the layout.
+  // Keyed by the weight's place and shape in its storage (a storage may hold several), by
+  // the layout, and by the kernel table (its panels are that table's).
+  const kernels::Kernels& kt = kernels::active();
   const uint64_t key = 0x7061636b65645731ull ^ (uint64_t(w.impl()->offset) * 0x9E3779B97F4A7C15ull) ^
-                       (uint64_t(N) << 32) ^ uint64_t(K) ^ (uint64_t(taps) << 56);
+                       (uint64_t(N) << 32) ^ uint64_t(K) ^ (uint64_t(taps) << 56) ^ (uint64_t(kt.isa) << 52);
   return std::static_pointer_cast<const PackedWeight>(w.derived(key, [&] {
-    return std::static_pointer_cast<const void>(std::make_shared<const PackedWeight>(w.data<float>(), N, K, K, taps));
+    return std::static_pointer_cast<const void>(std::make_shared<const PackedWeight>(w.data<float>(), N, K, K, taps, kt));
   }));
 }
 

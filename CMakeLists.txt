@@ -167,6 +167,12 @@ endif()
 
 if(TARGET bench_latency)
   target_compile_definitions(bench_latency PRIVATE DIVA_BENCH_SOURCE_DIR="${DIVA_ROOT}")
+  # --help prints the usage and runs nothing (issue 18: it used to run the whole benchmark).
+  if(DIVA_BUILD_TESTS)
+    add_test(NAME bench_latency_help COMMAND bench_latency --help)
+    set_tests_properties(bench_latency_help PROPERTIES TIMEOUT 20
+      PASS_REGULAR_EXPRESSION "^usage: bench_latency" FAIL_REGULAR_EXPRESSION "RESULT|median")
+  endif()
 endif()
 
 # The runtime tests: the untrained fixtures generated above, an embedded copy of one, and

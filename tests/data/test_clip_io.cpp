@@ -13,6 +13,7 @@
 #include "data/synth.h"
 #include "nn/error.h"
 #include "nn/hdf5.h"
+#include "support/helpers.h"
 
 using namespace diva::data;
 namespace fs = std::filesystem;
@@ -208,4 +209,16 @@ TEST_CASE("clip io: validation of in-memory clips", "[clip]") {
   fs::remove(p);
   CHECK_THROWS_AS(write_clip(p, d), diva::Error);
   CHECK(!fs::exists(p));
+}
+
+// Issue 18: version 1 stored names as variable-length strings, read through libhdf5's
+// global heap, where fuzzed files crashed the library (divadata inspect exited 139).
+// Such a file is refused by its version attribute, before any string is read.
+TEST_CASE("clip io: a version-1 clip (variable-length strings) is refused, naming the version", "[clip]") {
+  const std::string v1 = std::string(DIVA_SOURCE_DIR) + "/fuzz/corpus/clip/v1_clip.h5";  // the v1 writer's output
+  REQUIRE(fs::exists(v1));
+  const std::string e = diva::test::error_of([&] { read_clip(v1); });
+  CHECK(e.find(v1) != std::string::npos);
+  CHECK(e.find("format version 1") != std::string::npos);
+  CHECK(e.find("variable-length strings") != std::string::npos);
 }

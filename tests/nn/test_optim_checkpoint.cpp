@@ -1,6 +1,7 @@
 // Optimizer bookkeeping, schedules, clipping, and checkpoint round trips and error paths.
 #include <catch2/catch.hpp>
 
+#include <hdf5.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -190,4 +191,59 @@ TEST_CASE("checkpoint: truncated and foreign files are clear errors", "[checkpoi
     f.set_attr("/", "format_version", int64_t(99));
   }
   CHECK(error_of([&] { load_checkpoint(foreign, a); }).find("version 99") != std::string::npos);
+}
+
+// Issue 18: a NaN weight loaded silently (divaeval then reported 19.7 % contact accuracy
+// instead of 60.9 %, divatrack fell back on every frame). Every value is checked finite
+// on load; the error names the first bad dataset, and the model is left untouched.
+TEST_CASE("checkpoint: a NaN or Inf weight, buffer or moment is refused, naming the dataset", "[checkpoint]") {
+  Rng rng(5);
+  Net a(rng);
+  const std::string path = tmp("ckpt_nan.h5");
+  Rng rb(6);
+  Net b(rb);
+  const std::vector<float> before(b.head->weight.data<float>(), b.head->weight.data<float>() + b.head->weight.numel());
+  a.head->weight.data<float>()[4] = std::nanf("");
+  save_checkpoint(path, a, nullptr, CheckpointInfo{});
+  std::string e = error_of([&] { load_checkpoint(path, b); });
+  CHECK(e.find("model/head/weight") != std::string::npos);
+  CHECK(e.find("NaN or Inf at element 4") != std::string::npos);
+  CHECK(std::equal(before.begin(), before.end(), b.head->weight.data<float>()));
+  a.head->weight.data<float>()[4] = 0.5f;
+  a.bn->running_var.data<float>()[1] = INFINITY;
+  save_checkpoint(path, a, nullptr, CheckpointInfo{});
+  e = error_of([&] { load_checkpoint(path, b); });
+  CHECK(e.find("model/bn/running_var") != std::string::npos);
+  a.bn->running_var.data<float>()[1] = 1.f;
+  // The optimizer's moments, read on resume.
+  Adam adam(a.named_parameters(), {});
+  for (auto& np : a.named_parameters()) np.second.set_grad(Tensor::full(np.second.shape(), 1e30, np.second.dtype()));  // v overflows to inf
+  adam.step();
+  save_checkpoint(path, a, &adam, CheckpointInfo{});
+  Adam adam_b(b.named_parameters(), {});
+  e = error_of([&] { load_checkpoint(path, b, &adam_b); });
+  CHECK(e.find("optim/") != std::string::npos);
+  CHECK(e.find("NaN or Inf") != std::string::npos);
+}
+
+// Issue 18: a checkpoint with a hard link from /model/loop back to /model made
+// h5::File::datasets() walk forever (divatrack, divaeval and --resume all hung).
+TEST_CASE("checkpoint: a hard-link cycle or a shared dataset is an error, not a hang", "[checkpoint]") {
+  Rng rng(5);
+  Net a(rng);
+  const std::string path = tmp("ckpt_cycle.h5");
+  for (const char* link : {"/model/loop", "/model/enc/loop", "/model/head/again"}) {
+    save_checkpoint(path, a, nullptr, CheckpointInfo{});
+    {
+      const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+      REQUIRE(f >= 0);
+      const char* target = std::string(link) == "/model/head/again" ? "/model/head/weight" : "/model";
+      REQUIRE(H5Lcreate_hard(f, target, f, link, H5P_DEFAULT, H5P_DEFAULT) >= 0);
+      H5Fclose(f);
+    }
+    const std::string e = error_of([&] { load_checkpoint(path, a); });
+    INFO(e);
+    CHECK(e.find(link) != std::string::npos);
+    CHECK(e.find("links to the object already reached") != std::string::npos);
+  }
 }

@@ -355,6 +355,76 @@ TEST_CASE("runtime: fuzzed input never gives a NaN or an exception", "[runtime]"
   }
 }
 
+// Issue 18: (1e200, 0, 0, 0) passed the old checks (its norm overflows to inf > 1e-6) and
+// pushed the model into fallback; quaternions scaled by 1e-4 .. 1e4 were taken as they
+// were. Both are held now, flagged kHeld* and kRotationNotUnit; so are positions and
+// accelerations whose norm would overflow.
+TEST_CASE("runtime: huge, tiny and far-from-unit quaternions are held, overflow-safe", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  Tracker tr = make();
+  for (int t = 0; t < 40; ++t) tr.push(frames[size_t(t)]);
+  int t = 40;
+  for (const double scale : {1e200, 1e4, 3.0, 1.2, 0.8, 1e-4, 1e-200}) {
+    TrackerFrame f = frames[size_t(t++)];
+    for (double& c : f.device[0].rotation) c *= scale;
+    const TrackerPose p = tr.push(f);
+    INFO("head quaternion scaled by " << scale << ", status " << p.status);
+    CHECK((p.status & kHeldHead) != 0);
+    CHECK((p.status & kRotationNotUnit) != 0);
+    CHECK((p.status & kModelFallback) == 0);
+    CHECK(diva::test::pose_finite(p));
+    for (int k = 0; k < 3; ++k) CHECK(p.joint[model::Head].position[k] == Approx(frames[39].device[0].position[k]).margin(1e-4));
+  }
+  // Within 5 % of unit length: normalised and used.
+  for (const double scale : {1.04, 0.96}) {
+    TrackerFrame f = frames[size_t(t++)];
+    for (double& c : f.device[1].rotation) c *= scale;
+    const TrackerPose p = tr.push(f);
+    INFO("left-hand quaternion scaled by " << scale);
+    CHECK((p.status & (kHeldLeftHand | kRotationNotUnit | kModelFallback)) == 0);
+  }
+  // Positions and accelerations whose squared norm overflows are held too.
+  TrackerFrame f = frames[size_t(t++)];
+  f.device[2].position[0] = 1e200;
+  f.device[1].acceleration[2] = -1e300;
+  const TrackerPose p = tr.push(f);
+  CHECK((p.status & (kHeldLeftHand | kHeldRightHand)) == (kHeldLeftHand | kHeldRightHand));
+  CHECK((p.status & (kRotationNotUnit | kModelFallback)) == 0);
+  CHECK(diva::test::pose_finite(p));
+}
+
+// Issue 18: at 1e17 s consecutive frames 1/60 s apart round to the same double (the
+// spacing of doubles there is 16 s), so every push came back kRepeated, forever. Beyond
+// the stated range the history restarts at every frame (a fresh start-up pose each time).
+TEST_CASE("runtime: timestamps past the stated range restart instead of repeating", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  for (const double origin : {1e17, -1e17, 2 * kTrackerMaxTime}) {
+    Tracker tr = make();
+    for (int t = 0; t < 40; ++t) {
+      TrackerFrame f = frames[size_t(t)];
+      f.time = origin + f.time;
+      const TrackerPose p = tr.push(f);
+      INFO("origin " << origin << ", frame " << t << ", status " << p.status);
+      CHECK((p.status & kRepeated) == 0);
+      CHECK(p.ticks == 1);
+      CHECK(bool(p.status & kRestarted) == (t > 0));
+      CHECK(diva::test::pose_finite(p));
+      for (int k = 0; k < 3; ++k) CHECK(p.joint[model::Head].position[k] == Approx(f.device[0].position[k]).margin(1e-4));
+    }
+  }
+  // Inside the range (Unix time in seconds, say) the clock runs as anywhere else.
+  Tracker a = make(), b = make();
+  for (int t = 0; t < 60; ++t) {
+    TrackerFrame f = frames[size_t(t)];
+    const TrackerPose pa = a.push(f);
+    f.time += 1.7e9;
+    const TrackerPose pb = b.push(f);
+    INFO("frame " << t);
+    CHECK(pb.ticks == pa.ticks);
+    CHECK(pb.status == pa.status);
+  }
+}
+
 TEST_CASE("runtime: embedded weights give the same tracker as the checkpoint file, bit for bit", "[runtime]") {
   const EmbeddedWeights w = embedded_weights();
   std::ifstream f(diva::test::embedded_checkpoint_file(), std::ios::binary);

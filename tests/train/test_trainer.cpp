@@ -85,9 +85,33 @@ TEST_CASE("trainer: a resumed run equals an uninterrupted one bitwise", "[traine
   const TrainSummary first = train_fmodel(part, o);
   CHECK(first.interrupted);
   REQUIRE(first.losses.size() == 10);
+  // Issue 18: a run killed while saving left last.h5.tmp.<pid> behind for good. The next
+  // start of the run removes the temporaries of processes that are gone, and says so;
+  // those of a live process (pid 1 here) are left alone.
+  const pid_t dead = fork();
+  if (dead == 0) _exit(0);
+  waitpid(dead, nullptr, 0);
+  const std::string stale = part.train.out_dir + "/last.h5.tmp." + std::to_string(dead);
+  const std::string stale_best = part.train.out_dir + "/best.h5.tmp." + std::to_string(dead);
+  const std::string live = part.train.out_dir + "/last.h5.tmp.1";
+  for (const std::string& p : {stale, stale_best, live}) std::ofstream(p) << "torn";
   TrainerOptions r = quiet();
+  std::vector<std::string> lines;
+  r.log = [&](const std::string& l) { lines.push_back(l); };
   r.resume = part.train.out_dir + "/last.h5";
   const TrainSummary second = train_fmodel(part, r);
+  CHECK(!fs::exists(stale));
+  CHECK(!fs::exists(stale_best));
+  CHECK(fs::exists(live));
+  fs::remove(live);
+  // At the start: before the run looks at its data.
+  auto line_of = [&](const std::string& text) {
+    for (size_t i = 0; i < lines.size(); ++i)
+      if (lines[i].find(text) != std::string::npos) return int(i);
+    return -1;
+  };
+  CHECK(line_of("removed " + stale + " (a temporary file left by an interrupted save)") >= 0);
+  CHECK(line_of("removed " + stale) < line_of("data: "));
   REQUIRE(second.start_step == 10);
   REQUIRE(second.losses.size() == 14);
   for (size_t i = 0; i < 10; ++i) CHECK(first.losses[i] == full.losses[i]);

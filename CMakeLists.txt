@@ -36,6 +36,13 @@ if(DIVA_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Fuzz targets (fuzz/, cmake/DivaFuzz.cmake): a clang build with libFuzzer + ASan + UBSan.
+option(DIVA_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; a build of its own)" OFF)
+if(DIVA_FUZZ)
+  set(DIVA_FUZZ_STAGE flags)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/cmake/DivaFuzz.cmake)
+endif()
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
@@ -191,4 +198,9 @@ if(DIVA_BUILD_TESTS AND DIVA_HAVE_runtime AND TARGET test_runtime)
   add_dependencies(c_api_test diva_untrained_models)
   add_test(NAME c_api_test COMMAND c_api_test ${DIVA_UNTRAINED_CHECKPOINT} ${DIVA_UNTRAINED_CALIB})
   set_tests_properties(c_api_test PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
+endif()
+
+if(DIVA_FUZZ)
+  set(DIVA_FUZZ_STAGE targets)
+  include(${DIVA_ROOT}/cmake/DivaFuzz.cmake)
 endif()

@@ -79,19 +79,33 @@ std::string make_checkpoint(const std::string& name, const train::TrainConfig& c
 int main(int argc, char** argv) {
   std::string configs = "paper,quick", threads = "1,2,2s", small = "on";
   int frames = 3000, warmup = 200, rounds = 10;
-  for (int i = 1; i + 1 < argc; i += 2) {
+  const char* usage =
+      "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N] "
+      "[--small-gemm on,off] [--rounds N]\n";
+  // Every option takes a value; --help (or -h) prints the usage and runs nothing.
+  for (int i = 1; i < argc; i += 2) {
     const std::string k = argv[i];
-    if (k == "--configs") configs = argv[i + 1];
-    else if (k == "--threads") threads = argv[i + 1];
-    else if (k == "--frames") frames = std::atoi(argv[i + 1]);
-    else if (k == "--warmup") warmup = std::atoi(argv[i + 1]);
-    else if (k == "--small-gemm") small = argv[i + 1];
-    else if (k == "--rounds") rounds = std::max(1, std::atoi(argv[i + 1]));
-    else {
-      std::fprintf(stderr, "usage: bench_latency [--configs paper,quick] [--threads 1,2,2s] [--frames N] [--warmup N] "
-                           "[--small-gemm on,off] [--rounds N]\n");
+    if (k == "--help" || k == "-h") {
+      std::printf("%s", usage);
+      return 0;
+    }
+    const bool known = k == "--configs" || k == "--threads" || k == "--frames" || k == "--warmup" ||
+                       k == "--small-gemm" || k == "--rounds";
+    if (!known || i + 1 >= argc) {
+      std::fprintf(stderr, "bench_latency: %s %s\n%s", k.c_str(), known ? "needs a value" : "is not an option", usage);
       return 2;
     }
+    const char* v = argv[i + 1];
+    if (k == "--configs") configs = v;
+    else if (k == "--threads") threads = v;
+    else if (k == "--frames") frames = std::atoi(v);
+    else if (k == "--warmup") warmup = std::atoi(v);
+    else if (k == "--small-gemm") small = v;
+    else rounds = std::max(1, std::atoi(v));
+  }
+  if (frames < 1 || warmup < 0) {
+    std::fprintf(stderr, "bench_latency: --frames must be >= 1 and --warmup >= 0\n%s", usage);
+    return 2;
   }
   try {
     nn::Rng srng(5);

@@ -112,8 +112,13 @@ void validate_clip(const Clip& c, const std::string& where) {
   for (const auto& s : required_sensors())
     DIVA_CHECK(c.sensor_index(s) >= 0, where, ": sensor ", s,
                " is missing; every clip needs Head, LeftHand and RightHand accelerations");
-  for (const auto& s : c.sensors)
-    DIVA_CHECK(model::segment_index(s) >= 0, where, ": sensor '", s, "' is not an Xsens segment name");
+  for (size_t i = 0; i < c.sensors.size(); ++i) {
+    DIVA_CHECK(model::segment_index(c.sensors[i]) >= 0, where, ": sensor '", c.sensors[i], "' is not an Xsens segment name");
+    for (size_t k = 0; k < i; ++k)
+      DIVA_CHECK(c.sensors[k] != c.sensors[i], where, ": sensor '", c.sensors[i], "' is listed twice");
+  }
+  DIVA_CHECK(int64_t(c.category_names.size()) <= kMaxCategories, where, ": ", c.category_names.size(),
+             " motion categories, at most ", kMaxCategories);
   for (size_t i = 0; i < c.contacts.size(); ++i)
     DIVA_CHECK(c.contacts[i] <= 1, where, ": contacts[", i, "] = ", int(c.contacts[i]), ", expected 0 or 1");
   for (size_t i = 0; i < c.heel_toe.size(); ++i)
@@ -201,8 +206,14 @@ Clip read_clip(const std::string& path) {
              ": not a ", kClipFormatName, " file (attribute /format missing or different)");
   DIVA_CHECK(f.has_attr("/", "format_version"), where, ": attribute /format_version missing");
   const int64_t version = f.attr_int("/", "format_version");
-  DIVA_CHECK(version == kClipFormatVersion, where, ": format_version ", version, ", this build reads ",
-             kClipFormatVersion);
+  DIVA_CHECK(version != 1, where, ": clip format version 1 stores its names as variable-length strings, which this "
+             "build does not read (damaged files crash libhdf5 there); write the clip again with this build: "
+             "divadata convert for a recording, or delete a generated dataset's folder to regenerate it");
+  DIVA_CHECK(version >= kClipOldestReadable && version <= kClipFormatVersion, where, ": clip format version ", version,
+             ", this build reads versions ", kClipOldestReadable, " to ", kClipFormatVersion);
+  DIVA_CHECK(f.superblock_version() >= 2, where, ": clip format version ", version,
+             " is written in HDF5's 1.8 format (checksummed metadata), but the file has superblock version ",
+             f.superblock_version(), " (not written by write_clip)");
   for (const char* a : {"fps", "frames", "source", "subject_id", "subject_height_m", "name"})
     DIVA_CHECK(f.has_attr("/", a), where, ": attribute /", a, " missing");
 
@@ -215,11 +226,13 @@ Clip read_clip(const std::string& path) {
   c.subject_height = f.attr_double("/", "subject_height_m");
   c.acc_derived = f.has_attr("/", "acc_derived") && f.attr_int("/", "acc_derived") != 0;
   c.contacts_derived = f.has_attr("/", "contacts_derived") && f.attr_int("/", "contacts_derived") != 0;
-  DIVA_CHECK(c.frames >= 1 && c.frames < (int64_t(1) << 31), where, ": attribute /frames = ", c.frames,
-             ", expected a positive frame count");
+  DIVA_CHECK(c.frames >= 1 && c.frames <= kMaxClipFrames, where, ": attribute /frames = ", c.frames,
+             ", expected a frame count in [1, ", kMaxClipFrames, "]");
   const int64_t T = c.frames;
 
-  const auto names = f.read_strings("skeleton/segment_names");
+  // Every read below names its full shape (S from the sensor names, at most one per
+  // segment), so the file cannot make the reader allocate more than the schema allows.
+  const auto names = f.read_strings("skeleton/segment_names", J);
   DIVA_CHECK(names.size() == size_t(J), where, ": /skeleton/segment_names has ", names.size(),
              " names, expected the 23 Xsens segments");
   for (int j = 0; j < J; ++j)
@@ -233,15 +246,15 @@ Clip read_clip(const std::string& path) {
   for (int j = 0; j < J; ++j)
     for (int k = 0; k < 3; ++k) c.offsets(j, k) = off[j * 3 + k];
 
+  c.sensors = f.read_strings("imu/sensor_names", J);
+  const int64_t S = int64_t(c.sensors.size());
   c.positions = f.read<double>("motion/positions", {T, J, 3});
   c.orientations = f.read<double>("motion/orientations", {T, J, 4});
-  c.sensors = f.read_strings("imu/sensor_names");
-  const int64_t S = int64_t(c.sensors.size());
   c.free_acc = f.read<double>("imu/free_acceleration", {T, S, 3});
   c.contacts = f.read<uint8_t>("contacts/feet", {T, 2});
   if (f.exists("contacts/heel_toe")) c.heel_toe = f.read<uint8_t>("contacts/heel_toe", {T, 4});
   c.category = f.read<int32_t>("labels/category", {T});
-  c.category_names = f.read_strings("labels/category_names");
+  c.category_names = f.read_strings("labels/category_names", kMaxCategories);
   if (f.exists("calibration")) {
     c.calib_positions = f.read<double>("calibration/positions", {kNumCalibrationPoses, J, 3});
     c.calib_orientations = f.read<double>("calibration/orientations", {kNumCalibrationPoses, J, 4});

@@ -19,7 +19,18 @@ using model::Quat;
 using model::Vec3;
 
 inline constexpr const char* kClipFormatName = "divatrack-clip";
-inline constexpr int64_t kClipFormatVersion = 1;
+// Versions (docs/FORMAT.md, "Versions"); write_clip writes the newest, read_clip reads
+// kClipOldestReadable .. kClipFormatVersion and refuses others naming the version.
+//   1  names as variable-length strings, HDF5 1.6 file format: refused (reading those
+//      strings goes through libhdf5's global heap, which damaged files crash).
+//   2  names as fixed-length strings, HDF5 1.8 file format (checksummed metadata).
+// A new version adds a line here and a case to read_clip (what it reads differently, and
+// the default an older file gets for anything new).
+inline constexpr int64_t kClipFormatVersion = 2;
+inline constexpr int64_t kClipOldestReadable = 2;
+// Bounds on what a clip file may declare, checked before anything is allocated.
+inline constexpr int64_t kMaxClipFrames = int64_t(1) << 28;  // 52 days at 60 Hz
+inline constexpr int64_t kMaxCategories = 4096;
 inline constexpr int kNumCalibrationPoses = 6;
 // Fig. 4 order: T-pose, A-pose, I-pose, elbows bent up, elbows bent down, 90 degree bow.
 const std::array<std::string, kNumCalibrationPoses>& calibration_pose_names();

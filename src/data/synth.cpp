@@ -17,6 +17,7 @@
 #include <unistd.h>
 
 #include "nn/error.h"
+#include "nn/hdf5.h"
 
 namespace diva::data {
 
@@ -1022,6 +1023,7 @@ void calibration_poses(const Subject& subj, nn::Rng& rng, double yaw, const Vec3
 // Datasets
 
 void write_manifest(const std::string& path, const std::vector<ManifestEntry>& entries) {
+  h5::remove_stale_temporaries(path);
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   {
     std::ofstream out(tmp);
@@ -1123,7 +1125,8 @@ std::string generator_stamp(const GenOptions& opt) {
   s << "seed = " << opt.seed << "\nsubjects = " << opt.subjects << "\ntest_subjects = " << opt.test_subjects
     << "\nval_subjects = " << opt.val_subjects << "\nhours = " << opt.hours << "\nclip_seconds = " << opt.clip_seconds
     << "\nfps = " << opt.clip.fps << "\nacc_noise = " << opt.clip.acc_noise
-    << "\ncalibration = " << (opt.clip.calibration ? "true" : "false") << "\n";
+    << "\ncalibration = " << (opt.clip.calibration ? "true" : "false") << "\nclip_format = " << kClipFormatVersion
+    << "\n";
   return s.str();
 }
 

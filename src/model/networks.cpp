@@ -226,6 +226,17 @@ Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
   return ops::concat({rotated, ops::slice(pose, 2, kFullDim, kCondDim)}, 2);
 }
 
+double min_parameters(const NetOptions& o) {
+  const double d = double(o.dim), ff = double(o.ff), layers = double(o.layers);
+  const double layer = 4 * d * d + 2 * d * ff;  // attention in/out projections, feed-forward
+  if (o.arch == Arch::AvatarPoser) return layers * layer + d * d;  // + head1
+  // Seven encoders (UC, L encoder, L decoder per P-Model; B), six conv decoders (upper and
+  // contact per UC; full and contact in B), mu / logvar / z projections per L-Model.
+  return 7 * layers * layer + 6 * d * double(o.dec_hidden) * double(o.dec_kernel) + 6 * d * double(o.latent);
+}
+
+double min_calib_parameters(int64_t hidden) { return double(hidden) * (162 + 66); }
+
 FModel::FModel(const NetOptions& o, Rng& rng) : Module("FModel"), options(o) {
   if (o.arch == Arch::AvatarPoser) {
     regress = register_module("regress", std::make_shared<RegressionModel>(o, rng));

@@ -208,6 +208,14 @@ class FModel : public nn::Module {
   NetOptions options;
 };
 
+// Lower bounds on the parameters of FModel(o) and CalibModel(hidden), from the options
+// alone (the encoder layers', decoder convolutions' and latent projections' weights): a
+// loader compares them with a checkpoint's size before it builds the model its stored
+// config describes, so a file cannot make it allocate more than it holds. In double, as
+// the options may be anything a file says.
+double min_parameters(const NetOptions& o);
+double min_calib_parameters(int64_t hidden);
+
 // Calibration model (§3.3): MLP 162 -> hidden -> 66 with ReLU. x: (B, 6, 3, 9) or
 // (B, 162), each pose in its own ground-projected head frame; out (B, 22, 3) bone offsets
 // of every segment but the pelvis.

@@ -37,21 +37,26 @@ void read_state(const h5::File& f, const std::string& group, Module& model) {
   // Read everything first so a failure half-way leaves the model untouched.
   std::vector<Tensor> values;
   values.reserve(want.size());
-  for (const auto& [name, t] : want) values.push_back(f.read_tensor(group + "/" + name_to_path(name), t.dtype()));
+  for (const auto& [name, t] : want)
+    values.push_back(f.read_tensor(group + "/" + name_to_path(name), t.dtype(), t.shape().vec()));
   for (size_t i = 0; i < want.size(); ++i) {
     Tensor dst = want[i].second;
     dst.copy_from(values[i]);
   }
 }
 
-void check_checkpoint_format(const h5::File& f) {
+int64_t check_checkpoint_format(const h5::File& f) {
   DIVA_CHECK(f.has_attr("/", "format"), f.path(), ": not a DivaTrack checkpoint (no 'format' attribute)");
   const std::string fmt = f.attr_string("/", "format");
   DIVA_CHECK(fmt == kCheckpointFormat, f.path(), ": not a DivaTrack checkpoint (format '", fmt,
              "', expected '", kCheckpointFormat, "')");
   const int64_t v = f.attr_int("/", "format_version");
-  DIVA_CHECK(v == kCheckpointVersion, f.path(), ": checkpoint format version ", v,
-             ", this build reads version ", kCheckpointVersion);
+  DIVA_CHECK(v >= kCheckpointOldestReadable && v <= kCheckpointVersion, f.path(), ": checkpoint format version ", v,
+             ", this build reads versions ", kCheckpointOldestReadable, " to ", kCheckpointVersion);
+  DIVA_CHECK(v < 2 || f.superblock_version() >= 2, f.path(), ": checkpoint format version ", v,
+             " is written in HDF5's 1.8 format (checksummed metadata), but the file has superblock version ",
+             f.superblock_version(), " (not written by save_checkpoint)");
+  return v;
 }
 
 void save_checkpoint(const std::string& path, const Module& model, const Adam* opt,
@@ -79,7 +84,7 @@ CheckpointInfo load_checkpoint(const h5::File& f, Module& model, Adam* opt) {
   info.step = f.attr_int("/", "step");
   info.config = f.attr_string("/", "config");
   if (f.has_attr("/", "rng_state")) {
-    const std::vector<int64_t> s = f.attr_ints("/", "rng_state");
+    const std::vector<int64_t> s = f.attr_ints("/", "rng_state", 4);
     DIVA_CHECK(s.size() == 4, f.path(), ": attribute rng_state has ", s.size(), " words, expected 4");
     for (size_t i = 0; i < 4; ++i) info.rng_state[i] = uint64_t(s[i]);
     info.has_rng = true;

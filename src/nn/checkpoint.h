@@ -15,7 +15,14 @@
 namespace diva::nn {
 
 constexpr const char* kCheckpointFormat = "divatrack-checkpoint";
-constexpr int64_t kCheckpointVersion = 1;
+// Versions (docs/FORMAT.md, "Versions"); the newest is written, all listed are read, with
+// the same checks (h5::File's, and every value finite), others refused naming the version.
+//   1  HDF5 1.6 file format (no metadata checksums); models/ ships version-1 files.
+//   2  HDF5 1.8 file format: superblock 2 and object headers with checksums (a file that
+//      says version 2 without them is refused). Same datasets and attributes as 1.
+// A new version adds a line here and a case to check_checkpoint_format / load_checkpoint.
+constexpr int64_t kCheckpointVersion = 2;
+constexpr int64_t kCheckpointOldestReadable = 1;
 
 struct CheckpointInfo {
   int64_t step = 0;
@@ -35,10 +42,13 @@ void save_checkpoint(const std::string& path, const Module& model, const Adam* o
 CheckpointInfo load_checkpoint(const std::string& path, Module& model, Adam* opt = nullptr);
 CheckpointInfo load_checkpoint(const h5::File& file, Module& model, Adam* opt = nullptr);
 
-// Checks format and version attributes; throws naming the file otherwise.
-void check_checkpoint_format(const h5::File& file);
+// Checks format and version attributes (and that a version-2 file has checksummed
+// metadata); throws naming the file otherwise. Returns the version.
+int64_t check_checkpoint_format(const h5::File& file);
 
-// Writes / strictly reads the state of `model` under `group` (used by the above).
+// Writes / strictly reads the state of `model` under `group` (used by the above). Reading
+// lists the group's datasets first (each object once: a link cycle is an error), compares
+// names and shapes with the model, then reads every tensor at the model's shape, finite.
 void write_state(h5::File& f, const std::string& group, const Module& model);
 void read_state(const h5::File& f, const std::string& group, Module& model);
 

@@ -22,10 +22,13 @@ void Adam::step() {
   const double bc1 = 1.0 - std::pow(opt_.beta1, double(step_));
   const double bc2 = 1.0 - std::pow(opt_.beta2, double(step_));
   const double step_size = opt_.lr / bc1, sqrt_bc2 = std::sqrt(bc2);
-  for (auto& [name, p] : params_) {
+  for (auto& entry : params_) {
+    // A named reference, not a structured binding: the lambda below captures it (C++17
+    // does not let lambdas capture structured bindings; clang refuses).
+    Tensor& p = entry.second;
     Tensor g = p.grad();
     if (!g.defined()) continue;
-    Moments& st = state_.at(name);
+    Moments& st = state_.at(entry.first);
     if (st.m.dtype() != p.dtype()) {  // the module was converted since construction
       st.m.convert_(p.dtype());
       st.v.convert_(p.dtype());
@@ -89,11 +92,13 @@ void Adam::load(const h5::File& f, const std::string& group) {
       problems += "\n  mis-shaped moments for " + name + " (expected " + st.m.shape().str() + ")";
       continue;
     }
-    loaded[name] = {f.read_tensor(pm, st.m.dtype()), f.read_tensor(pv, st.v.dtype())};
+    loaded[name] = {f.read_tensor(pm, st.m.dtype(), want), f.read_tensor(pv, st.v.dtype(), want)};
   }
   DIVA_CHECK(problems.empty(), f.path(), ": optimizer state does not match the model:", problems);
+  const int64_t step = f.attr_int(group, "step");
+  DIVA_CHECK(step >= 0, f.path(), ": optimizer step ", step, " is negative");
   state_ = std::move(loaded);
-  step_ = f.attr_int(group, "step");
+  step_ = step;
 }
 
 double grad_norm(const NamedTensors& params) {

@@ -175,7 +175,7 @@ static_assert(DIVA_WARMING_UP == diva::kWarmingUp && DIVA_HELD_HEAD == diva::kHe
                   DIVA_HELD_LEFT_HAND == diva::kHeldLeftHand && DIVA_HELD_RIGHT_HAND == diva::kHeldRightHand &&
                   DIVA_RESTARTED == diva::kRestarted && DIVA_REPEATED == diva::kRepeated &&
                   DIVA_NO_TRACKING == diva::kNoTracking && DIVA_MODEL_FALLBACK == diva::kModelFallback &&
-                  DIVA_IGNORED == diva::kIgnored,
+                  DIVA_IGNORED == diva::kIgnored && DIVA_ROTATION_NOT_UNIT == diva::kRotationNotUnit,
               "C status bits must equal diva::TrackerStatus");
 static_assert(DIVA_NUM_JOINTS == diva::kTrackerJoints && DIVA_NUM_DEVICES == diva::kTrackerDevices,
               "C sizes must equal the C++ ones");

@@ -41,6 +41,7 @@ typedef enum diva_status {
 #define DIVA_NO_TRACKING 0x40u
 #define DIVA_MODEL_FALLBACK 0x80u
 #define DIVA_IGNORED 0x100u
+#define DIVA_ROTATION_NOT_UNIT 0x200u /* a quaternion far from unit length was held */
 
 typedef struct diva_device_sample {
   double position[3];

@@ -41,19 +41,34 @@ constexpr double kMaxPosition = 1000.0;  // m: beyond this a sample is a glitch,
 constexpr double kMaxAcceleration = 1000.0;  // m/s^2 (~100 g)
 constexpr double kSnap = 0.01;  // of a period: a tick this close to a sample takes the sample
 
-bool finite3(const double* v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
-double norm3(const double* v) { return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]); }
+constexpr double kUnitTolerance = 0.05;  // |q| within 5 % of 1: normalised; beyond: held
 
-bool usable(const DeviceSample& d) {
-  if (!d.valid || !finite3(d.position) || !finite3(d.acceleration)) return false;
-  if (norm3(d.position) > kMaxPosition || norm3(d.acceleration) > kMaxAcceleration) return false;
-  double q = 0;
-  for (double c : d.rotation) {
-    if (!std::isfinite(c)) return false;
-    q += c * c;
-  }
-  return q > 1e-6;  // quat_to_matrix normalises; a (near) zero quaternion is no rotation
+bool finite3(const double* v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
+
+// Each component within `bound` (false for NaN), then the norm: squares of components
+// bounded this way cannot overflow, where (1e200, 0, 0)'s norm would.
+bool within(const double* v, double bound) {
+  for (int i = 0; i < 3; ++i)
+    if (!(std::abs(v[i]) <= bound)) return false;
+  return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) <= bound;
 }
+
+enum class SampleCheck { kOk, kUnusable, kRotationNotUnit };
+
+SampleCheck check_sample(const DeviceSample& d) {
+  if (!d.valid || !within(d.position, kMaxPosition) || !within(d.acceleration, kMaxAcceleration))
+    return SampleCheck::kUnusable;
+  for (double c : d.rotation)
+    if (!std::isfinite(c)) return SampleCheck::kUnusable;
+  for (double c : d.rotation)
+    if (std::abs(c) > 1 + kUnitTolerance) return SampleCheck::kRotationNotUnit;  // its norm is too
+  double q = 0;
+  for (double c : d.rotation) q += c * c;
+  // quat_to_matrix normalises; a quaternion far from unit length is a glitch, not a rotation.
+  return std::abs(std::sqrt(q) - 1) <= kUnitTolerance ? SampleCheck::kOk : SampleCheck::kRotationNotUnit;
+}
+
+bool usable(const DeviceSample& d) { return check_sample(d) == SampleCheck::kOk; }
 
 // The dataset's average subject (§3.9: 173.77 cm; the generator's unit proportions).
 model::Offsets default_skeleton() { return data::make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
@@ -151,12 +166,15 @@ void run_pair(bool two_threads, F0&& first, F1&& second) {
     if (e) std::rethrow_exception(e);
 }
 
+// The bounds keep one push's work bounded: at most fps x max_gap ticks (10^4) enter the
+// window, at most 64 of them run the network.
 void check_options(const TrackerOptions& o) {
-  DIVA_CHECK(std::isfinite(o.fps) && o.fps > 0, "Tracker: fps ", o.fps, " must be positive");
-  DIVA_CHECK(std::isfinite(o.max_gap) && o.max_gap > 0, "Tracker: max_gap ", o.max_gap, " s must be positive");
-  DIVA_CHECK(o.threads >= 0, "Tracker: threads ", o.threads, " must be >= 0");
-  DIVA_CHECK(o.max_forwards_per_push >= 1, "Tracker: max_forwards_per_push ", o.max_forwards_per_push,
-             " must be >= 1");
+  DIVA_CHECK(std::isfinite(o.fps) && o.fps > 0 && o.fps <= 1000, "Tracker: fps ", o.fps, " must be in (0, 1000]");
+  DIVA_CHECK(std::isfinite(o.max_gap) && o.max_gap > 0 && o.max_gap <= 10, "Tracker: max_gap ", o.max_gap,
+             " s must be in (0, 10]");
+  DIVA_CHECK(o.threads >= 0 && o.threads <= 1024, "Tracker: threads ", o.threads, " must be in [0, 1024]");
+  DIVA_CHECK(o.max_forwards_per_push >= 1 && o.max_forwards_per_push <= 64, "Tracker: max_forwards_per_push ",
+             o.max_forwards_per_push, " must be in [1, 64]");
 }
 
 }  // namespace
@@ -257,7 +275,9 @@ struct Tracker::Impl {
     for (int k = 0; k < 3; ++k) {
       const DeviceSample& d = f.device[k];
       const size_t i = size_t(k);
-      if (usable(d)) {
+      const SampleCheck c = check_sample(d);
+      if (c == SampleCheck::kRotationNotUnit) status |= kRotationNotUnit;
+      if (c == SampleCheck::kOk) {
         s.pos[i] = Vec3(d.position[0], d.position[1], d.position[2]);
         s.rot[i] = model::quat_to_matrix(Quat(d.rotation[0], d.rotation[1], d.rotation[2], d.rotation[3]));
         s.acc[i] = Vec3(d.acceleration[0], d.acceleration[1], d.acceleration[2]);
@@ -467,13 +487,17 @@ struct Tracker::Impl {
     // The ticks this frame reaches, and where each lies between the last sample and this one.
     int ticks = 0;
     int64_t first_tick = 0;
-    if (!started || f.time < last_time - 1e-9 || f.time - last_time > opt.max_gap) {
+    const bool in_range = std::abs(f.time) <= kTrackerMaxTime;
+    if (!started || !in_range || f.time < last_time - 1e-9 || f.time - last_time > opt.max_gap) {
       if (started) status |= kRestarted;
       start(s, f.time);
       ticks = -1;  // the start tick is this sample; the window is already filled
     } else {
+      // Relative to the anchor (exact for nearby doubles), so the clock keeps its
+      // resolution wherever it starts; at most max_gap x fps ticks.
       first_tick = next_tick;
-      while (anchor + double(next_tick) * period <= f.time + tol) ++next_tick;
+      const double since = f.time - anchor;
+      while (double(next_tick) * period <= since + tol) ++next_tick;
       ticks = int(next_tick - first_tick);
     }
     bool ok = true;
@@ -551,7 +575,8 @@ model::Offsets calibrated(const CalibrationPoses& poses, const model::CalibModel
     for (int k = 0; k < 3; ++k) {
       const DeviceSample& d = poses.pose[p][k];
       DIVA_CHECK(usable(d), "calibrate: pose ", p, " (", data::calibration_pose_names()[size_t(p)], "), ",
-                 model::tracker_names()[size_t(k)], ": missing or non-finite sample");
+                 model::tracker_names()[size_t(k)], ": missing, non-finite or out-of-bounds sample, or a quaternion "
+                 "more than 5 % from unit length");
       const int seg = model::kTrackerSegments[size_t(k)];
       for (int i = 0; i < 3; ++i) c.calib_positions[size_t((p * J + seg) * 3 + i)] = d.position[i];
       for (int i = 0; i < 4; ++i) c.calib_orientations[size_t((p * J + seg) * 4 + i)] = d.rotation[i];

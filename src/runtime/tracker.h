@@ -16,9 +16,11 @@
 //   window holds 30 real frames. At that frame the lower-body feedback restarts from zero,
 //   as the online protocol's first window does, so from then on push() returns what
 //   train::evaluate_online (divaeval) returns for the same clip.
-// - A tracker sample that is missing (valid = 0), non-finite, a zero quaternion, or
-//   beyond physical bounds (|p| > 1 km, |a| > 1000 m/s^2) is replaced by that tracker's
-//   last good pose with zero acceleration (kHeld* flags). A hand never seen yet hangs at
+// - A tracker sample that is missing (valid = 0), non-finite, beyond physical bounds
+//   (|p| > 1 km, |a| > 1000 m/s^2; every component is compared before any norm is formed,
+//   so nothing overflows), or whose quaternion is more than 5 % from unit length (zero,
+//   or scaled: kRotationNotUnit too; within 5 % it is normalised) is replaced by that
+//   tracker's last good pose with zero acceleration (kHeld* flags). A hand never seen yet hangs at
 //   the side of the head in the skeleton's neutral pose; without any head sample yet
 //   there is nothing to place a body under: the neutral pose at the origin (kNoTracking).
 // - Time: the network runs on a fixed clock at the model's rate (TrackerOptions::fps).
@@ -28,7 +30,10 @@
 //   at the model's rate goes through untouched. A gap longer than max_gap, or a timestamp
 //   that goes backwards, restarts the history from that frame (kRestarted); a
 //   non-finite timestamp makes the frame ignored (kIgnored). A push that reaches no new
-//   tick returns the previous pose (kRepeated).
+//   tick returns the previous pose (kRepeated). Timestamps must lie within
+//   +-kTrackerMaxTime (317 years: Unix time in seconds is fine); beyond it doubles are
+//   too coarse for a clock (at 1e17 s they are 16 s apart), so every such frame restarts
+//   the history (kRestarted: a start-up pose under the trackers, never a frozen one).
 // - Every returned number is finite: if the network's output is unusable the previous
 //   pose is held and the feedback restarts (kModelFallback).
 #include <cstddef>
@@ -40,6 +45,7 @@ namespace diva {
 
 constexpr int kTrackerJoints = 23;
 constexpr int kTrackerDevices = 3;  // head, left hand, right hand
+constexpr double kTrackerMaxTime = 1e10;  // s: |time| beyond this restarts every frame
 
 struct DeviceSample {
   double position[3] = {0, 0, 0};          // m, world
@@ -68,6 +74,7 @@ enum TrackerStatus : uint32_t {
   kNoTracking = 1u << 6,     // no head sample yet: neutral pose at the origin
   kModelFallback = 1u << 7,  // the network's output was unusable: previous pose held
   kIgnored = 1u << 8,        // non-finite timestamp: the frame was ignored
+  kRotationNotUnit = 1u << 9,  // a device's quaternion was far from unit length (held, with its kHeld* bit)
 };
 
 struct TrackerPose {
@@ -93,12 +100,12 @@ struct TrackerOptions {
   // With threads >= 2: the P-Models concurrently (true), or one after the other with
   // threaded products (false; bench_latency compares the two).
   bool parallel_streams = true;
-  double fps = 60.0;          // the model's rate: that of its training data (§3.9: 60 Hz)
-  double max_gap = 0.25;      // s: a longer gap, or time going backwards, restarts
+  double fps = 60.0;          // the model's rate: that of its training data (§3.9: 60 Hz); (0, 1000]
+  double max_gap = 0.25;      // s: a longer gap, or time going backwards, restarts; (0, 10]
   // Ticks one push may run the network for. A push that spans more ticks (input slower
   // than the model, or a gap) runs it for the last ones only; the earlier ticks still
   // enter the window, and the lower-body feedback restarts from zero (as if dropped, in
-  // distribution after §3.5's 90 % dropout).
+  // distribution after §3.5's 90 % dropout). [1, 64].
   int max_forwards_per_push = 2;
 };
 

@@ -135,15 +135,18 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
 TrainConfig TrainConfig::load(const std::string& path) { return from_toml(Toml::load(path)); }
 
 void TrainConfig::validate() const {
-  require(net.frames >= 3, "model.frames", "must be at least 3");
-  require(net.dim > 0 && net.heads > 0 && net.dim % net.heads == 0, "model.dim",
-          "must be a positive multiple of model.heads");
-  require(net.layers > 0, "model.layers", "must be positive");
-  require(net.ff > 0, "model.ff", "must be positive");
+  // Upper bounds too: a checkpoint's stored config comes from its file, and these bound
+  // what building its model costs before the loader compares it with the file's size.
+  require(net.frames >= 3 && net.frames <= 4096, "model.frames", "must be in [3, 4096]");
+  require(net.dim > 0 && net.heads > 0 && net.dim % net.heads == 0 && net.dim <= 65536, "model.dim",
+          "must be a positive multiple of model.heads, at most 65536");
+  require(net.layers > 0 && net.layers <= 1024, "model.layers", "must be in [1, 1024]");
+  require(net.ff > 0 && net.ff <= (1 << 20), "model.ff", "must be in [1, 2^20]");
   require(net.dropout >= 0 && net.dropout < 1, "model.dropout", "must be in [0, 1)");
-  require(net.latent > 0, "model.latent", "must be positive");
-  require(net.dec_hidden > 0, "model.dec_hidden", "must be positive");
-  require(net.dec_kernel > 0 && net.dec_kernel % 2 == 1, "model.dec_kernel", "must be a positive odd number");
+  require(net.latent > 0 && net.latent <= (1 << 20), "model.latent", "must be in [1, 2^20]");
+  require(net.dec_hidden > 0 && net.dec_hidden <= (1 << 20), "model.dec_hidden", "must be in [1, 2^20]");
+  require(net.dec_kernel > 0 && net.dec_kernel % 2 == 1 && net.dec_kernel <= 2 * net.frames + 1, "model.dec_kernel",
+          "must be a positive odd number, at most 2 model.frames + 1");
   for (auto [k, v] : {std::pair{"loss.pose", loss.pose}, {"loss.vel", loss.vel}, {"loss.contact", loss.contact},
                       {"loss.consist", loss.consist}, {"loss.kl", loss.kl}})
     require(v >= 0, k, "must be >= 0");
@@ -173,6 +176,7 @@ void TrainConfig::validate() const {
   require(eval.val_max_frames > 0, "eval.val_max_frames", "must be positive");
   require(calib.hidden > 0 && calib.steps > 0 && calib.batch > 0 && calib.lr > 0, "calib",
           "hidden, steps, batch and lr must be positive");
+  require(calib.hidden <= (1 << 20), "calib.hidden", "must be at most 2^20");
 }
 
 std::string TrainConfig::to_toml() const {

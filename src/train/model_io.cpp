@@ -4,6 +4,15 @@
 
 namespace diva::train {
 
+namespace {
+// A checkpoint holds every parameter (at least 4 bytes each): a stored config whose model
+// needs more than the file has is refused before the model is built.
+void check_model_fits(const h5::File& f, double min_parameters) {
+  DIVA_CHECK(min_parameters * 4 <= double(f.size()), f.path(), ": the stored config describes a model of at least ",
+             min_parameters, " parameters, more than the ", f.size(), "-byte file can hold");
+}
+}  // namespace
+
 LoadedFModel load_fmodel(const h5::File& f) {
   nn::check_checkpoint_format(f);
   DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "FModel", f.path(),
@@ -11,9 +20,18 @@ LoadedFModel load_fmodel(const h5::File& f) {
              f.has_attr("/", "model_type") ? f.attr_string("/", "model_type") : std::string("?"), "')");
   LoadedFModel out;
   out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
+  check_model_fits(f, model::min_parameters(out.config.net));
   nn::Rng rng(out.config.train.seed);
   out.model = std::make_unique<model::FModel>(out.config.net, rng);
   out.step = nn::load_checkpoint(f, *out.model).step;
+  DIVA_CHECK(out.step >= 0, f.path(), ": step ", out.step, " is negative");
+  // The stored statistics divide the inputs: set_normalization's checks (positive stds).
+  model::FModel& m = *out.model;
+  try {
+    m.set_normalization(m.mean_proj.clone(), m.std_proj.clone(), m.mean_traj.clone(), m.std_traj.clone());
+  } catch (const Error& e) {
+    DIVA_FAIL(f.path(), ": the stored input statistics are unusable: ", e.what());
+  }
   if (f.is_dataset("train/mean_pose")) out.mean_pose = f.read<float>("train/mean_pose", {model::kFullDim});
   out.model->eval();
   return out;
@@ -29,6 +47,7 @@ LoadedCalib load_calib(const h5::File& f) {
              ": not a calibration-model checkpoint (train one with divatrain calib)");
   LoadedCalib out;
   out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
+  check_model_fits(f, model::min_calib_parameters(out.config.calib.hidden));
   nn::Rng rng(1);
   out.model = std::make_unique<model::CalibModel>(out.config.calib.hidden, rng);
   nn::load_checkpoint(f, *out.model);

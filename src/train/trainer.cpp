@@ -73,6 +73,14 @@ void truncate_csv(const std::string& path, int64_t step) {
   std::ofstream(path, std::ios::trunc) << kept;
 }
 
+// A run killed while saving leaves "<checkpoint>.tmp.<pid>" (h5::write_atomically): the
+// next start of the same run removes it, and says so.
+void remove_stale_saves(const std::vector<std::string>& outputs, const std::function<void(const std::string&)>& log) {
+  for (const std::string& p : outputs)
+    for (const std::string& r : h5::remove_stale_temporaries(p))
+      log("removed " + r + " (a temporary file left by an interrupted save)");
+}
+
 }  // namespace
 
 void install_stop_handlers() {
@@ -127,6 +135,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   TrainSummary sum;
   const std::string out = cfg.train.out_dir;
   fs::create_directories(out);
+  remove_stale_saves({out + "/last.h5", out + "/best.h5"}, log);
   sum.data_dir = ensure_dataset(cfg.data, log);
 
   // Data.
@@ -166,7 +175,9 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     noise.set_state(info.rng_state);
     step = info.step;
     mean_pose = f.read<float>("train/mean_pose", {data::kFullDim});
-    best_mjpe = f.attr_double("train", "best_mjpe");
+    best_mjpe = f.attr_double("train", "best_mjpe");  // inf before the first validation
+    DIVA_CHECK(!std::isnan(best_mjpe) && best_mjpe >= 0, opt.resume, ": attribute train/best_mjpe = ", best_mjpe,
+               ", expected a validation MJPE (cm) or inf");
     // The config that matters for the trajectory must agree.
     TrainConfig stored = TrainConfig::from_toml(Toml::parse(info.config, opt.resume + " (stored config)"));
     DIVA_CHECK(stored.net.dim == cfg.net.dim && stored.net.layers == cfg.net.layers &&
@@ -410,6 +421,8 @@ CalibSummary train_calibration(const TrainConfig& cfg, const TrainerOptions& opt
   cfg.validate();
   nn::set_num_threads(cfg.train.threads);
   CalibSummary sum;
+  fs::create_directories(cfg.train.out_dir);
+  remove_stale_saves({cfg.train.out_dir + "/calib.h5"}, log);
   const std::string dir = ensure_dataset(cfg.data, log);
   std::vector<data::Clip> train = data::load_split(dir, "train");
   std::vector<data::Clip> test = data::load_split(dir, "test");

@@ -89,6 +89,20 @@ TEST_CASE("clip io: write then read gives the clip back", "[clip]") {
   for (size_t i = 0; i < c.free_acc.size(); ++i) err = std::max(err, std::abs(r.free_acc[i] - c.free_acc[i]) / 100);
   CHECK(err < 1e-5);  // float32 storage
   CHECK(r.has_calibration());
+  // Version 2: checksummed metadata, names as fixed-length strings (no global heap).
+  CHECK(diva::h5::File::open(p).superblock_version() == 2);
+  CHECK(diva::h5::File::open(p).attr_int("/", "format_version") == 2);
+  const hid_t fid = H5Fopen(p.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  for (const char* name : {"/skeleton/segment_names", "/imu/sensor_names", "/labels/category_names", "/calibration/pose_names"}) {
+    const hid_t ds = H5Dopen2(fid, name, H5P_DEFAULT);
+    const hid_t type = H5Dget_type(ds);
+    INFO(name);
+    CHECK(H5Tget_class(type) == H5T_STRING);
+    CHECK(H5Tis_variable_str(type) == 0);
+    H5Tclose(type);
+    H5Dclose(ds);
+  }
+  H5Fclose(fid);
 }
 
 TEST_CASE("clip io: missing, truncated and corrupted files are errors", "[clip]") {
@@ -166,6 +180,16 @@ TEST_CASE("clip io: wrong shapes and invalid values name the dataset", "[clip]")
   {
     write_tampered(t, c, "imu/free_acceleration", std::vector<float>(size_t(T) * 3 * 2, 0.f), {T, 3, 2});
     CHECK_THROWS_WITH(read_clip(t), Catch::Contains("imu/free_acceleration"));
+  }
+  {  // a frame count past the data: refused by shape before anything the size of it is allocated
+    write_tampered(t, c, "", {}, {});
+    const hid_t fid = H5Fopen(t.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    const hid_t a = H5Aopen(fid, "frames", H5P_DEFAULT);
+    const int64_t huge = kMaxClipFrames;
+    H5Awrite(a, H5T_NATIVE_INT64, &huge);
+    H5Aclose(a);
+    H5Fclose(fid);
+    CHECK_THROWS_WITH(read_clip(t), Catch::Contains("expected (268435456, 23, 3)"));
   }
 }
 

@@ -12,6 +12,7 @@
 #include "data/import.h"
 #include "data/synth.h"
 #include "nn/error.h"
+#include "support/mvnx_writer.h"
 
 using namespace diva::data;
 using namespace diva::model;
@@ -35,88 +36,11 @@ const Clip& source_clip() {
   return c;
 }
 
-struct MvnxWriteOptions {
-  int version = 4;
-  bool acc = true, contacts = true;
-  std::string configuration = "FullBody";
-  int drop_segment = -1;  // write only 22 segments
-};
+using diva::test::MvnxWriteOptions;
 
-// A small MVNX writer: the fields the importer reads, in Xsens's Z-up frame.
-std::string write_mvnx(const Clip& c, const std::string& name, const MvnxWriteOptions& o) {
-  const std::string path = tmp_path(name);
-  std::ofstream f(path);
-  char buf[64];
-  auto num = [&](double v) {
-    std::snprintf(buf, sizeof buf, "%.9g", v);
-    return std::string(buf);
-  };
-  f << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
-  f << "<mvnx version=\"" << o.version << "\" xmlns=\"http://www.xsens.com/mvn/mvnx\">\n";
-  f << "<mvn version=\"2022.0.0\" build=\"test\"/>\n<comment>round trip</comment>\n";
-  f << "<subject label=\"" << c.subject_id << "\" frameRate=\"" << c.fps << "\" segmentCount=\"23\"";
-  if (o.version >= 4) f << " configuration=\"" << o.configuration << "\"";
-  f << ">\n<segments>\n";
-  for (int j = 0; j < kNumSegments; ++j)
-    if (j != o.drop_segment)
-      f << "<segment label=\"" << segment_names()[j] << "\" id=\"" << j + 1 << "\"><points/></segment>\n";
-  f << "</segments>\n";
-  // Sensors in a different order than the trackers, plus one that is not a tracker.
-  const std::vector<std::string> sensors = {"Pelvis", "RightHand", "Head", "LeftHand"};
-  f << "<sensors>\n";
-  for (const auto& s : sensors) f << "<sensor label=\"" << s << "\"/>\n";
-  f << "</sensors>\n";
-  if (o.contacts) {
-    // Definition order differs from ours on purpose: the importer must follow it.
-    f << "<footContactDefinition>\n";
-    const int order[4] = {2, 3, 0, 1};
-    for (int i = 0; i < 4; ++i)
-      f << "<contactDefinition index=\"" << i << "\" label=\"" << heel_toe_names()[size_t(order[i])] << "\"/>\n";
-    f << "</footContactDefinition>\n";
-  }
-  f << "<frames segmentCount=\"23\" sensorCount=\"" << sensors.size() << "\">\n";
-  auto pose = [&](int64_t t) {
-    f << "<orientation>";
-    for (int j = 0; j < kNumSegments; ++j) {
-      if (j == o.drop_segment) continue;
-      const Quat q = yup_to_xsens(c.quat(t, j));
-      for (int d = 0; d < 4; ++d) f << num(q[d]) << ' ';
-    }
-    f << "</orientation>\n<position>";
-    for (int j = 0; j < kNumSegments; ++j) {
-      if (j == o.drop_segment) continue;
-      const Vec3 p = yup_to_xsens(c.pos(t, j));
-      for (int d = 0; d < 3; ++d) f << num(p[d]) << ' ';
-    }
-    f << "</position>\n";
-  };
-  f << "<frame time=\"0\" index=\"\" tc=\"\" ms=\"\" type=\"identity\">\n";
-  pose(0);
-  f << "</frame>\n<frame time=\"0\" index=\"\" tc=\"\" ms=\"\" type=\"tpose\">\n";
-  pose(0);
-  f << "</frame>\n";
-  for (int64_t t = 0; t < c.frames; ++t) {
-    f << "<frame time=\"" << t * 1000 / 60 << "\" index=\"" << t << "\" tc=\"\" ms=\"\" type=\"normal\">\n";
-    pose(t);
-    if (o.acc) {
-      f << "<sensorFreeAcceleration>";
-      for (const auto& s : sensors) {
-        const int si = c.sensor_index(s);
-        const Vec3 a = si >= 0 ? yup_to_xsens(c.acc(t, si)) : Vec3(0.1, 0.2, 0.3);
-        for (int d = 0; d < 3; ++d) f << num(a[d]) << ' ';
-      }
-      f << "</sensorFreeAcceleration>\n";
-    }
-    if (o.contacts) {
-      f << "<footContacts>";
-      const int order[4] = {2, 3, 0, 1};
-      for (int i = 0; i < 4; ++i) f << int(c.heel_toe[size_t(t) * 4 + size_t(order[i])]) << ' ';
-      f << "</footContacts>\n";
-    }
-    f << "</frame>\n";
-  }
-  f << "</frames>\n</subject>\n</mvnx>\n";
-  return path;
+// The support writer's file in this test's folder.
+std::string mvnx_file(const Clip& c, const std::string& name, const MvnxWriteOptions& o) {
+  return diva::test::write_mvnx(c, tmp_path(name), o);
 }
 
 double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
@@ -169,7 +93,7 @@ std::string write_bvh(const Clip& c, const std::string& name) {
 TEST_CASE("mvnx: v4 round trip matches the source to 1e-5", "[import]") {
   const Clip& c = source_clip();
   ImportReport rep;
-  const Clip r = import_mvnx(write_mvnx(c, "v4.mvnx", {}), {}, &rep);
+  const Clip r = import_mvnx(mvnx_file(c, "v4.mvnx", {}), {}, &rep);
   CHECK(r.source == "mvnx");
   CHECK(r.frames == c.frames);
   CHECK(r.fps == c.fps);
@@ -190,7 +114,7 @@ TEST_CASE("mvnx: v3 without contacts derives and flags them", "[import]") {
   MvnxWriteOptions o;
   o.version = 3, o.contacts = false;
   ImportReport rep;
-  const Clip r = import_mvnx(write_mvnx(c, "v3.mvnx", o), {}, &rep);
+  const Clip r = import_mvnx(mvnx_file(c, "v3.mvnx", o), {}, &rep);
   CHECK(max_diff(r.positions, c.positions) < 1e-5);
   CHECK(max_diff(r.orientations, c.orientations) < 1e-5);
   CHECK(max_diff(r.free_acc, c.free_acc) < 1e-5);
@@ -209,7 +133,7 @@ TEST_CASE("mvnx: missing free acceleration is derived from positions", "[import]
   MvnxWriteOptions o;
   o.acc = false;
   ImportReport rep;
-  const Clip r = import_mvnx(write_mvnx(c, "noacc.mvnx", o), {}, &rep);
+  const Clip r = import_mvnx(mvnx_file(c, "noacc.mvnx", o), {}, &rep);
   CHECK(r.acc_derived);
   // Central second differences of the head position.
   const int s = r.sensor_index("Head");
@@ -222,17 +146,17 @@ TEST_CASE("mvnx: decimation to a lower rate", "[import]") {
   const Clip& c = source_clip();
   ImportOptions io;
   io.target_fps = 30;
-  const Clip r = import_mvnx(write_mvnx(c, "deci.mvnx", {}), io);
+  const Clip r = import_mvnx(mvnx_file(c, "deci.mvnx", {}), io);
   CHECK(r.fps == 30);
   CHECK(r.frames == (c.frames + 1) / 2);
   CHECK((r.pos(10, Head) - c.pos(20, Head)).norm() < 1e-6);
   io.target_fps = 25;
-  CHECK_THROWS_WITH(import_mvnx(write_mvnx(c, "deci2.mvnx", {}), io), Catch::Contains("integer"));
+  CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "deci2.mvnx", {}), io), Catch::Contains("integer"));
 }
 
 TEST_CASE("mvnx: malformed and incomplete files are clear errors", "[import]") {
   const Clip& c = source_clip();
-  const std::string good = write_mvnx(c, "good.mvnx", {});
+  const std::string good = mvnx_file(c, "good.mvnx", {});
   {  // cut in the middle of an element
     const std::string t = tmp_path("cut.mvnx");
     fs::copy_file(good, t, fs::copy_options::overwrite_existing);
@@ -257,17 +181,17 @@ TEST_CASE("mvnx: malformed and incomplete files are clear errors", "[import]") {
   }
   MvnxWriteOptions o;
   o.drop_segment = RightToe;
-  CHECK_THROWS_WITH(import_mvnx(write_mvnx(c, "22seg.mvnx", o)), Catch::Contains("23"));
+  CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "22seg.mvnx", o)), Catch::Contains("23"));
   MvnxWriteOptions v;
   v.version = 2;
-  CHECK_THROWS_WITH(import_mvnx(write_mvnx(c, "v2.mvnx", v)), Catch::Contains("version"));
+  CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "v2.mvnx", v)), Catch::Contains("version"));
   CHECK_THROWS_AS(import_mvnx(tmp_path("missing.mvnx")), diva::Error);
 }
 
 TEST_CASE("mvnx: partial configurations need --allow-partial", "[import]") {
   MvnxWriteOptions o;
   o.configuration = "UpperBody";
-  const std::string p = write_mvnx(source_clip(), "upper.mvnx", o);
+  const std::string p = mvnx_file(source_clip(), "upper.mvnx", o);
   CHECK_THROWS_WITH(import_mvnx(p), Catch::Contains("allow-partial"));
   ImportOptions io;
   io.allow_partial = true;

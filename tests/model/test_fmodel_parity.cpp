@@ -56,7 +56,7 @@ struct Worst {
 };
 
 void check_parity(DType dt, double tol, Worst& worst) {
-  h5::File f = h5::File::open(fixture_path());
+  h5::File f = h5::File::open_fixture(fixture_path());
   const NetOptions o = options_of(f);
   REQUIRE(o.dropout == 0.0);  // the twin's dropout masks cannot be shared; the fixture has none
   nn::Rng init(1);

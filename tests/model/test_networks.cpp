@@ -149,6 +149,30 @@ TEST_CASE("networks: paper configuration parameter counts per sub-network", "[ne
   CHECK(f.num_parameters() < 26'000'000);
 }
 
+// The loaders compare these with a checkpoint's size before building its model: they must
+// stay below the real counts, and close to them where models are big (at the paper size;
+// at tiny sizes the embeddings it leaves out dominate, and nothing is expensive).
+TEST_CASE("networks: min_parameters bounds num_parameters from below, within 2x at the paper size", "[networks]") {
+  std::vector<NetOptions> opts(4);
+  opts[1].dim = 16, opts[1].heads = 2, opts[1].layers = 1, opts[1].ff = 32, opts[1].latent = 8, opts[1].dec_hidden = 8,
+  opts[1].dec_kernel = 9;
+  opts[2] = opts[1];
+  opts[2].arch = Arch::AvatarPoser;
+  opts[3].arch = Arch::AvatarPoser;
+  for (const NetOptions& o : opts) {
+    nn::Rng rng(1);
+    const FModel f(o, rng);
+    const double n = double(f.num_parameters()), lb = min_parameters(o);
+    INFO("dim " << o.dim << " arch " << arch_name(o.arch) << ": " << n << " parameters, bound " << lb);
+    CHECK(lb <= n);
+    if (o.dim == NetOptions{}.dim) CHECK(lb > 0.5 * n);
+  }
+  nn::Rng rng(1);
+  const CalibModel c(256, rng);
+  CHECK(min_calib_parameters(256) <= double(c.num_parameters()));
+  CHECK(min_calib_parameters(256) > 0.95 * double(c.num_parameters()));
+}
+
 TEST_CASE("rotate_pose rotates positions and 6D columns, not contacts", "[networks]") {
   const int64_t B = 2, T = 3;
   Tensor full = random_full_pose(B, T, 3);

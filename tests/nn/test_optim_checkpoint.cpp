@@ -247,3 +247,51 @@ TEST_CASE("checkpoint: a hard-link cycle or a shared dataset is an error, not a 
     CHECK(e.find("links to the object already reached") != std::string::npos);
   }
 }
+
+// Version 1 (HDF5 1.6 format, what models/ ships) is read with the same checks; version 2
+// must have checksummed metadata; other versions are refused naming the version.
+TEST_CASE("checkpoint: version-1 files load with the same checks, unchecksummed version 2 is refused", "[checkpoint]") {
+  const std::string v1 = std::string(DIVA_SOURCE_DIR) + "/fuzz/corpus/checkpoint/v1_linear_adam.h5";  // the v1 writer's
+  auto linear = [] {
+    Rng rng(9);
+    LinearOptions lo;
+    lo.in = 3, lo.out = 2;
+    return Linear(lo, rng);
+  };
+  Linear lin = linear();
+  Adam adam(lin.named_parameters(), {});
+  {
+    h5::File f = h5::File::open(v1);
+    CHECK(f.superblock_version() == 0);
+    CHECK(check_checkpoint_format(f) == 1);
+  }
+  const CheckpointInfo info = load_checkpoint(v1, lin, &adam);
+  CHECK(info.step == 3);
+  CHECK(info.has_rng);
+  CHECK(adam.step_count() == 0);
+  // Saved again, it is version 2 with a checksummed superblock, and the same values.
+  const std::string v2 = tmp("v1_resaved.h5");
+  save_checkpoint(v2, lin, &adam, info);
+  {
+    h5::File f = h5::File::open(v2);
+    CHECK(f.superblock_version() == 2);
+    CHECK(check_checkpoint_format(f) == 2);
+  }
+  Linear back = linear();
+  load_checkpoint(v2, back);
+  CHECK(std::equal(lin.weight.data<float>(), lin.weight.data<float>() + 6, back.weight.data<float>()));
+  // A version-1 file that claims version 2 has no checksums: refused.
+  const std::string fake = tmp("v1_claims_v2.h5");
+  std::filesystem::copy_file(v1, fake, std::filesystem::copy_options::overwrite_existing);
+  {
+    const hid_t f = H5Fopen(fake.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    const hid_t a = H5Aopen(f, "format_version", H5P_DEFAULT);
+    const int64_t two = 2;
+    H5Awrite(a, H5T_NATIVE_INT64, &two);
+    H5Aclose(a);
+    H5Fclose(f);
+  }
+  const std::string e = error_of([&] { load_checkpoint(fake, lin); });
+  CHECK(e.find("format version 2 is written in HDF5's 1.8 format") != std::string::npos);
+  CHECK(e.find("superblock version 0") != std::string::npos);
+}

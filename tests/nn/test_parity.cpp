@@ -24,7 +24,7 @@ using Forward = std::function<Tensor(Module&, const Tensor& x, const Tensor& mas
 
 // Loads the fixture into `m` at dtype `dt`, runs forward + backward and compares.
 void check_fixture(const std::string& name, Module& m, const Forward& fwd, DType dt, double tol, bool train = true) {
-  h5::File f = h5::File::open(fixture(name));
+  h5::File f = h5::File::open_fixture(fixture(name));
   m.to(DType::F64);
   read_state(f, "params", m);
   m.to(dt);
@@ -120,7 +120,7 @@ TEST_CASE("parity: BatchNorm1d train (running stats) and eval; LayerNorm", "[par
 TEST_CASE("parity: Adam and AdamW 5-step trajectories", "[parity][optim]") {
   for (const char* name : {"adam.h5", "adamw.h5"})
     for (auto [dt, tol] : {std::pair{DType::F64, 1e-5}, std::pair{DType::F32, 1e-4}}) {
-      h5::File f = h5::File::open(fixture(name));
+      h5::File f = h5::File::open_fixture(fixture(name));
       Rng rng(1);
       Linear lin({4, 3, true}, rng);
       lin.to(DType::F64);

@@ -2,11 +2,14 @@
 // held samples, time jumps, resampling, fuzzed input, embedded weights, calibration.
 #include <catch2/catch.hpp>
 
+#include <hdf5.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <limits>
 
@@ -338,7 +341,7 @@ TEST_CASE("runtime: fuzzed input never gives a NaN or an exception", "[runtime]"
         else if (u < 0.16) d.acceleration[1] = 1e30;
         else if (u < 0.18) d.position[0] = -1e300;
         else if (u < 0.20) d.rotation[2] = std::numeric_limits<double>::infinity();
-        else if (u < 0.25) d.rotation[0] *= 3.0;  // unnormalised: fine, normalised
+        else if (u < 0.25) d.rotation[0] *= 3.0;  // far from unit length: held
       }
       const TrackerPose& p = tr.push(f);
       INFO("push " << i << " status " << p.status);
@@ -349,7 +352,7 @@ TEST_CASE("runtime: fuzzed input never gives a NaN or an exception", "[runtime]"
       seen |= p.status;
     }
     // The fuzz reached every kind of imperfect input.
-    for (const uint32_t flag : {uint32_t(kHeldHead), uint32_t(kHeldLeftHand), uint32_t(kHeldRightHand),
+    for (const uint32_t flag : {uint32_t(kHeldHead), uint32_t(kRotationNotUnit), uint32_t(kHeldLeftHand), uint32_t(kHeldRightHand),
                                 uint32_t(kRestarted), uint32_t(kRepeated), uint32_t(kIgnored), uint32_t(kWarmingUp)})
       CHECK((seen & flag) != 0);
   }
@@ -496,9 +499,64 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
     CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("model.arch is avatarposer"));
     std::filesystem::remove(path);
   }
+  {
+    // Damaged or hostile checkpoints (issue 18), each a copy of the untrained one changed
+    // with the raw HDF5 API: a NaN weight, a zero input std, a hard-link cycle, and a
+    // stored config whose model would need far more than the file holds.
+    const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_tampered.h5").string();
+    auto tampered = [&](const std::function<void(hid_t)>& change) {
+      std::filesystem::copy_file(untrained_checkpoint(), path, std::filesystem::copy_options::overwrite_existing);
+      const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+      REQUIRE(f >= 0);
+      change(f);
+      H5Fclose(f);
+      return path;
+    };
+    auto overwrite = [](hid_t f, const char* name, float value) {
+      const hid_t ds = H5Dopen2(f, name, H5P_DEFAULT);
+      REQUIRE(ds >= 0);
+      const hid_t space = H5Dget_space(ds);
+      std::vector<float> v(size_t(H5Sget_simple_extent_npoints(space)));
+      H5Dread(ds, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+      v[0] = value;
+      H5Dwrite(ds, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+      H5Sclose(space);
+      H5Dclose(ds);
+    };
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([&](hid_t f) { overwrite(f, "/model/blend/encoder/layers/0/linear1/weight", NAN); })),
+                      Catch::Contains("model/blend/encoder/layers/0/linear1/weight holds a NaN or Inf at element 0"));
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([&](hid_t f) { overwrite(f, "/model/std_traj", 0.f); })),
+                      Catch::Contains("stored input statistics are unusable"));
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([](hid_t f) {
+                        H5Lcreate_hard(f, "/model/proj", f, "/model/proj/uc/loop", H5P_DEFAULT, H5P_DEFAULT);
+                      })),
+                      Catch::Contains("/model/proj/uc/loop links to the object already reached as /model/proj"));
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([](hid_t f) {
+                        const std::string text = "name = \"huge\"\n[model]\ndim = 65536\nheads = 8\nlayers = 1024\n";
+                        H5Adelete(f, "config");
+                        const hid_t type = H5Tcopy(H5T_C_S1);
+                        H5Tset_size(type, text.size());
+                        const hid_t space = H5Screate(H5S_SCALAR);
+                        const hid_t a = H5Acreate2(f, "config", type, space, H5P_DEFAULT, H5P_DEFAULT);
+                        H5Awrite(a, type, text.data());
+                        H5Aclose(a), H5Sclose(space), H5Tclose(type);
+                      })),
+                      Catch::Contains("parameters, more than the"));
+    std::filesystem::remove(path);
+  }
   TrackerOptions o;
   o.fps = 0;
   CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps"));
+  // One push's work is bounded: at most fps x max_gap ticks, 64 forwards.
+  o = TrackerOptions{};
+  o.fps = 5000;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps 5000 must be in (0, 1000]"));
+  o = TrackerOptions{};
+  o.max_gap = 1e6;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("max_gap"));
+  o = TrackerOptions{};
+  o.max_forwards_per_push = 1000;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("max_forwards_per_push"));
   Tracker tr = make();
   double off[kTrackerJoints][3] = {};
   off[3][1] = std::nan("");

@@ -58,6 +58,13 @@ TEST_CASE("config: unknown keys and bad values are named", "[config]") {
             .find("cvae.upper_source") != std::string::npos);
   CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[train]\nbatch = 0\n", "b.toml")); }).find("train.batch") !=
         std::string::npos);
+  // Upper bounds: a checkpoint's stored config comes from its file (issue 18).
+  for (const char* text : {"[model]\ndim = 131072\nheads = 8\n", "[model]\nlayers = 5000\n", "[model]\nff = 2000000\n",
+                           "[model]\nframes = 5000\n", "[model]\ndec_kernel = 61\n", "[calib]\nhidden = 2000000\n"}) {
+    const std::string e = error_of([&] { TrainConfig::from_toml(Toml::parse(text, "b.toml")); });
+    INFO(text);
+    CHECK(e.find("must be") != std::string::npos);
+  }
 }
 
 TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[config]") {

@@ -12,10 +12,16 @@ if(DIVA_FUZZ_STAGE STREQUAL "flags")
     message(FATAL_ERROR "DIVA_FUZZ needs clang's libFuzzer: CC=clang-14 CXX=clang++-14 cmake -DDIVA_FUZZ=ON ...")
   endif()
   set(DIVA_FUZZ_SANITIZERS "address,undefined" CACHE STRING "Sanitizers the fuzz build uses besides libFuzzer")
-  # UBSan findings abort (libFuzzer then reports the input); -O1 keeps stacks readable.
+  # UBSan findings abort (libFuzzer then reports the input); frame pointers and -g keep the
+  # stacks readable.
   add_compile_options(-fsanitize=fuzzer-no-link,${DIVA_FUZZ_SANITIZERS} -fno-sanitize-recover=all
-                      -fno-omit-frame-pointer -g -O1)
+                      -fno-omit-frame-pointer -g -O2)
   add_link_options(-fsanitize=${DIVA_FUZZ_SANITIZERS})
+  # The numeric kernels (GEMM, the ops) keep the sanitizers but not coverage: their loops
+  # have no input-dependent branches worth guiding mutations, and comparison tracing in
+  # them took a third of the C API target's time.
+  file(GLOB _diva_kernels ${CMAKE_CURRENT_SOURCE_DIR}/src/nn/gemm.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/nn/ops/*.cpp)
+  set_source_files_properties(${_diva_kernels} PROPERTIES COMPILE_OPTIONS -fno-sanitize=fuzzer-no-link)
   return()
 endif()
 

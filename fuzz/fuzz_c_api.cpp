@@ -106,6 +106,7 @@ void fill_device(diva_device_sample& d, double t, int k) {
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const Models& m = models();
+  const diva::fuzz::Hdf5HandlesClosed handles;
   Reader in{data, size};
   uint8_t flags = 0;
   in.take(&flags, 1);

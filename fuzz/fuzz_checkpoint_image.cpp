@@ -4,6 +4,7 @@
 #include "runtime/tracker.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  const diva::fuzz::Hdf5HandlesClosed handles;
   diva::fuzz::load_every_way([&] { return diva::h5::File::open_image(data, size, "fuzzed image"); });
   try {
     diva::TrackerOptions o;

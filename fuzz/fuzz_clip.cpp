@@ -6,6 +6,7 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = diva::fuzz::write_scratch(data, size, ".h5");
+  const diva::fuzz::Hdf5HandlesClosed handles;
   try {
     const diva::data::Clip c = diva::data::read_clip(path);
     const std::string again = path + ".again.h5";

@@ -3,6 +3,8 @@
 set -euo pipefail
 pkgs=(build-essential cmake libeigen3-dev libhdf5-dev libcli11-dev catch2
       libopenblas-openmp-dev libexpat1-dev)
+# The fuzz build (scripts/fuzz.sh, scripts/ci/fuzz_smoke.sh): clang's libFuzzer and OpenMP.
+pkgs+=(clang-14 libclang-rt-14-dev libomp-14-dev)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

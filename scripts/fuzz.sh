@@ -52,6 +52,7 @@ fi
 seeds() { case "$1" in checkpoint_image) echo fuzz/corpus/checkpoint ;; *) echo "fuzz/corpus/$1" ;; esac; }
 export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:allocator_may_return_null=1}"
 export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
+export LSAN_OPTIONS="${LSAN_OPTIONS:-suppressions=$PWD/fuzz/lsan.supp:print_suppressions=0}"
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
 run_one() {

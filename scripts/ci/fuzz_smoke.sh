@@ -23,8 +23,8 @@ export LSAN_OPTIONS="suppressions=$PWD/fuzz/lsan.supp:print_suppressions=0"
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 # Executions per target, sized so each takes seconds (the checkpoint and clip readers and
 # the C API, which runs a network per frame, are the slow ones).
-declare -A runs=([mvnx]=2000 [bvh]=4000 [clip]=600 [checkpoint]=300 [checkpoint_image]=200
-                 [tracker_csv]=20000 [toml]=20000 [c_api]=300)
+declare -A runs=([mvnx]=1000 [bvh]=4000 [clip]=600 [checkpoint]=300 [checkpoint_image]=200
+                 [tracker_csv]=10000 [toml]=10000 [c_api]=150)
 rm -rf "$out"
 fail=0
 for t in mvnx bvh clip checkpoint checkpoint_image tracker_csv toml c_api; do

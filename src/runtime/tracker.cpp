@@ -493,8 +493,8 @@ struct Tracker::Impl {
       start(s, f.time);
       ticks = -1;  // the start tick is this sample; the window is already filled
     } else {
-      // Relative to the anchor (exact for nearby doubles), so the clock keeps its
-      // resolution wherever it starts; at most max_gap x fps ticks.
+      // Relative to the anchor, so the clock keeps its resolution however large the
+      // timestamps (within kTrackerMaxTime); at most max_gap x fps ticks.
       first_tick = next_tick;
       const double since = f.time - anchor;
       while (double(next_tick) * period <= since + tol) ++next_tick;

@@ -182,7 +182,16 @@ void TrainConfig::validate() const {
 std::string TrainConfig::to_toml() const {
   std::ostringstream s;
   s.precision(17);
-  auto str = [](const std::string& v) { return "\"" + v + "\""; };
+  auto str = [](const std::string& v) {  // a TOML basic string: backslash, quote, newline, tab escaped
+    std::string out = "\"";
+    for (char c : v) {
+      if (c == '\\' || c == '"') out += '\\', out += c;
+      else if (c == '\n') out += "\\n";
+      else if (c == '\t') out += "\\t";
+      else out += c;
+    }
+    return out + "\"";
+  };
   auto b = [](bool v) { return v ? "true" : "false"; };
   s << "name = " << str(name) << "\n\n[model]\n"
     << "frames = " << net.frames << "\ndim = " << net.dim << "\nheads = " << net.heads << "\nlayers = " << net.layers

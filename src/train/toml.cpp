@@ -1,6 +1,7 @@
 #include "train/toml.h"
 
 #include <cctype>
+#include <cmath>
 #include <cerrno>
 #include <cstdlib>
 #include <filesystem>
@@ -27,11 +28,19 @@ bool valid_key(const std::string& k) {
   return k.front() != '.' && k.back() != '.' && k.find("..") == std::string::npos;
 }
 
+// Whether s[i] (a quote) is escaped: preceded by an odd number of backslashes ("a\\" ends
+// with an escaped backslash, and its quote closes the string).
+bool escaped(const std::string& s, size_t i) {
+  size_t n = 0;
+  while (n < i && s[i - 1 - n] == '\\') ++n;
+  return n % 2 == 1;
+}
+
 // Strips a trailing comment that is not inside a string.
 std::string strip_comment(const std::string& line) {
   bool in_str = false;
   for (size_t i = 0; i < line.size(); ++i) {
-    if (line[i] == '"' && (i == 0 || line[i - 1] != '\\')) in_str = !in_str;
+    if (line[i] == '"' && !escaped(line, i)) in_str = !in_str;
     if (line[i] == '#' && !in_str) return line.substr(0, i);
   }
   return line;
@@ -49,6 +58,10 @@ struct Parser {
       if (tok.size() < 2 || tok.back() != '"') fail("unterminated string " + tok);
       std::string out;
       for (size_t i = 1; i + 1 < tok.size(); ++i) {
+        // TOML's basic strings hold no control characters but tab (newlines are "\n").
+        const unsigned char c = static_cast<unsigned char>(tok[i]);
+        if ((c < 0x20 && c != '\t') || c == 0x7f) fail("control character " + std::to_string(int(c)) + " in a string");
+        if (tok[i] == '"' && !escaped(tok, i)) fail("unescaped quote inside the string " + tok);
         if (tok[i] == '\\' && i + 2 < tok.size()) {
           const char e = tok[++i];
           out += e == 'n' ? '\n' : e == 't' ? '\t' : e;
@@ -92,7 +105,7 @@ struct Parser {
           cur.clear();
           continue;
         }
-        if (body[i] == '"') in_str = !in_str;
+        if (body[i] == '"' && !escaped(body, i)) in_str = !in_str;
         cur += body[i];
       }
       return v;
@@ -201,7 +214,12 @@ double Toml::get_double(const std::string& key, double def) const {
   if (v->is_array) type_error(key, *v, "a number");
   if (v->items[0].index() == 0) return double(std::get<int64_t>(v->items[0]));
   if (v->items[0].index() != 1) type_error(key, *v, "a number");
-  return std::get<double>(v->items[0]);
+  // inf and nan are TOML floats, but no setting means them (an infinite data.gen_hours
+  // would generate forever): refused here, for every key.
+  const double d = std::get<double>(v->items[0]);
+  if (!std::isfinite(d))
+    DIVA_FAIL(v->file.empty() ? source_ : v->file, ":", v->line, ": key '", key, "' must be a finite number, got ", d);
+  return d;
 }
 
 bool Toml::get_bool(const std::string& key, bool def) const {

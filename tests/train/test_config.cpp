@@ -157,3 +157,23 @@ TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {
   CHECK(b.find("badbase.toml:2: key 'train.steps' must be an integer") != std::string::npos);
   fs::remove_all(dir);
 }
+
+// Found by fuzz_toml (issue 18): to_toml wrote strings unescaped, so a path holding a
+// backslash read back as another path (and a stored config could fail to load); inf and
+// nan passed the range checks (data.gen_hours = inf generated forever).
+TEST_CASE("config: strings with escapes round-trip; inf, nan and control characters are refused", "[config]") {
+  const std::string text = "name = \"a\\\\nb \\\"q\\\" #x\\tz\"\n[data]\ndir = \"C:\\\\data\\\\\"  # a comment\n";
+  const TrainConfig c = TrainConfig::from_toml(Toml::parse(text, "esc.toml"));
+  CHECK(c.name == "a\\nb \"q\" #x\tz");
+  CHECK(c.data.dir == "C:\\data\\");
+  const TrainConfig r = TrainConfig::from_toml(Toml::parse(c.to_toml(), "to_toml"));
+  CHECK(r.name == c.name);
+  CHECK(r.data.dir == c.data.dir);
+  CHECK(r.to_toml() == c.to_toml());
+  for (const char* bad : {"[data]\ngen_hours = inf\n", "[optim]\nlr = nan\n", "[loss]\npose = inf\n"})
+    CHECK(error_of([&] { TrainConfig::from_toml(Toml::parse(bad, "b.toml")); }).find("must be a finite number") !=
+          std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse(std::string("name = \"a\0b\"\n", 13), "b.toml")); })
+            .find("control character 0") != std::string::npos);
+  CHECK(error_of([] { Toml::parse("name = \"a\"b\"\n", "b.toml"); }).find("unescaped quote") != std::string::npos);
+}

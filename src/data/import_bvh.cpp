@@ -110,8 +110,10 @@ Clip import_bvh(const std::string& path, const ImportOptions& opt, ImportReport*
       for (int d = 0; d < 3; ++d) o[d] = tk.number();
     } else if (t == "CHANNELS") {
       DIVA_CHECK(!stack.empty(), "import_bvh: ", path, ": line ", tk.line, ": CHANNELS outside a joint");
-      const int n = int(tk.number());
-      DIVA_CHECK(n >= 0 && n <= 6, "import_bvh: ", path, ": line ", tk.line, ": ", n, " channels, expected 0..6");
+      const double count = tk.number();  // checked before the cast: a huge count is no int
+      DIVA_CHECK(count >= 0 && count <= 6 && count == std::floor(count), "import_bvh: ", path, ": line ", tk.line, ": ",
+                 count, " channels, expected 0..6");
+      const int n = int(count);
       BvhJoint& j = joints[size_t(stack.back())];
       j.first_channel = channels;
       for (int i = 0; i < n; ++i) {

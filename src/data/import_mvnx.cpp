@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
+#include <cstdlib>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -19,6 +21,15 @@ namespace diva::data {
 using model::kNumSegments;
 
 namespace {
+
+// A small integer attribute (a version, an index): the number, or -1 when the text is not
+// one or is out of int range (std::atoi's overflow is undefined).
+int small_int(const char* s) {
+  char* end = nullptr;
+  errno = 0;
+  const long v = std::strtol(s, &end, 10);
+  return end != s && errno == 0 && v >= -1000000 && v <= 1000000 ? int(v) : -1;
+}
 
 std::string local_name(const char* n) {
   const char* c = std::strrchr(n, ':');
@@ -93,13 +104,13 @@ struct MvnxParser {
     const std::string name = local_name(name_c);
     if (name == "mvnx") {
       const char* v = attr(atts, "version");
-      version = v ? std::atoi(v) : 0;
+      version = v ? small_int(v) : 0;
       if (version != 3 && version != 4) fail(std::string("MVNX version '") + (v ? v : "") + "', expected 3 or 4");
     } else if (name == "subject") {
       const char* fr = attr(atts, "frameRate");
       if (!fr) return fail("<subject> has no frameRate attribute");
       fps = std::atof(fr);
-      if (!(fps > 0)) fail(std::string("frameRate '") + fr + "' is not a positive number");
+      if (!(fps > 0 && fps <= 1e5)) fail(std::string("frameRate '") + fr + "' is not a positive rate (at most 100 kHz)");
       if (const char* l = attr(atts, "label")) subject_label = l;
       if (const char* c = attr(atts, "configuration")) configuration = c;
     } else if (name == "segments") {
@@ -117,7 +128,7 @@ struct MvnxParser {
     } else if (name == "contactDefinition" && in_contact_def) {
       const char* l = attr(atts, "label");
       const char* ix = attr(atts, "index");
-      const int i = ix ? std::atoi(ix) : int(contact_map.size());
+      const int i = ix ? small_int(ix) : int(contact_map.size());
       if (i < 0 || i > 64) return fail("contactDefinition index out of range");
       if (int(contact_map.size()) <= i) contact_map.resize(size_t(i) + 1, -1);
       const auto& names = heel_toe_names();

@@ -185,6 +185,23 @@ TEST_CASE("mvnx: malformed and incomplete files are clear errors", "[import]") {
   MvnxWriteOptions v;
   v.version = 2;
   CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "v2.mvnx", v)), Catch::Contains("version"));
+  // Integers past int and rates past reason are errors, not undefined conversions.
+  v.version = 4;
+  {
+    std::ifstream in2(mvnx_file(c, "big.mvnx", v));
+    std::stringstream s2;
+    s2 << in2.rdbuf();
+    for (const auto& [from, to] : {std::pair<std::string, std::string>{"mvnx version=\"4\"", "mvnx version=\"99999999999999\""},
+                                   {"frameRate=\"60\"", "frameRate=\"1e999\""}}) {
+      std::string text = s2.str();
+      REQUIRE(text.find(from) != std::string::npos);
+      text.replace(text.find(from), from.size(), to);
+      const std::string t = tmp_path("big_edit.mvnx");
+      std::ofstream(t) << text;
+      INFO(to);
+      CHECK_THROWS_AS(import_mvnx(t), diva::Error);
+    }
+  }
   CHECK_THROWS_AS(import_mvnx(tmp_path("missing.mvnx")), diva::Error);
 }
 
@@ -231,6 +248,11 @@ TEST_CASE("bvh: wrong names, hierarchy and numbers are errors", "[import]") {
   };
   CHECK_THROWS_WITH(import_bvh(variant("JOINT Chest2", "JOINT Spine2", "name.bvh")), Catch::Contains("Spine2"));
   CHECK_THROWS_WITH(import_bvh(variant("Frames: ", "Frames: x", "frames.bvh")), Catch::Contains("not a number"));
+  // Found by fuzz_bvh (issue 18): a channel count beyond int was cast first (undefined
+  // behaviour), checked after.
+  CHECK_THROWS_WITH(import_bvh(variant("CHANNELS 3", "CHANNELS 3016670000", "channels.bvh")),
+                    Catch::Contains("3.01667e+09 channels, expected 0..6"));
+  CHECK_THROWS_WITH(import_bvh(variant("CHANNELS 3", "CHANNELS 2.5", "channels2.bvh")), Catch::Contains("channels"));
   {
     const std::string p = tmp_path("short.bvh");
     std::ofstream(p) << text.substr(0, text.size() - 200);

@@ -10,12 +10,17 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 build="${1:-build-fuzz}"
 out="${OUT:-fuzz-smoke}"
+rm -rf "$out"
 if [ ! -f "$build/CMakeCache.txt" ]; then
   CC=clang-14 CXX=clang++-14 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DDIVA_FUZZ=ON \
     -DDIVA_BUILD_TESTS=OFF -DDIVA_BUILD_BENCH=OFF > /dev/null
 fi
-nice -n 10 cmake --build "$build" --target fuzzers -j2 2>&1 | grep -E "error|warning: .*\[-W" || true
-test -x "$build/fuzz_c_api" || { echo "fuzz_smoke: the fuzz build failed" >&2; exit 1; }
+mkdir -p "$out"
+if ! nice -n 10 cmake --build "$build" --target fuzzers -j2 > "$out/build.log" 2>&1; then
+  grep -E "error" "$out/build.log" | head -20 >&2
+  echo "fuzz_smoke: the fuzz build failed (log: $out/build.log)" >&2
+  exit 1
+fi
 
 export ASAN_OPTIONS="detect_leaks=1:allocator_may_return_null=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
@@ -25,7 +30,7 @@ export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 # the C API, which runs a network per frame, are the slow ones).
 declare -A runs=([mvnx]=1000 [bvh]=4000 [clip]=600 [checkpoint]=300 [checkpoint_image]=200
                  [tracker_csv]=10000 [toml]=10000 [c_api]=150)
-rm -rf "$out"
+rm -rf "$out/new" "$out/artifacts"
 fail=0
 for t in mvnx bvh clip checkpoint checkpoint_image tracker_csv toml c_api; do
   seeds="fuzz/corpus/$t"

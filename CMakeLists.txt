@@ -43,6 +43,13 @@ if(DIVA_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Fuzz targets (fuzz/, cmake/DivaFuzz.cmake): a clang build with libFuzzer + ASan + UBSan.
+option(DIVA_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; a build of its own)" OFF)
+if(DIVA_FUZZ)
+  set(DIVA_FUZZ_STAGE flags)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/cmake/DivaFuzz.cmake)
+endif()
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 # HDF5's C library. A cross build whose target HDF5 headers cannot be installed beside the
@@ -208,6 +215,12 @@ endif()
 
 if(TARGET bench_latency)
   target_compile_definitions(bench_latency PRIVATE DIVA_BENCH_SOURCE_DIR="${DIVA_ROOT}")
+  # --help prints the usage and runs nothing (issue 18: it used to run the whole benchmark).
+  if(DIVA_BUILD_TESTS)
+    add_test(NAME bench_latency_help COMMAND bench_latency --help)
+    set_tests_properties(bench_latency_help PROPERTIES TIMEOUT 20
+      PASS_REGULAR_EXPRESSION "^usage: bench_latency" FAIL_REGULAR_EXPRESSION "RESULT|median")
+  endif()
 endif()
 
 # The runtime tests: the untrained fixtures generated above, an embedded copy of one, and
@@ -226,4 +239,9 @@ if(DIVA_BUILD_TESTS AND DIVA_HAVE_runtime AND TARGET test_runtime)
   add_dependencies(c_api_test diva_untrained_models)
   add_test(NAME c_api_test COMMAND c_api_test ${DIVA_UNTRAINED_CHECKPOINT} ${DIVA_UNTRAINED_CALIB})
   set_tests_properties(c_api_test PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
+endif()
+
+if(DIVA_FUZZ)
+  set(DIVA_FUZZ_STAGE targets)
+  include(${DIVA_ROOT}/cmake/DivaFuzz.cmake)
 endif()

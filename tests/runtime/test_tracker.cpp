@@ -2,11 +2,14 @@
 // held samples, time jumps, resampling, fuzzed input, embedded weights, calibration.
 #include <catch2/catch.hpp>
 
+#include <hdf5.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <limits>
 
@@ -338,7 +341,7 @@ TEST_CASE("runtime: fuzzed input never gives a NaN or an exception", "[runtime]"
         else if (u < 0.16) d.acceleration[1] = 1e30;
         else if (u < 0.18) d.position[0] = -1e300;
         else if (u < 0.20) d.rotation[2] = std::numeric_limits<double>::infinity();
-        else if (u < 0.25) d.rotation[0] *= 3.0;  // unnormalised: fine, normalised
+        else if (u < 0.25) d.rotation[0] *= 3.0;  // far from unit length: held
       }
       const TrackerPose& p = tr.push(f);
       INFO("push " << i << " status " << p.status);
@@ -349,9 +352,79 @@ TEST_CASE("runtime: fuzzed input never gives a NaN or an exception", "[runtime]"
       seen |= p.status;
     }
     // The fuzz reached every kind of imperfect input.
-    for (const uint32_t flag : {uint32_t(kHeldHead), uint32_t(kHeldLeftHand), uint32_t(kHeldRightHand),
+    for (const uint32_t flag : {uint32_t(kHeldHead), uint32_t(kRotationNotUnit), uint32_t(kHeldLeftHand), uint32_t(kHeldRightHand),
                                 uint32_t(kRestarted), uint32_t(kRepeated), uint32_t(kIgnored), uint32_t(kWarmingUp)})
       CHECK((seen & flag) != 0);
+  }
+}
+
+// Issue 18: (1e200, 0, 0, 0) passed the old checks (its norm overflows to inf > 1e-6) and
+// pushed the model into fallback; quaternions scaled by 1e-4 .. 1e4 were taken as they
+// were. Both are held now, flagged kHeld* and kRotationNotUnit; so are positions and
+// accelerations whose norm would overflow.
+TEST_CASE("runtime: huge, tiny and far-from-unit quaternions are held, overflow-safe", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  Tracker tr = make();
+  for (int t = 0; t < 40; ++t) tr.push(frames[size_t(t)]);
+  int t = 40;
+  for (const double scale : {1e200, 1e4, 3.0, 1.2, 0.8, 1e-4, 1e-200}) {
+    TrackerFrame f = frames[size_t(t++)];
+    for (double& c : f.device[0].rotation) c *= scale;
+    const TrackerPose p = tr.push(f);
+    INFO("head quaternion scaled by " << scale << ", status " << p.status);
+    CHECK((p.status & kHeldHead) != 0);
+    CHECK((p.status & kRotationNotUnit) != 0);
+    CHECK((p.status & kModelFallback) == 0);
+    CHECK(diva::test::pose_finite(p));
+    for (int k = 0; k < 3; ++k) CHECK(p.joint[model::Head].position[k] == Approx(frames[39].device[0].position[k]).margin(1e-4));
+  }
+  // Within 5 % of unit length: normalised and used.
+  for (const double scale : {1.04, 0.96}) {
+    TrackerFrame f = frames[size_t(t++)];
+    for (double& c : f.device[1].rotation) c *= scale;
+    const TrackerPose p = tr.push(f);
+    INFO("left-hand quaternion scaled by " << scale);
+    CHECK((p.status & (kHeldLeftHand | kRotationNotUnit | kModelFallback)) == 0);
+  }
+  // Positions and accelerations whose squared norm overflows are held too.
+  TrackerFrame f = frames[size_t(t++)];
+  f.device[2].position[0] = 1e200;
+  f.device[1].acceleration[2] = -1e300;
+  const TrackerPose p = tr.push(f);
+  CHECK((p.status & (kHeldLeftHand | kHeldRightHand)) == (kHeldLeftHand | kHeldRightHand));
+  CHECK((p.status & (kRotationNotUnit | kModelFallback)) == 0);
+  CHECK(diva::test::pose_finite(p));
+}
+
+// Issue 18: at 1e17 s consecutive frames 1/60 s apart round to the same double (the
+// spacing of doubles there is 16 s), so every push came back kRepeated, forever. Beyond
+// the stated range the history restarts at every frame (a fresh start-up pose each time).
+TEST_CASE("runtime: timestamps past the stated range restart instead of repeating", "[runtime]") {
+  const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
+  for (const double origin : {1e17, -1e17, 2 * kTrackerMaxTime}) {
+    Tracker tr = make();
+    for (int t = 0; t < 40; ++t) {
+      TrackerFrame f = frames[size_t(t)];
+      f.time = origin + f.time;
+      const TrackerPose p = tr.push(f);
+      INFO("origin " << origin << ", frame " << t << ", status " << p.status);
+      CHECK((p.status & kRepeated) == 0);
+      CHECK(p.ticks == 1);
+      CHECK(bool(p.status & kRestarted) == (t > 0));
+      CHECK(diva::test::pose_finite(p));
+      for (int k = 0; k < 3; ++k) CHECK(p.joint[model::Head].position[k] == Approx(f.device[0].position[k]).margin(1e-4));
+    }
+  }
+  // Inside the range (Unix time in seconds, say) the clock runs as anywhere else.
+  Tracker a = make(), b = make();
+  for (int t = 0; t < 60; ++t) {
+    TrackerFrame f = frames[size_t(t)];
+    const TrackerPose pa = a.push(f);
+    f.time += 1.7e9;
+    const TrackerPose pb = b.push(f);
+    INFO("frame " << t);
+    CHECK(pb.ticks == pa.ticks);
+    CHECK(pb.status == pa.status);
   }
 }
 
@@ -426,9 +499,64 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
     CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("model.arch is avatarposer"));
     std::filesystem::remove(path);
   }
+  {
+    // Damaged or hostile checkpoints (issue 18), each a copy of the untrained one changed
+    // with the raw HDF5 API: a NaN weight, a zero input std, a hard-link cycle, and a
+    // stored config whose model would need far more than the file holds.
+    const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_tampered.h5").string();
+    auto tampered = [&](const std::function<void(hid_t)>& change) {
+      std::filesystem::copy_file(untrained_checkpoint(), path, std::filesystem::copy_options::overwrite_existing);
+      const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+      REQUIRE(f >= 0);
+      change(f);
+      H5Fclose(f);
+      return path;
+    };
+    auto overwrite = [](hid_t f, const char* name, float value) {
+      const hid_t ds = H5Dopen2(f, name, H5P_DEFAULT);
+      REQUIRE(ds >= 0);
+      const hid_t space = H5Dget_space(ds);
+      std::vector<float> v(size_t(H5Sget_simple_extent_npoints(space)));
+      H5Dread(ds, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+      v[0] = value;
+      H5Dwrite(ds, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+      H5Sclose(space);
+      H5Dclose(ds);
+    };
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([&](hid_t f) { overwrite(f, "/model/blend/encoder/layers/0/linear1/weight", NAN); })),
+                      Catch::Contains("model/blend/encoder/layers/0/linear1/weight holds a NaN or Inf at element 0"));
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([&](hid_t f) { overwrite(f, "/model/std_traj", 0.f); })),
+                      Catch::Contains("stored input statistics are unusable"));
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([](hid_t f) {
+                        H5Lcreate_hard(f, "/model/proj", f, "/model/proj/uc/loop", H5P_DEFAULT, H5P_DEFAULT);
+                      })),
+                      Catch::Contains("/model/proj/uc/loop links to the object already reached as /model/proj"));
+    CHECK_THROWS_WITH(Tracker::from_file(tampered([](hid_t f) {
+                        const std::string text = "name = \"huge\"\n[model]\ndim = 65536\nheads = 8\nlayers = 1024\n";
+                        H5Adelete(f, "config");
+                        const hid_t type = H5Tcopy(H5T_C_S1);
+                        H5Tset_size(type, text.size());
+                        const hid_t space = H5Screate(H5S_SCALAR);
+                        const hid_t a = H5Acreate2(f, "config", type, space, H5P_DEFAULT, H5P_DEFAULT);
+                        H5Awrite(a, type, text.data());
+                        H5Aclose(a), H5Sclose(space), H5Tclose(type);
+                      })),
+                      Catch::Contains("parameters, more than the"));
+    std::filesystem::remove(path);
+  }
   TrackerOptions o;
   o.fps = 0;
   CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps"));
+  // One push's work is bounded: at most fps x max_gap ticks, 64 forwards.
+  o = TrackerOptions{};
+  o.fps = 5000;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps 5000 must be in (0, 1000]"));
+  o = TrackerOptions{};
+  o.max_gap = 1e6;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("max_gap"));
+  o = TrackerOptions{};
+  o.max_forwards_per_push = 1000;
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("max_forwards_per_push"));
   Tracker tr = make();
   double off[kTrackerJoints][3] = {};
   off[3][1] = std::nan("");

@@ -186,3 +186,12 @@ if(DIVA_BUILD_TESTS AND DIVA_HAVE_runtime AND TARGET test_runtime)
   add_test(NAME c_api_test COMMAND c_api_test ${DIVA_UNTRAINED_CHECKPOINT} ${DIVA_UNTRAINED_CALIB})
   set_tests_properties(c_api_test PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
 endif()
+
+# The ONNX export under ONNX Runtime (tests/runtime/test_onnx.cpp's hidden case): needs
+# Node.js with tools/web's npm packages (tools/web/install.sh) and python3-onnx; without
+# them it prints "SKIPPED: <why>" and ctest reports it skipped.
+if(DIVA_BUILD_TESTS AND TARGET test_runtime)
+  add_test(NAME onnx_runtime_equality COMMAND test_runtime "[onnxruntime]" WORKING_DIRECTORY ${DIVA_ROOT})
+  set_tests_properties(onnx_runtime_equality PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2"
+    SKIP_REGULAR_EXPRESSION "SKIPPED: ")
+endif()

@@ -59,6 +59,10 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber);
   app.add_option("--fps", opt.fps, "the model's frame rate; other input rates are resampled to it");
   app.add_option("--max-gap", opt.max_gap, "seconds: a longer gap in the input restarts the history");
+  std::string windows_out;
+  app.add_option("--windows", windows_out,
+                 "write the network's inputs and outputs of every tick into this folder (checks an ONNX export of the "
+                 "same checkpoint: tools/web/onnx_run.mjs)");
   app.add_flag("--csv-header", header, "print the tracker CSV header and exit");
   CLI11_PARSE(app, argc, argv);
   if (header) {
@@ -72,8 +76,11 @@ int main(int argc, char** argv) {
   try {
     const bool stream = input == "-";
     if (stream && csv_out.empty()) csv_out = "-";
-    if (csv_out.empty() && bvh_out.empty() && clip_out.empty())
-      throw diva::Error("nothing to write: give --csv, --bvh or --clip");
+    if (csv_out.empty() && bvh_out.empty() && clip_out.empty() && windows_out.empty())
+      throw diva::Error("nothing to write: give --csv, --bvh, --clip or --windows");
+    if (!windows_out.empty() && opt.sample_z)
+      throw diva::Error("--windows: the ONNX export computes z = 0; drop --sample-z");
+    opt.keep_window = !windows_out.empty();
     const bool to_stdout = csv_out == "-";
     FILE* log = to_stdout ? stderr : stdout;
 
@@ -135,8 +142,11 @@ int main(int argc, char** argv) {
     for (int j = 0; j < diva::kTrackerJoints; ++j)
       for (int k = 0; k < 3; ++k) seq.skeleton(j, k) = s[j][k];
     int64_t n_frames = 0, flagged = 0;
+    std::vector<diva::NetworkWindow> windows;
     auto run = [&](const diva::TrackerFrame& f) {
       const diva::TrackerPose& p = tracker.push(f);
+      if (opt.keep_window && p.ticks > 0 && tracker.last_window() && tracker.last_window()->time == p.time)
+        windows.push_back(*tracker.last_window());
       ++n_frames;
       if (p.status & ~uint32_t(diva::kWarmingUp)) ++flagged;
       if (csv) {
@@ -176,6 +186,10 @@ int main(int argc, char** argv) {
     if (!bvh_out.empty() && !seq.poses.empty()) {
       diva::runtime::write_bvh(bvh_out, seq);
       std::fprintf(log, "divatrack: wrote %s (%zu frames)\n", bvh_out.c_str(), seq.poses.size());
+    }
+    if (!windows_out.empty()) {
+      diva::runtime::write_network_windows(windows_out, windows);
+      std::fprintf(log, "divatrack: wrote %zu network windows to %s\n", windows.size(), windows_out.c_str());
     }
     if (!clip_out.empty() && !seq.poses.empty()) {
       diva::data::write_clip(clip_out, diva::runtime::clip_from_poses(seq, "divatrack"));

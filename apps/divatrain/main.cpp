@@ -1,6 +1,7 @@
 // divatrain: training front end. Parsing and printing only; the work is library calls.
 //   divatrain train --config configs/quick.toml [--data DIR] [--out DIR] [--resume [CKPT]] [--set key=value ...]
 //   divatrain calib --config configs/quick.toml
+//   divatrain export CKPT model.onnx
 //   divatrain demo
 #include <CLI/CLI.hpp>
 
@@ -11,6 +12,7 @@
 #include "nn/error.h"
 #include "nn/gemm.h"
 #include "train/copy_task.h"
+#include "train/onnx_file.h"
 #include "train/trainer.h"
 
 namespace {
@@ -86,6 +88,17 @@ int run_calib(const train::TrainConfig& cfg) {
   return 0;
 }
 
+int run_export(const std::string& checkpoint, const std::string& out) {
+  const train::OnnxFileSummary s = train::export_onnx_file(checkpoint, out);
+  std::printf("wrote %s: ONNX opset %ld, %ld nodes, %.2f M weights, %.2f MB (config '%s', step %ld)\n", s.path.c_str(),
+              long(s.opset), long(s.nodes), double(s.weights) / 1e6, double(s.bytes) / 1e6, s.config_name.c_str(),
+              long(s.step));
+  std::printf("  inputs:  x_proj, x_traj (batch, 29, 81); prev_lower_proj, prev_lower_traj (batch, 29, 72); "
+              "traj_to_proj (batch, 3, 3)\n  outputs: full (batch, 207), contact (batch, 2); lower_proj, lower_traj "
+              "(batch, 29, 72)\n  (docs/USER_GUIDE.md, \"Deploying through ONNX\")\n");
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -108,6 +121,10 @@ int main(int argc, char** argv) {
   common(ca);
   CLI::App* da = app.add_subcommand("data", "generate the config's dataset when it is missing (what train does first)");
   common(da);
+  std::string ex_ckpt, ex_out;
+  CLI::App* ex = app.add_subcommand("export", "write a checkpoint's per-window network as an ONNX model (opset 17)");
+  ex->add_option("checkpoint", ex_ckpt, "F-Model checkpoint (e.g. runs/quick/best.h5)")->required()->check(CLI::ExistingFile);
+  ex->add_option("output", ex_out, "ONNX file to write (e.g. model.onnx)")->required();
   train::CopyTaskOptions demo;
   CLI::App* d = app.add_subcommand("demo", "learning test of the autograd layer (seq2seq copy task)");
   d->add_option("--steps", demo.steps, "training steps")->check(CLI::PositiveNumber);
@@ -123,6 +140,7 @@ int main(int argc, char** argv) {
   }
   try {
     if (d->parsed()) return run_demo(demo);
+    if (ex->parsed()) return run_export(ex_ckpt, ex_out);
     const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
     if (tr->parsed()) return run_train(cfg, resume);
     if (ca->parsed()) return run_calib(cfg);

@@ -1,5 +1,6 @@
 #include "model/networks.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "nn/ops/elementwise.h"
@@ -49,6 +50,11 @@ Tensor ConvDecoder::forward(const Tensor& h) {
   Tensor c = ops::transpose(h, 1, 2);  // (B, d, T)
   c = conv2->forward(ops::tanh(bn->forward(conv1->forward(c))));
   return ops::transpose(c, 1, 2);
+}
+
+std::pair<int64_t, int64_t> ConvDecoder::last_frame_rows(int64_t T) const {
+  const int64_t K = conv1->options.kernel, P = conv1->options.padding, t = T - 1;
+  return {std::max<int64_t>(0, t - P), std::min<int64_t>(T, t - P + K)};
 }
 
 UCModel::UCModel(const NetOptions& o, Rng& rng) : Module("UCModel") {

@@ -12,6 +12,7 @@
 // 6D is the first two columns of the rotation matrix, [c0.xyz, c1.xyz].
 #include <memory>
 #include <string>
+#include <utility>
 
 #include "nn/layers.h"
 #include "nn/transformer.h"
@@ -57,6 +58,9 @@ class ConvDecoder : public nn::Module {
  public:
   ConvDecoder(int64_t in, int64_t hidden, int64_t out, int64_t kernel, nn::Rng& rng);
   nn::Tensor forward(const nn::Tensor& h);
+  // The input rows [first, last) of a T-frame window that the last output frame reads:
+  // the last kernel / 2 + 1 frames (live inference computes only that frame).
+  std::pair<int64_t, int64_t> last_frame_rows(int64_t T) const;
   std::shared_ptr<nn::Conv1d> conv1, conv2;
   std::shared_ptr<nn::BatchNorm1d> bn;
 };

@@ -4,12 +4,15 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 
 #include "data/derive.h"
 #include "data/import.h"
 #include "nn/error.h"
+#include "nn/file_io.h"
 
 namespace diva::runtime {
 
@@ -236,6 +239,86 @@ data::Clip clip_from_poses(const PoseSequence& seq, const std::string& name) {
   data::derive_free_acc(c);
   c.contacts_derived = true;
   return c;
+}
+
+const std::vector<WindowTensor>& network_window_inputs() {
+  using W = NetworkWindow;
+  static const std::vector<WindowTensor> v = {{"x_proj", {W::kFrames, W::kFeatures}},
+                                              {"x_traj", {W::kFrames, W::kFeatures}},
+                                              {"prev_lower_proj", {W::kFrames, W::kLower}},
+                                              {"prev_lower_traj", {W::kFrames, W::kLower}},
+                                              {"traj_to_proj", {3, 3}}};
+  return v;
+}
+
+const std::vector<WindowTensor>& network_window_outputs() {
+  using W = NetworkWindow;
+  static const std::vector<WindowTensor> v = {{"full", {W::kFull}},
+                                              {"contact", {2}},
+                                              {"lower_proj", {W::kFrames, W::kLower}},
+                                              {"lower_traj", {W::kFrames, W::kLower}}};
+  return v;
+}
+
+namespace {
+void append(std::vector<float>& out, const float* p, size_t n) { out.insert(out.end(), p, p + n); }
+
+// float32 little-endian bytes of values, whatever the host's byte order.
+void append_le(std::string& out, const std::vector<float>& values) {
+  for (float f : values) {
+    uint32_t u;
+    std::memcpy(&u, &f, 4);
+    for (int k = 0; k < 4; ++k) out += char((u >> (8 * k)) & 0xff);
+  }
+}
+
+std::string shapes_json(const std::vector<WindowTensor>& ts) {
+  std::string s = "[";
+  for (size_t i = 0; i < ts.size(); ++i) {
+    s += std::string(i ? ", " : "") + "{\"name\": \"" + ts[i].name + "\", \"dims\": [";
+    for (size_t k = 0; k < ts[i].dims.size(); ++k) s += (k ? ", " : "") + std::to_string(ts[i].dims[k]);
+    s += "]}";
+  }
+  return s + "]";
+}
+}  // namespace
+
+std::vector<float> window_inputs(const NetworkWindow& w) {
+  std::vector<float> v;
+  append(v, &w.x_proj[0][0], sizeof w.x_proj / sizeof(float));
+  append(v, &w.x_traj[0][0], sizeof w.x_traj / sizeof(float));
+  append(v, &w.prev_lower_proj[0][0], sizeof w.prev_lower_proj / sizeof(float));
+  append(v, &w.prev_lower_traj[0][0], sizeof w.prev_lower_traj / sizeof(float));
+  append(v, &w.traj_to_proj[0][0], 9);
+  return v;
+}
+
+std::vector<float> window_outputs(const NetworkWindow& w) {
+  std::vector<float> v;
+  append(v, w.full, NetworkWindow::kFull);
+  append(v, w.contact, 2);
+  append(v, &w.lower_proj[0][0], sizeof w.lower_proj / sizeof(float));
+  append(v, &w.lower_traj[0][0], sizeof w.lower_traj / sizeof(float));
+  return v;
+}
+
+void write_network_windows(const std::string& dir, const std::vector<NetworkWindow>& windows) {
+  DIVA_CHECK(!windows.empty(), dir, ": no network windows to write");
+  for (size_t i = 0; i < windows.size(); ++i)
+    DIVA_CHECK(!windows[i].sampled_z, dir, ": window ", i, " drew z (sample_z); the ONNX export computes z = 0");
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  DIVA_CHECK(!ec, dir, ": cannot create the folder: ", ec.message());
+  std::string in, out;
+  for (const NetworkWindow& w : windows) {
+    append_le(in, window_inputs(w));
+    append_le(out, window_outputs(w));
+  }
+  nn::write_file_atomically(dir + "/inputs.f32", in);
+  nn::write_file_atomically(dir + "/outputs.f32", out);
+  nn::write_file_atomically(dir + "/case.json", "{\"windows\": " + std::to_string(windows.size()) +
+                                                    ",\n \"inputs\": " + shapes_json(network_window_inputs()) +
+                                                    ",\n \"outputs\": " + shapes_json(network_window_outputs()) + "}\n");
 }
 
 }  // namespace diva::runtime

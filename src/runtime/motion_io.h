@@ -1,6 +1,7 @@
 #pragma once
 // Getting tracker frames into a diva::Tracker and poses out of it, for apps/divatrack and
-// the tests: tracker CSV (file or a stream), clips, pose CSV, BVH and clip export.
+// the tests: tracker CSV (file or a stream), clips, pose CSV, BVH and clip export, and the
+// network windows that check an ONNX deployment.
 //
 // Tracker CSV: one frame a line, 31 comma-separated columns
 //   time, then for head, lhand, rhand: px py pz qw qx qy qz ax ay az
@@ -49,6 +50,22 @@ struct PoseSequence {
 };
 
 void write_bvh(const std::string& path, const PoseSequence& seq);
+
+// Network windows (Tracker::last_window() of every tick), the files that check an ONNX
+// export of the same checkpoint on the same windows (tools/web/onnx_run.mjs; `divatrack
+// --windows`): dir/case.json names the inputs and outputs with their shapes (without the
+// batch), in order; dir/inputs.f32 and dir/outputs.f32 hold each window's inputs and this
+// runtime's outputs in that order, float32 little-endian. Refuses windows whose z was drawn.
+struct WindowTensor {
+  const char* name;
+  std::vector<int> dims;
+};
+const std::vector<WindowTensor>& network_window_inputs();   // x_proj, x_traj, prev_lower_*, traj_to_proj
+const std::vector<WindowTensor>& network_window_outputs();  // full, contact, lower_proj, lower_traj
+void write_network_windows(const std::string& dir, const std::vector<NetworkWindow>& windows);
+// A window's inputs / outputs, flattened in the order above.
+std::vector<float> window_inputs(const NetworkWindow& w);
+std::vector<float> window_outputs(const NetworkWindow& w);
 // The predicted motion as a clip (data::write_clip validates and writes it): segment
 // poses, contacts thresholded at 0.5, accelerations derived from the motion (flagged, as
 // are the contacts), one category "predicted".

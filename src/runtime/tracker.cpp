@@ -68,19 +68,12 @@ Quat slerp(Quat a, Quat b, double t) {
   return (std::sin((1 - t) * th) * a + std::sin(t * th) * b) / std::sin(th);
 }
 
-// The rows of a T-frame window that the last frame of `dec` reads: [first, last), the
-// last k/2 + 1 frames for a kernel k padded by k/2.
-std::pair<int64_t, int64_t> decoder_last_rows(const model::ConvDecoder& dec, int64_t T) {
-  const int64_t K = dec.conv1->options.kernel, P = dec.conv1->options.padding, t = T - 1;
-  return {std::max<int64_t>(0, t - P), std::min<int64_t>(T, t - P + K)};
-}
-
 // The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
 // Conv1d 1): live inference returns only the newest frame of the B-Model, so this is 1/T
 // of the decoder's work. conv1 is conv1d's own inference arithmetic for that frame
 // (ops::conv1d_packed_frames); the rest is ConvDecoder::forward's in eval mode, summed in
 // double. h holds rows [row0, T) of the window (d values each), row0 at most
-// decoder_last_rows' first.
+// ConvDecoder::last_frame_rows' first.
 void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t row0, int64_t T, int64_t d,
                         float* out) {
   const nn::Conv1d& c1 = *dec.conv1;
@@ -201,6 +194,7 @@ struct Tracker::Impl {
 
   Tensor xp, xt, lp, lt, D;  // (1, T, 81) x2, (1, T, 72) x2, (1, 3, 3): reused every tick
   Forward fwd;               // the network's outputs of the newest tick
+  std::unique_ptr<NetworkWindow> window;  // with opt.keep_window: its inputs and outputs
   TrackerPose pose;          // returned by reference
   bool has_pose = false;
 
@@ -244,6 +238,7 @@ struct Tracker::Impl {
     has_prev = false;
     has_pose = false;
     zrng.reseed(opt.seed);
+    window.reset();
     pose = TrackerPose{};
   }
 
@@ -354,6 +349,7 @@ struct Tracker::Impl {
     }
     in.traj_to_proj = D;
     forward(in, fwd);
+    if (opt.keep_window) keep(tick_time, draw);
 
     const Forward& out = fwd;
     const float* full = out.full;
@@ -392,6 +388,26 @@ struct Tracker::Impl {
     return true;
   }
 
+  void keep(double tick_time, bool sampled_z) {
+    static_assert(NetworkWindow::kFrames == kWindow && NetworkWindow::kFeatures == kFeatureDim &&
+                      NetworkWindow::kLower == kLowerDim && NetworkWindow::kFull == data::kFullDim,
+                  "NetworkWindow's sizes are the network's");
+    if (!window) window = std::make_unique<NetworkWindow>();
+    NetworkWindow& w = *window;
+    auto copy = [](const Tensor& t, float* dst) { std::copy(t.data<float>(), t.data<float>() + t.numel(), dst); };
+    copy(xp, &w.x_proj[0][0]);
+    copy(xt, &w.x_traj[0][0]);
+    copy(lp, &w.prev_lower_proj[0][0]);
+    copy(lt, &w.prev_lower_traj[0][0]);
+    copy(D, &w.traj_to_proj[0][0]);
+    std::copy(fwd.full, fwd.full + data::kFullDim, w.full);
+    std::copy(fwd.contact, fwd.contact + 2, w.contact);
+    copy(fwd.proj.lower, &w.lower_proj[0][0]);
+    copy(fwd.traj.lower, &w.lower_traj[0][0]);
+    w.sampled_z = sampled_z;
+    w.time = tick_time;
+  }
+
   // FModel::forward at inference, for the newest frame: the two P-Models (on two threads
   // when asked: they share nothing until the B-Model, §3.7, so at batch 1 this beats
   // splitting each small product), then the B-Model's encoder and the last frame of its
@@ -416,7 +432,7 @@ struct Tracker::Impl {
                                           1);  // (1, 3T, d) as BModel::forward
     // The decoders read the first T rows, and their last frame only the rows its kernel
     // covers (15 of 87 in the paper config): the last encoder layer runs for those alone.
-    const auto rf = decoder_last_rows(*b.full_dec, kWindow), rc = decoder_last_rows(*b.contact_dec, kWindow);
+    const auto rf = b.full_dec->last_frame_rows(kWindow), rc = b.contact_dec->last_frame_rows(kWindow);
     const int64_t r0 = std::min(rf.first, rc.first), r1 = std::max(rf.second, rc.second);
     const Tensor h = b.encoder->forward_rows(tokens, Tensor(), r0, r1);
     const int64_t d = h.size(2);
@@ -591,6 +607,8 @@ const TrackerPose& Tracker::push(const TrackerFrame& frame) {
 }
 
 void Tracker::reset() { impl_->reset(); }
+
+const NetworkWindow* Tracker::last_window() const { return impl_->window.get(); }
 
 TrackerInfo Tracker::info() const {
   TrackerInfo i;

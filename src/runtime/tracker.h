@@ -100,6 +100,25 @@ struct TrackerOptions {
   // enter the window, and the lower-body feedback restarts from zero (as if dropped, in
   // distribution after §3.5's 90 % dropout).
   int max_forwards_per_push = 2;
+  // Keep the network's inputs and outputs of the newest tick (last_window()).
+  bool keep_window = false;
+};
+
+// The network's inputs and outputs at one model tick: exactly what the checkpoint's ONNX
+// export (`divatrain export`, docs/USER_GUIDE.md) takes and gives for one window, so a
+// deployment of that file can be checked against this runtime on the same windows.
+struct NetworkWindow {
+  static constexpr int kFrames = 29, kFeatures = 81, kLower = 72, kFull = 207;
+  // Inputs: raw features in R_proj / R_traj, the fed-back lower bodies re-expressed in
+  // this window's frames (zeros when there is no history), R_traj -> R_proj.
+  float x_proj[kFrames][kFeatures], x_traj[kFrames][kFeatures];
+  float prev_lower_proj[kFrames][kLower], prev_lower_traj[kFrames][kLower];
+  float traj_to_proj[3][3];
+  // Outputs: the newest frame's body (R_proj) and contacts, the P-Models' lower bodies.
+  float full[kFull], contact[2];
+  float lower_proj[kFrames][kLower], lower_traj[kFrames][kLower];
+  bool sampled_z = false;  // z was drawn (sample_z): the export's z = 0 does not describe this tick
+  double time = 0;         // the tick
 };
 
 struct TrackerInfo {
@@ -137,6 +156,10 @@ class Tracker {
   const TrackerPose& push(const TrackerFrame& frame);
   // Forgets the history (the next push starts up again); keeps weights and skeleton.
   void reset();
+
+  // With TrackerOptions::keep_window, the newest tick the network ran for; else null
+  // (also before the first run).
+  const NetworkWindow* last_window() const;
 
   TrackerInfo info() const;
   const TrackerOptions& options() const;

@@ -1,0 +1,36 @@
+#include "train/onnx_file.h"
+
+#include "model/onnx_export.h"
+#include "nn/file_io.h"
+#include "train/model_io.h"
+
+namespace diva::train {
+
+OnnxFileSummary export_onnx_file(const std::string& checkpoint, const std::string& out) {
+  const LoadedFModel lm = load_fmodel(checkpoint);
+  model::OnnxExportOptions o;
+  o.use_contacts = lm.config.cvae.use_contacts;
+  o.info.producer_version = "0.1.0";
+  o.info.doc = "DivaTrack F-Model (Yang et al., EG 2024) per-window inference, z = 0: see docs/USER_GUIDE.md";
+  const data::FeatureOptions features{data::FeatureOptions{}.traj_min_disp, lm.config.data.accel};
+  o.info.metadata = {{"diva.config", lm.config.to_toml()},
+                     {"diva.config_name", lm.config.name},
+                     {"diva.step", std::to_string(lm.step)},
+                     {"diva.features.accel", data::accel_source_name(features.accel)},
+                     {"diva.features.traj_min_disp_m", std::to_string(features.traj_min_disp)},
+                     {"diva.use_contacts", lm.config.cvae.use_contacts ? "true" : "false"},
+                     {"diva.z", "0"}};
+  const model::OnnxExport e = model::export_onnx(*lm.model, o);
+  nn::write_file_atomically(out, e.bytes);
+  OnnxFileSummary s;
+  s.path = out;
+  s.config_name = lm.config.name;
+  s.bytes = int64_t(e.bytes.size());
+  s.nodes = e.nodes;
+  s.weights = e.weights;
+  s.step = lm.step;
+  s.opset = nn::onnx::kOpset;
+  return s;
+}
+
+}  // namespace diva::train

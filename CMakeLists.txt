@@ -195,3 +195,6 @@ if(DIVA_BUILD_TESTS AND TARGET test_runtime)
   set_tests_properties(onnx_runtime_equality PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2"
     SKIP_REGULAR_EXPRESSION "SKIPPED: ")
 endif()
+if(TARGET bench_onnx)
+  target_compile_definitions(bench_onnx PRIVATE DIVA_BENCH_SOURCE_DIR="${DIVA_ROOT}")
+endif()

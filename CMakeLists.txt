@@ -96,6 +96,20 @@ if(DIVA_HAVE_train AND EXISTS ${DIVA_ROOT}/src/runtime/tracker.cpp)
 endif()
 set(DIVA_ALL_LIBS ${_deps})
 
+# The HTML report's viewer and chart code: the committed bundle src/train/web/report.bundle.js
+# (tools/web/build.mjs makes it from tools/web/src; building needs no Node.js), compiled
+# into diva_train as train::report_bundle().
+if(DIVA_HAVE_train)
+  set(_bundle ${DIVA_ROOT}/src/train/web/report.bundle.js)
+  set(_bundle_cpp ${DIVA_BUILD_ROOT}/generated/report_bundle.cpp)
+  add_custom_command(OUTPUT ${_bundle_cpp}
+    COMMAND ${CMAKE_COMMAND} -DIN=${_bundle} -DOUT=${_bundle_cpp} -P ${DIVA_ROOT}/cmake/tools/embed_text.cmake
+    DEPENDS ${_bundle} ${DIVA_ROOT}/cmake/tools/embed_text.cmake
+    COMMENT "Embedding the HTML report's JavaScript bundle"
+    VERBATIM)
+  target_sources(diva_train PRIVATE ${_bundle_cpp})
+endif()
+
 # Apps: apps/<name>/*.cpp -> executable <name>, linked against every library.
 file(GLOB _apps LIST_DIRECTORIES true CONFIGURE_DEPENDS ${DIVA_ROOT}/apps/*)
 foreach(app_dir ${_apps})
@@ -197,4 +211,14 @@ if(DIVA_BUILD_TESTS AND TARGET test_runtime)
 endif()
 if(TARGET bench_onnx)
   target_compile_definitions(bench_onnx PRIVATE DIVA_BENCH_SOURCE_DIR="${DIVA_ROOT}")
+endif()
+
+# The HTML report in headless Chromium (tools/web/test/run_report_test.sh): a short ci run's
+# report and divaeval --html, checked by playwright-core; screenshots in build/web_test.
+# Exit 77 (skipped) without Node.js, tools/web's npm packages or Chromium.
+if(DIVA_BUILD_TESTS AND TARGET divatrain AND TARGET divaeval)
+  add_test(NAME web_report_browser
+    COMMAND bash ${DIVA_ROOT}/tools/web/test/run_report_test.sh ${DIVA_BUILD_ROOT} ${DIVA_BUILD_ROOT}/web_test
+    WORKING_DIRECTORY ${DIVA_ROOT})
+  set_tests_properties(web_report_browser PROPERTIES SKIP_RETURN_CODE 77 ENVIRONMENT "OMP_NUM_THREADS=2")
 endif()

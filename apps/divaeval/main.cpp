@@ -1,13 +1,15 @@
 // divaeval: the online protocol over held-out clips, printed like the paper's tables and
-// written as JSON and CSV. Parsing and printing only.
+// written as JSON, CSV and an HTML report. Parsing and printing only.
 #include <CLI/CLI.hpp>
 #include <unistd.h>
 
 #include <cstdio>
+#include <filesystem>
 
 #include "data/windows.h"
 #include "nn/error.h"
 #include "nn/gemm.h"
+#include "train/html_report.h"
 #include "train/model_io.h"
 #include "train/report.h"
 #include "train/trainer.h"
@@ -26,6 +28,15 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   app.add_option("--json", json, "write the report as JSON");
   app.add_option("--csv", csv, "write the report as CSV");
+  std::string html, logs;
+  int html_clip = 0;
+  app.add_option("--html", html,
+                 "write a self-contained HTML report: metrics, training curves, error bars, a clip's contact timeline "
+                 "and 3D viewer");
+  app.add_option("--html-clip", html_clip, "which clip of the split the HTML report's viewer shows (index, default 0)")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--logs", logs, "training logs for the HTML report (train_log.csv, val_log.csv; default: the "
+                                 "checkpoint's folder)");
   app.add_option("--max-frames", max_frames, "predicted frames per clip (default: all)");
   app.add_flag("--sample-z", sample_z, "z ~ N(0, I) (seeded) instead of z = 0");
   app.add_option("--seed", seed, "seed for --sample-z");
@@ -73,6 +84,12 @@ int main(int argc, char** argv) {
                    std::string(size_t(w - fill), '.').c_str(), done, total, stage.c_str(), tty ? "" : "\n");
       if (tty && done == total) std::fprintf(stderr, "\n");
     };
+    if (!html.empty()) {
+      if (html_clip >= int(ptrs.size()))
+        throw diva::Error("--html-clip " + std::to_string(html_clip) + ": the " + split + " split has " +
+                          std::to_string(ptrs.size()) + " clips");
+      req.trace_clip = html_clip;
+    }
     diva::train::EvalReport r = diva::train::evaluate_clips(*lm.model, ptrs, req);
     r.checkpoint = ckpt;
     r.data_dir = dir;
@@ -80,6 +97,18 @@ int main(int argc, char** argv) {
     std::printf("%s", diva::train::format_report(r).c_str());
     if (!json.empty()) diva::train::write_report_json(json, r), std::printf("wrote %s\n", json.c_str());
     if (!csv.empty()) diva::train::write_report_csv(csv, r), std::printf("wrote %s\n", csv.c_str());
+    if (!html.empty()) {
+      diva::train::HtmlReportInput in;
+      in.title = "DivaTrack evaluation: " + ckpt;
+      in.facts = {{"checkpoint", ckpt},
+                  {"config", lm.config.name + ", step " + std::to_string(lm.step)},
+                  {"data", dir + " (" + split + " split)"}};
+      in.eval = &r;
+      std::string log_dir = logs.empty() ? std::filesystem::path(ckpt).parent_path().string() : logs;
+      in.log = diva::train::read_training_log(log_dir.empty() ? "." : log_dir);
+      diva::train::write_html_report(html, in);
+      std::printf("wrote %s\n", html.c_str());
+    }
   } catch (const diva::Error& e) {
     std::fprintf(stderr, "divaeval: error: %s\n", e.what());
     return 1;

@@ -12,6 +12,7 @@
 #include "nn/error.h"
 #include "nn/gemm.h"
 #include "train/copy_task.h"
+#include "train/html_report.h"
 #include "train/onnx_file.h"
 #include "train/trainer.h"
 
@@ -47,7 +48,7 @@ train::TrainConfig load_config(const std::string& path, const std::vector<std::s
   return train::TrainConfig::from_toml(t);
 }
 
-int run_train(const train::TrainConfig& cfg, const std::string& resume) {
+int run_train(const train::TrainConfig& cfg, const std::string& resume, bool report) {
   train::install_stop_handlers();
   train::TrainerOptions opt;
   opt.resume = resume;
@@ -74,6 +75,7 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume) {
   }
   std::printf("checkpoints: %s%s%s\n", s.last_checkpoint.c_str(), s.best_checkpoint.empty() ? "" : ", best: ",
               s.best_checkpoint.c_str());
+  if (report) std::printf("report: %s\n", train::write_run_report(cfg, s).c_str());
   return s.interrupted ? 130 : 0;
 }
 
@@ -117,6 +119,8 @@ int main(int argc, char** argv) {
   CLI::App* tr = app.add_subcommand("train", "train the F-Model end to end with Eq. 1");
   common(tr);
   tr->add_option("--resume", resume, "checkpoint to continue from (e.g. runs/quick/last.h5)")->check(CLI::ExistingFile);
+  bool no_report = false;
+  tr->add_flag("--no-report", no_report, "do not write out_dir/report.html (HTML report) at the end");
   CLI::App* ca = app.add_subcommand("calib", "train the calibration MLP (§3.3) and report bone-length errors");
   common(ca);
   CLI::App* da = app.add_subcommand("data", "generate the config's dataset when it is missing (what train does first)");
@@ -142,7 +146,7 @@ int main(int argc, char** argv) {
     if (d->parsed()) return run_demo(demo);
     if (ex->parsed()) return run_export(ex_ckpt, ex_out);
     const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
-    if (tr->parsed()) return run_train(cfg, resume);
+    if (tr->parsed()) return run_train(cfg, resume, !no_report);
     if (ca->parsed()) return run_calib(cfg);
     if (da->parsed()) {
       const std::string dir = train::ensure_dataset(cfg.data, [](const std::string& l) { std::printf("%s\n", l.c_str()); });

@@ -1,7 +1,9 @@
 #include "train/report.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <fstream>
 #include <sstream>
 
@@ -24,6 +26,42 @@ model::Offsets predict_skeleton(const model::CalibModel& calib, const data::Clip
   return off;
 }
 
+namespace {
+// The clip's ground truth and trackers for the first frames the online protocol predicts
+// (max_frames: its limit per clip, -1 none); the predictions are filled in as they come.
+ClipTrace start_trace(const data::Clip& c, int64_t trace_frames, int64_t max_frames) {
+  ClipTrace t;
+  t.name = c.name;
+  t.fps = c.fps;
+  t.first_predicted = data::kRawWindow - 1;
+  int64_t n = std::min(c.frames, trace_frames);
+  if (max_frames >= 0) n = std::min(n, t.first_predicted + max_frames);
+  t.frames = std::max<int64_t>(0, n);
+  const size_t J = model::kNumSegments, F = size_t(t.frames);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  t.gt.resize(F * J * 3);
+  t.pred.assign(F * J * 3, nan);
+  t.trackers.resize(F * 3 * 7);
+  t.gt_contact.resize(F * 2);
+  t.pred_contact.assign(F * 2, nan);
+  t.category_names = c.category_names;
+  t.category.assign(c.category.begin(), c.category.begin() + std::min<int64_t>(t.frames, int64_t(c.category.size())));
+  for (size_t f = 0; f < F; ++f) {
+    for (size_t i = 0; i < J * 3; ++i) t.gt[f * J * 3 + i] = float(c.positions[f * J * 3 + i]);
+    for (size_t k = 0; k < 3; ++k) {
+      const int seg = model::kTrackerSegments[k];
+      const model::Vec3 p = c.pos(int64_t(f), seg);
+      const model::Quat q = c.quat(int64_t(f), seg);
+      float* o = &t.trackers[(f * 3 + k) * 7];
+      for (int d = 0; d < 3; ++d) o[d] = float(p[d]);
+      for (int d = 0; d < 4; ++d) o[3 + d] = float(q[d]);
+    }
+    for (size_t k = 0; k < 2; ++k) t.gt_contact[f * 2 + k] = c.contacts.empty() ? nan : float(c.contacts[f * 2 + k]);
+  }
+  return t;
+}
+}  // namespace
+
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req) {
   EvalReport r;
   r.clips = int(clips.size());
@@ -40,6 +78,19 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   oo.features = req.features;
   oo.mean_pose = req.mean_pose;
   if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
+  if (req.trace_clip >= 0) {
+    DIVA_CHECK(req.trace_clip < int(clips.size()), "evaluate_clips: trace clip ", req.trace_clip, " of ", clips.size(),
+               " clips");
+    r.trace = start_trace(*clips[size_t(req.trace_clip)], req.trace_frames, req.max_frames);
+    ClipTrace& tr = r.trace;
+    oo.on_frame = [&tr, c = req.trace_clip](int clip, int64_t frame, const model::Pose& world, const float* contact) {
+      if (clip != c || frame >= tr.frames) return;
+      for (int j = 0; j < model::kNumSegments; ++j)
+        for (int k = 0; k < 3; ++k) tr.pred[size_t((frame * model::kNumSegments + j) * 3 + k)] = float(world.pos[size_t(j)][k]);
+      if (contact)
+        for (int k = 0; k < 2; ++k) tr.pred_contact[size_t(frame * 2 + k)] = contact[k];
+    };
+  }
   OnlineResult res = evaluate_online(model, clips, oo);
   r.frames = res.frames;
   r.category_names = res.category_names;

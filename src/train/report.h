@@ -16,6 +16,21 @@
 
 namespace diva::train {
 
+// One clip through the online protocol, frame by frame, from its first frame (the HTML
+// report's 3D viewer and contact timeline). World frame, metres.
+struct ClipTrace {
+  std::string name;
+  double fps = 60;
+  int64_t frames = 0;            // traced frames
+  int64_t first_predicted = 0;   // the first frame with a prediction (the first window's last)
+  std::vector<float> gt, pred;   // (frames, 23, 3) segment positions; pred NaN before first_predicted
+  std::vector<float> trackers;   // (frames, 3, 7) head, left hand, right hand: position, quaternion w x y z
+  std::vector<float> gt_contact, pred_contact;  // (frames, 2) left, right; pred NaN where there is none
+  std::vector<std::string> category_names;
+  std::vector<int32_t> category;  // (frames) index into category_names
+  bool defined() const { return frames > 0; }
+};
+
 struct EvalReport {
   std::string checkpoint, data_dir, split;
   std::string model_label = "DivaTrack";  // "AvatarPoser-style" for the baseline arch
@@ -30,6 +45,7 @@ struct EvalReport {
   double calib_bone_error_cm = 0;  // mean |bone length error| of the predicted skeletons
   std::map<int, Metrics> by_category;               // blended, ground-truth skeleton
   std::vector<std::pair<double, double>> by_segment;  // (cm, deg) per segment
+  ClipTrace trace;                                    // EvalRequest::trace_clip's, when asked
 };
 
 struct EvalRequest {
@@ -43,6 +59,8 @@ struct EvalRequest {
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;
+  int trace_clip = -1;          // >= 0: keep this clip's frames in EvalReport::trace
+  int64_t trace_frames = 900;   // at most this many frames of it (15 s at 60 Hz)
 };
 
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req);

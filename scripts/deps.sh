@@ -1,5 +1,8 @@
 #!/usr/bin/env bash
 # Installs the Debian packages the build, tests and tools need (only what is missing).
+#   scripts/deps.sh         the build and the test suite
+#   scripts/deps.sh --web   also Node.js, npm, Chromium and python3-onnx: the ONNX Runtime
+#                           and browser checks (scripts/ci/web.sh); never needed to build
 set -euo pipefail
 pkgs=(build-essential cmake libeigen3-dev libhdf5-dev libcli11-dev catch2
       libopenblas-openmp-dev libexpat1-dev)
@@ -7,6 +10,14 @@ missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+if [ "${1:-}" = "--web" ]; then
+  # Node.js and npm may come from elsewhere (NodeSource's nodejs carries its own npm and
+  # conflicts with Debian's): what counts is that the commands exist.
+  command -v node > /dev/null || missing+=(nodejs)
+  command -v npm > /dev/null || missing+=(npm)
+  [ -x /usr/bin/chromium ] || missing+=(chromium)
+  dpkg-query -W -f='${Status}' python3-onnx 2>/dev/null | grep -q "install ok installed" || missing+=(python3-onnx)
+fi
 if [ ${#missing[@]} -gt 0 ]; then
   echo "installing: ${missing[*]}"
   SUDO=""

@@ -108,6 +108,8 @@ if(DIVA_HAVE_train)
     COMMENT "Embedding the HTML report's JavaScript bundle"
     VERBATIM)
   target_sources(diva_train PRIVATE ${_bundle_cpp})
+  # The producer version written into ONNX exports.
+  target_compile_definitions(diva_train PRIVATE DIVA_VERSION="${PROJECT_VERSION}")
 endif()
 
 # Apps: apps/<name>/*.cpp -> executable <name>, linked against every library.

@@ -75,7 +75,8 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume, bool rep
   }
   std::printf("checkpoints: %s%s%s\n", s.last_checkpoint.c_str(), s.best_checkpoint.empty() ? "" : ", best: ",
               s.best_checkpoint.c_str());
-  if (report) std::printf("report: %s\n", train::write_run_report(cfg, s).c_str());
+  // A stopped run (Ctrl-C) ends now; its report is one divaeval --html away.
+  if (report && !s.interrupted) std::printf("report: %s\n", train::write_run_report(cfg, s).c_str());
   return s.interrupted ? 130 : 0;
 }
 

@@ -10,7 +10,7 @@ OnnxFileSummary export_onnx_file(const std::string& checkpoint, const std::strin
   const LoadedFModel lm = load_fmodel(checkpoint);
   model::OnnxExportOptions o;
   o.use_contacts = lm.config.cvae.use_contacts;
-  o.info.producer_version = "0.1.0";
+  o.info.producer_version = DIVA_VERSION;
   o.info.doc = "DivaTrack F-Model (Yang et al., EG 2024) per-window inference, z = 0: see docs/USER_GUIDE.md";
   const data::FeatureOptions features{data::FeatureOptions{}.traj_min_disp, lm.config.data.accel};
   o.info.metadata = {{"diva.config", lm.config.to_toml()},

@@ -7,8 +7,10 @@
 // dims without the batch; CASE_DIR/inputs.f32: for each window, each input's values in
 // that order (float32, little-endian). Writes CASE_DIR/outputs_b1.f32 (every window run
 // alone, batch 1) and CASE_DIR/outputs_batched.f32 (all windows in one run, batch N),
-// each window's outputs in case.json's order. With --time, also runs every window ROUNDS
-// times more and prints one JSON line: {"ort_ms_median": ..., "ort_ms_p90": ...}.
+// each window's outputs in case.json's order. When CASE_DIR/outputs.f32 (our runtime's
+// outputs, `divatrack --windows`) is there, prints one JSON line with the largest
+// |ONNX Runtime - ours| per output: {"max_abs_diff": {"full": ..., ...}}. With --time,
+// also runs every window ROUNDS times more and prints {"ort_ms_median": ..., ...}.
 import fs from 'node:fs';
 import path from 'node:path';
 import { createRequire } from 'node:module';
@@ -90,6 +92,27 @@ write('outputs_b1.f32', single);
 const batched = [];
 collect(await session.run(feeds(0, N)), N, batched);
 write('outputs_batched.f32', batched);
+
+const oursPath = path.join(caseDir, 'outputs.f32');
+if (fs.existsSync(oursPath)) {
+  const b = fs.readFileSync(oursPath);
+  const ours = new Float32Array(b.buffer, b.byteOffset, b.byteLength / 4);
+  const diff = {};
+  let at = 0;
+  for (let w = 0; w < N; ++w)
+    for (const v of spec.outputs) {
+      const got = single[(w * spec.outputs.length) + spec.outputs.indexOf(v)];
+      for (let i = 0; i < got.length; ++i, ++at) {
+        const d = Math.abs(got[i] - ours[at]);
+        diff[v.name] = Math.max(diff[v.name] ?? 0, Number.isNaN(d) ? Infinity : d);
+      }
+    }
+  if (at !== ours.length) {
+    console.error(`outputs.f32 holds ${ours.length} floats; ${at} expected`);
+    process.exit(2);
+  }
+  console.log(JSON.stringify({ max_abs_diff: diff, windows: N }));
+}
 
 if (timeRounds > 0) {
   const f = [];

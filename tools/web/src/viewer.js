@@ -45,6 +45,8 @@ class Skeleton {
     this.joints = new InstancedMesh(new SphereGeometry(0.028, 16, 12), mat, J);
     this.bones = new InstancedMesh(new CylinderGeometry(0.016, 0.016, 1, 10), new MeshLambertMaterial({ color }), J);
     for (let j = 0; j < J; ++j) this.joints.setColorAt(j, this.color);
+    // The instances move every frame: a bounding sphere from one frame would cull them.
+    this.joints.frustumCulled = this.bones.frustumCulled = false;
     this.group.add(this.joints, this.bones);
     this.feet = [
       [clip.segments.indexOf('LeftFoot'), clip.segments.indexOf('LeftToe')],

@@ -131,7 +131,7 @@ try {
     const v0 = await inked(canvasId, bg);
     check(v0.inked > 0.005 * v0.total, `viewer canvas drawn (${v0.inked} of ${v0.total} pixels differ from the background)`);
     // Pixels of the two skeleton colours: both skeletons are on screen.
-    const colours = await page.evaluate((id) => {
+    const colours = (id) => page.evaluate((id) => {
       const src = document.getElementById(id);
       const c = document.createElement('canvas');
       c.width = src.width;
@@ -143,11 +143,13 @@ try {
       for (let i = 0; i < d.length; i += 4) {
         const [r, gg, b] = [d[i], d[i + 1], d[i + 2]];
         if (b > r + 40 && b > gg + 10) ++blue;
-        if (r > b + 80 && r > gg + 30) ++orange;
+        // The prediction's orange (232, 116, 59) under any shading, not the contacts' red.
+        if (r > 90 && gg > 0.35 * r && gg < 0.7 * r && b < 0.75 * gg) ++orange;
       }
       return { blue, orange };
-    }, canvasId);
-    check(colours.blue > 200 && colours.orange > 200, `both skeletons visible (${colours.blue} blue, ${colours.orange} orange pixels)`);
+    }, id);
+    const c0 = await colours(canvasId);
+    check(c0.blue > 200 && c0.orange > 200, `both skeletons visible (${c0.blue} blue, ${c0.orange} orange pixels)`);
 
     // Scrub with the slider: the drawn skeleton follows the data.
     const scrub = async (frame) => {
@@ -159,13 +161,13 @@ try {
       return page.evaluate(() => {
         const v = window.divaReport.viewer;
         const clip = window.divaReport.data.eval.clip;
-        const J = clip.segments.length, h = clip.segments.indexOf('Head'), f = v.frame;
-        return {
-          frame: f,
-          drawn: v.jointWorld('gt', h),
-          data: clip.gt.slice((f * J + h) * 3, (f * J + h) * 3 + 3),
-          pred: v.jointWorld('pred', h),
-        };
+        const J = clip.segments.length, f = v.frame;
+        const drawn = [], data = [];
+        for (let j = 0; j < J; ++j) {
+          drawn.push(v.jointWorld('gt', j));
+          data.push(clip.gt.slice((f * J + j) * 3, (f * J + j) * 3 + 3));
+        }
+        return { frame: f, drawn, data, pred: v.jointWorld('pred', 0) };
       });
     };
     const frames = await page.evaluate(() => window.divaReport.viewer.frames);
@@ -176,11 +178,16 @@ try {
     const b = await scrub(fb);
     const pb = await page.evaluate((id) => document.getElementById(id).toDataURL(), canvasId);
     const dist = (p, q) => Math.hypot(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+    const most = (ps, qs) => Math.max(...ps.map((p, j) => dist(p, qs[j])));
     check(a.frame === fa && b.frame === fb, `the slider sets the frame (${a.frame}, ${b.frame})`);
-    check(dist(a.drawn, a.data) < 1e-3 && dist(b.drawn, b.data) < 1e-3, 'the drawn ground-truth head is the data of its frame');
-    check(dist(a.drawn, b.drawn) > 0.01, `scrubbing moves the skeleton (head moved ${dist(a.drawn, b.drawn).toFixed(3)} m)`);
+    check(most(a.drawn, a.data) < 1e-3 && most(b.drawn, b.data) < 1e-3,
+      'the drawn ground-truth joints are the data of their frame');
+    const moved = most(a.drawn, b.drawn);
+    check(moved > 0.02, `scrubbing moves the skeleton (a joint moved ${moved.toFixed(3)} m)`);
     check(a.pred !== null && b.pred !== null, 'the prediction is drawn once it exists');
     check(pa !== pb, 'scrubbing changes the viewer\'s pixels');
+    const c1 = await colours(canvasId);
+    check(c1.blue > 200 && c1.orange > 200, `both skeletons still visible at frame ${fb} (${c1.blue} blue, ${c1.orange} orange pixels)`);
     const st = await page.evaluate(() => document.getElementById('viewer-status').textContent);
     check(st.startsWith(`frame ${fb} `), `the status line follows the frame ("${st}")`);
 

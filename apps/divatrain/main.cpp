@@ -1,6 +1,7 @@
 // divatrain: training front end. Parsing and printing only; the work is library calls.
 //   divatrain train --config configs/quick.toml [--data DIR] [--out DIR] [--resume [CKPT]] [--set key=value ...]
 //   divatrain calib --config configs/quick.toml
+//   divatrain export CKPT model.onnx
 //   divatrain demo
 //   divatrain kernels [--names]
 #include <CLI/CLI.hpp>
@@ -12,6 +13,8 @@
 #include "nn/error.h"
 #include "nn/gemm.h"
 #include "train/copy_task.h"
+#include "train/html_report.h"
+#include "train/onnx_file.h"
 #include "train/trainer.h"
 
 namespace {
@@ -46,7 +49,7 @@ train::TrainConfig load_config(const std::string& path, const std::vector<std::s
   return train::TrainConfig::from_toml(t);
 }
 
-int run_train(const train::TrainConfig& cfg, const std::string& resume) {
+int run_train(const train::TrainConfig& cfg, const std::string& resume, bool report) {
   train::install_stop_handlers();
   train::TrainerOptions opt;
   opt.resume = resume;
@@ -73,6 +76,8 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume) {
   }
   std::printf("checkpoints: %s%s%s\n", s.last_checkpoint.c_str(), s.best_checkpoint.empty() ? "" : ", best: ",
               s.best_checkpoint.c_str());
+  // A stopped run (Ctrl-C) ends now; its report is one divaeval --html away.
+  if (report && !s.interrupted) std::printf("report: %s\n", train::write_run_report(cfg, s).c_str());
   return s.interrupted ? 130 : 0;
 }
 
@@ -104,6 +109,17 @@ int run_kernels(bool names_only) {
   return 0;
 }
 
+int run_export(const std::string& checkpoint, const std::string& out) {
+  const train::OnnxFileSummary s = train::export_onnx_file(checkpoint, out);
+  std::printf("wrote %s: ONNX opset %ld, %ld nodes, %.2f M weights, %.2f MB (config '%s', step %ld)\n", s.path.c_str(),
+              long(s.opset), long(s.nodes), double(s.weights) / 1e6, double(s.bytes) / 1e6, s.config_name.c_str(),
+              long(s.step));
+  std::printf("  inputs:  x_proj, x_traj (batch, 29, 81); prev_lower_proj, prev_lower_traj (batch, 29, 72); "
+              "traj_to_proj (batch, 3, 3)\n  outputs: full (batch, 207), contact (batch, 2); lower_proj, lower_traj "
+              "(batch, 29, 72)\n  (docs/USER_GUIDE.md, \"Deploying through ONNX\")\n");
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -122,10 +138,16 @@ int main(int argc, char** argv) {
   CLI::App* tr = app.add_subcommand("train", "train the F-Model end to end with Eq. 1");
   common(tr);
   tr->add_option("--resume", resume, "checkpoint to continue from (e.g. runs/quick/last.h5)")->check(CLI::ExistingFile);
+  bool no_report = false;
+  tr->add_flag("--no-report", no_report, "do not write out_dir/report.html (HTML report) at the end");
   CLI::App* ca = app.add_subcommand("calib", "train the calibration MLP (§3.3) and report bone-length errors");
   common(ca);
   CLI::App* da = app.add_subcommand("data", "generate the config's dataset when it is missing (what train does first)");
   common(da);
+  std::string ex_ckpt, ex_out;
+  CLI::App* ex = app.add_subcommand("export", "write a checkpoint's per-window network as an ONNX model (opset 17)");
+  ex->add_option("checkpoint", ex_ckpt, "F-Model checkpoint (e.g. runs/quick/best.h5)")->required()->check(CLI::ExistingFile);
+  ex->add_option("output", ex_out, "ONNX file to write (e.g. model.onnx)")->required();
   train::CopyTaskOptions demo;
   CLI::App* d = app.add_subcommand("demo", "learning test of the autograd layer (seq2seq copy task)");
   d->add_option("--steps", demo.steps, "training steps")->check(CLI::PositiveNumber);
@@ -145,8 +167,9 @@ int main(int argc, char** argv) {
   try {
     if (d->parsed()) return run_demo(demo);
     if (ke->parsed()) return run_kernels(names_only);
+    if (ex->parsed()) return run_export(ex_ckpt, ex_out);
     const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
-    if (tr->parsed()) return run_train(cfg, resume);
+    if (tr->parsed()) return run_train(cfg, resume, !no_report);
     if (ca->parsed()) return run_calib(cfg);
     if (da->parsed()) {
       const std::string dir = train::ensure_dataset(cfg.data, [](const std::string& l) { std::printf("%s\n", l.c_str()); });

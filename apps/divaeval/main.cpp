@@ -53,13 +53,14 @@ int main(int argc, char** argv) {
     req.use_contacts = lm.config.cvae.use_contacts && !no_contacts;
     req.feedback = !no_feedback;
     req.oracle_contacts = oracle_contacts;
-    req.features.accel = lm.config.data.accel;
+    req.features = lm.config.data.features();
     if (oracle_contacts && !req.use_contacts)
       throw diva::Error("--oracle-contacts needs a model that reads contacts; " + ckpt +
                         (no_contacts ? " is evaluated with --no-contacts" : " was trained with cvae.use_contacts = false"));
     if (lm.model->is_baseline() && (oracle_contacts || no_contacts))
       throw diva::Error("--oracle-contacts and --no-contacts need a DivaTrack model; " + ckpt +
-                        " is the AvatarPoser-style baseline, which has no L-Model");
+                        " is a baseline (model.arch = " + diva::model::arch_name(lm.model->options.arch) +
+                        "), which has no L-Model");
     req.mean_pose = lm.mean_pose;
     diva::train::LoadedCalib lc;
     if (!calib.empty()) {

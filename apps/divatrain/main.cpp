@@ -63,7 +63,7 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume) {
     std::printf("  %-10s", "");
     for (const auto& [n, v] : s.val.named()) std::printf(" %8s", n.c_str());
     auto cell = [](double v) { std::printf(" %8s", train::format_metric(v).c_str()); };
-    std::printf("\n  %-10s", cfg.net.arch == diva::model::Arch::AvatarPoser ? "baseline" : "DivaTrack");
+    std::printf("\n  %-10s", cfg.net.arch == diva::model::Arch::DivaTrack ? "DivaTrack" : "baseline");
     for (const auto& [n, v] : s.val.named()) cell(v);
     std::printf("\n  %-10s", "mean pose");
     for (const auto& [n, v] : s.baseline.named()) cell(v);

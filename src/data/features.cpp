@@ -110,7 +110,7 @@ WindowFrames reference_frames(const FrameTable& ft, int64_t start, const Feature
   const double n = d.norm(), eps = opt.traj_min_disp;
   const Vec3 fp = model::yaw_forward(w.proj.yaw);
   Vec3 v = d;
-  if (n < eps) v += eps * (1 - n / eps) * (1 - n / eps) * fp;  // smooth fallback, see header
+  if (opt.traj_fallback && n < eps) v += eps * (1 - n / eps) * (1 - n / eps) * fp;  // smooth fallback, see header
   w.traj.yaw = v.norm() > 1e-9 ? std::atan2(v.x(), v.z()) : w.proj.yaw;
   return w;
 }
@@ -185,6 +185,23 @@ void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, f
     hp[6] = 0.0f, hp[7] = 1.0f, hp[8] = 0.0f;            // column 1
     rot_dir(c, s, f + FrameTable::kHpVel, hp + 9);
     for (int d = 0; d < 6; ++d) hp[12 + d] = f[FrameTable::kHpDRot + d];
+  }
+}
+
+void avatarposer_features(const FrameTable& ft, int64_t start, float* x) {
+  DIVA_CHECK(start >= 0 && start + kRawWindow <= ft.frames(), "avatarposer_features: window [", start, ", ",
+             start + kRawWindow, ") outside the clip's ", ft.frames(), " frames");
+  const float dt = float(1.0 / ft.fps());
+  for (int t = 0; t < kWindow; ++t) {
+    const float* f = ft.frame(start + 1 + t);
+    float* o = x + t * kAvatarPoserDim;
+    for (int k = 0; k < 3; ++k) {
+      const int seg = kTrackerSegments[k];
+      for (int d = 0; d < 6; ++d) o[k * 6 + d] = f[FrameTable::kRot + seg * 6 + d];
+      for (int d = 0; d < 6; ++d) o[18 + k * 6 + d] = f[FrameTable::kTrkDRot + k * 6 + d];
+      for (int d = 0; d < 3; ++d) o[36 + k * 3 + d] = f[FrameTable::kPos + seg * 3 + d];
+      for (int d = 0; d < 3; ++d) o[45 + k * 3 + d] = f[FrameTable::kTrkVel + k * 3 + d] * dt;  // m per frame
+    }
   }
 }
 

@@ -25,6 +25,7 @@
 // It equals the paper's definition for |d| >= eps, is smooth in d and reaches f_proj at
 // d = 0. (No continuous direction field can extend d/|d| over the whole disc, so one
 // singular point remains, at d = -0.38 eps f_proj; there we return f_proj.)
+// FeatureOptions::traj_fallback = false turns this off: the paper's d / |d|.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -66,6 +67,9 @@ AccelSource parse_accel_source(const std::string& s);  // throws naming the acce
 
 struct FeatureOptions {
   double traj_min_disp = 0.05;  // m over the window, eps above
+  // false: R_traj is the paper's d / |d| however small d is (§3.2; for d = 0 exactly, where
+  // it is undefined, R_proj's forward), with no fallback.
+  bool traj_fallback = true;
   AccelSource accel = AccelSource::Imu;
 };
 
@@ -135,6 +139,13 @@ void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, f
                      const FeatureOptions& opt = {});
 void window_targets(const FrameTable& ft, int64_t start, const RefFrame& ref, float* y, float* y_prev_lower);
 void window_contacts(const FrameTable& ft, int64_t start, float* contacts);
+
+// AvatarPoser's own input (Jiang et al. 2022, its code), in the world frame and not
+// normalised: x (T, 54), per input frame the three trackers' (head, left hand, right hand)
+// 6D rotations (18), the 6D of their R_{t-1}^T R_t (18), positions (9, m) and position
+// differences from the frame before (9, m per frame). No acceleration, no head projection.
+constexpr int kAvatarPoserDim = 54;
+void avatarposer_features(const FrameTable& ft, int64_t start, float* x);
 
 // R_traj -> R_proj: both frames share the origin, so re-expressing is the yaw rotation
 // R_y(yaw_traj - yaw_proj) applied to every position, direction and 6D column.

@@ -44,6 +44,24 @@ void ensure(nn::Tensor& t, const nn::Shape& shape) {
 
 void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm) const {
   DIVA_CHECK(n >= 1, "WindowDataset::fill: empty batch");
+  std::vector<WindowRef> refs(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) {
+    DIVA_CHECK(idx[i] >= 0 && idx[i] < size(), "WindowDataset::fill: window ", idx[i], " outside [0, ", size(), ")");
+    refs[size_t(i)] = windows_[size_t(idx[i])];
+  }
+  fill_refs(refs.data(), n, b, norm);
+}
+
+void WindowDataset::fill_refs(const WindowRef* refs, int64_t n, Batch& b, const NormStats* norm) const {
+  DIVA_CHECK(n >= 1, "WindowDataset::fill_refs: empty batch");
+  for (int64_t i = 0; i < n; ++i) {
+    const WindowRef& w = refs[i];
+    DIVA_CHECK(w.clip >= 0 && w.clip < num_clips(), "WindowDataset::fill_refs: clip ", w.clip, " outside [0, ",
+               num_clips(), ")");
+    DIVA_CHECK(w.start >= 0 && w.start + kRawWindow <= tables_[size_t(w.clip)]->frames(),
+               "WindowDataset::fill_refs: window at ", w.start, " outside clip ", w.clip, "'s ",
+               tables_[size_t(w.clip)]->frames(), " frames");
+  }
   ensure(b.x_proj, {n, kWindow, kFeatureDim});
   ensure(b.x_traj, {n, kWindow, kFeatureDim});
   ensure(b.y_proj, {n, kWindow, kFullDim});
@@ -52,12 +70,13 @@ void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStat
   ensure(b.y_prev_lower_traj, {n, kWindow, kLowerDim});
   ensure(b.contacts, {n, kWindow, kContactDim});
   ensure(b.traj_to_proj, {n, 3, 3});
+  ensure(b.x_world, {n, kWindow, kAvatarPoserDim});
+  ensure(b.proj_to_world, {n, 3, 3});
+  b.frames.resize(size_t(n));
   b.size = n;
   b.category.resize(size_t(n));
   b.clip.resize(size_t(n));
   b.start.resize(size_t(n));
-  for (int64_t i = 0; i < n; ++i)
-    DIVA_CHECK(idx[i] >= 0 && idx[i] < size(), "WindowDataset::fill: window ", idx[i], " outside [0, ", size(), ")");
   float* xp = b.x_proj.data<float>();
   float* xt = b.x_traj.data<float>();
   float* yp = b.y_proj.data<float>();
@@ -66,9 +85,11 @@ void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStat
   float* lt = b.y_prev_lower_traj.data<float>();
   float* ct = b.contacts.data<float>();
   float* dd = b.traj_to_proj.data<float>();
+  float* xw = b.x_world.data<float>();
+  float* pw = b.proj_to_world.data<float>();
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < n; ++i) {
-    const WindowRef& w = windows_[size_t(idx[i])];
+    const WindowRef& w = refs[i];
     const FrameTable& ft = *tables_[size_t(w.clip)];
     const WindowFrames rf = reference_frames(ft, w.start, opt_.features);
     window_features(ft, w.start, rf.proj, xp + i * kWindow * kFeatureDim, opt_.features);
@@ -77,8 +98,14 @@ void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStat
     window_targets(ft, w.start, rf.traj, yt + i * kWindow * kFullDim, lt + i * kWindow * kLowerDim);
     window_contacts(ft, w.start, ct + i * kWindow * kContactDim);
     const Mat3 D = traj_to_proj(rf);
+    const Mat3 P = rf.proj.rotation();
     for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) dd[i * 9 + r * 3 + c] = float(D(r, c));
+      for (int c = 0; c < 3; ++c) {
+        dd[i * 9 + r * 3 + c] = float(D(r, c));
+        pw[i * 9 + r * 3 + c] = float(P(r, c));
+      }
+    avatarposer_features(ft, w.start, xw + i * kWindow * kAvatarPoserDim);
+    b.frames[size_t(i)] = rf;
     b.category[size_t(i)] = category_map_[size_t(w.clip)][size_t(ft.category(w.start + kWindow))];
     b.clip[size_t(i)] = w.clip;
     b.start[size_t(i)] = w.start;

@@ -24,6 +24,9 @@ struct Batch {
   nn::Tensor y_prev_lower_proj, y_prev_lower_traj;  // (B, T, 72) lower body one frame earlier
   nn::Tensor contacts;                              // (B, T, 2) left, right (0/1)
   nn::Tensor traj_to_proj;                          // (B, 3, 3) v_proj = D v_traj
+  nn::Tensor x_world;                               // (B, T, 54) AvatarPoser's input (avatarposer_features)
+  nn::Tensor proj_to_world;                         // (B, 3, 3) R_proj's axes in the world: v_world = P v_proj
+  std::vector<WindowFrames> frames;                 // (B) the windows' reference frames
   std::vector<int32_t> category;                    // (B) category of the window's last frame
   std::vector<int32_t> clip;                        // (B) clip index in the dataset
   std::vector<int64_t> start;                       // (B) first raw frame
@@ -68,6 +71,9 @@ class WindowDataset {
   // Fills `b` with the windows idx[0..n) (OpenMP over windows). Tensors are re-used when
   // `b` already has the right batch size. Applies `norm` to the inputs when non-empty.
   void fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm = nullptr) const;
+  // The same for windows given by clip and first raw frame (any start, not only those on
+  // the stride; e.g. the windows before a batch's, for a rollout).
+  void fill_refs(const WindowRef* refs, int64_t n, Batch& b, const NormStats* norm = nullptr) const;
   // Mean and std of the inputs over up to max_windows windows drawn with `seed`.
   NormStats compute_stats(int64_t max_windows = 20000, uint64_t seed = 0) const;
 

@@ -1,5 +1,7 @@
 #include "model/loss.h"
 
+#include <functional>
+
 #include "model/skeleton.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/loss.h"
@@ -71,30 +73,73 @@ Tensor fk_positions(const Tensor& rot, const Tensor& root, const Tensor& offsets
   return ops::add(rel, ops::unsqueeze(root, 2));
 }
 
+namespace {
+
+// AvatarPoser's own loss (its code: L1 of each, 0.02 x orientation + rotations + positions)
+// on the last frame: the pelvis's global orientation in the world, the other segments'
+// rotations relative to their parents, and every segment's position by forward
+// kinematics from the pelvis at the origin (world orientation, the sample's skeleton).
+void avatarposer_terms(const FModelOut& out, const LossTargets& t, const Tensor& full_gt,
+                       const std::function<void(const char*, const Tensor&)>& add) {
+  const int64_t B = full_gt.size(0), T = full_gt.size(1);
+  DIVA_CHECK(t.proj_to_world.defined() && t.proj_to_world.dim() == 3 && t.proj_to_world.size(0) == B,
+             "fmodel_loss (avatarposer): the targets need proj_to_world (B, 3, 3)");
+  Tensor rot, root;
+  split_full_pose(ops::slice(full_gt, 1, T - 1, T), rot, root);  // rot (B, 1, 23, 3, 3), in R_proj
+  const Tensor P2W = ops::reshape(t.proj_to_world, {B, 1, 1, 3, 3});
+  const Tensor gt_world = ops::rotmat_mul(P2W, rot);
+  const auto& parents = segment_parents();
+  std::vector<int64_t> parent_of_bone;
+  for (int j = 1; j < kNumSegments; ++j) parent_of_bone.push_back(parents[size_t(j)]);
+  const Tensor gt_local = ops::rotmat_mul(ops::rotmat_transpose(ops::index_select(rot, 2, parent_of_bone)),
+                                          ops::slice(rot, 2, 1, kNumSegments));  // (B, 1, 22, 3, 3), any frame
+  const Tensor gt_orient = ops::reshape(ops::matrix_to_rot6d(ops::slice(gt_world, 2, 0, 1)), {B, 6});
+  const Tensor pred_world = ops::reshape(avatarposer_global_rotations(out.ap_orient, out.ap_local), {B, 1, kNumSegments, 3, 3});
+  const Tensor origin = Tensor::zeros({B, 1, 3}, full_gt.dtype());
+  add("ap_orient", ops::l1_loss(out.ap_orient, gt_orient));
+  add("ap_local", ops::l1_loss(out.ap_local, ops::reshape(ops::matrix_to_rot6d(gt_local), {B, kNumSegments - 1, 6})));
+  add("ap_fk", ops::l1_loss(fk_positions(pred_world, origin, t.offsets), fk_positions(gt_world, origin, t.offsets)));
+}
+
+}  // namespace
+
 LossTerms fmodel_loss(const FModelOut& out, const LossTargets& t, const LossWeights& w) {
   LossTerms L;
   auto add = [&](const char* name, const Tensor& v) { L.terms.emplace_back(name, v); };
   const Tensor full_gt = ops::concat({t.upper_proj, t.lower_proj}, 2);
-  if (!out.proj.upper.defined()) {
-    // The AvatarPoser-style baseline: the full-body regression terms only.
+  const bool has_proj = out.proj.upper.defined(), has_traj = out.traj.upper.defined(), both = has_proj && has_traj;
+  if (out.ap_orient.defined()) {
+    avatarposer_terms(out, t, full_gt, add);
+  } else if (!has_proj && !has_traj) {
+    // The regression baseline: the full-body regression terms only.
     add("full", ops::l1_loss(out.full, full_gt));
     add("vel_full", vel_loss(out.full, full_gt));
   } else {
-    add("upper_proj", ops::l1_loss(out.proj.upper, t.upper_proj));
-    add("lower_proj", ops::l1_loss(out.proj.lower, t.lower_proj));
-    add("upper_traj", ops::l1_loss(out.traj.upper, t.upper_traj));
-    add("lower_traj", ops::l1_loss(out.traj.lower, t.lower_traj));
-    add("full", ops::l1_loss(out.full, full_gt));
-    add("vel_upper_proj", vel_loss(out.proj.upper, t.upper_proj));
-    add("vel_lower_proj", vel_loss(out.proj.lower, t.lower_proj));
-    add("vel_upper_traj", vel_loss(out.traj.upper, t.upper_traj));
-    add("vel_lower_traj", vel_loss(out.traj.lower, t.lower_traj));
-    add("vel_full", vel_loss(out.full, full_gt));
-    add("contact_proj", ops::bce_loss(out.proj.contact, t.contact));
-    add("contact_traj", ops::bce_loss(out.traj.contact, t.contact));
-    add("contact_blend", ops::bce_loss(out.contact, t.contact));
+    // Eq. 1; a single-stream model (Table 5) has that stream's terms, and its output takes
+    // the blend's place in the consistency term.
+    if (has_proj) {
+      add("upper_proj", ops::l1_loss(out.proj.upper, t.upper_proj));
+      add("lower_proj", ops::l1_loss(out.proj.lower, t.lower_proj));
+    }
+    if (has_traj) {
+      add("upper_traj", ops::l1_loss(out.traj.upper, t.upper_traj));
+      add("lower_traj", ops::l1_loss(out.traj.lower, t.lower_traj));
+    }
+    if (both) add("full", ops::l1_loss(out.full, full_gt));
+    if (has_proj) {
+      add("vel_upper_proj", vel_loss(out.proj.upper, t.upper_proj));
+      add("vel_lower_proj", vel_loss(out.proj.lower, t.lower_proj));
+    }
+    if (has_traj) {
+      add("vel_upper_traj", vel_loss(out.traj.upper, t.upper_traj));
+      add("vel_lower_traj", vel_loss(out.traj.lower, t.lower_traj));
+    }
+    if (both) add("vel_full", vel_loss(out.full, full_gt));
+    if (has_proj) add("contact_proj", ops::bce_loss(out.proj.contact, t.contact));
+    if (has_traj) add("contact_traj", ops::bce_loss(out.traj.contact, t.contact));
+    if (both) add("contact_blend", ops::bce_loss(out.contact, t.contact));
     {
-      // Foot velocity from FK of the blended pose, weighted by the blended contact (EDGE).
+      // Foot velocity from FK of the output pose, weighted by its contact (EDGE).
       Tensor rot, root;
       split_full_pose(out.full, rot, root);
       Tensor feet = ops::index_select(fk_positions(rot, root, t.offsets), 2, {LeftFoot, RightFoot});  // (B, T, 2, 3)
@@ -112,6 +157,7 @@ LossTerms fmodel_loss(const FModelOut& out, const LossTargets& t, const LossWeig
     if (n.rfind("contact_", 0) == 0) return w.contact;
     if (n == "consist") return w.consist;
     if (n.rfind("kl_", 0) == 0) return w.kl;
+    if (n == "ap_orient") return 0.02;  // AvatarPoser's own weights, not Eq. 1's
     return w.pose;
   };
   for (const auto& [n, v] : L.terms) {

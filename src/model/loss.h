@@ -5,7 +5,11 @@
 //   contact (BCE):  contact_proj, contact_traj, contact_blend
 //   consistency:    consist   (foot velocity from FK, weighted by the blended contact)
 //   KL:             kl_proj, kl_traj
-// The AvatarPoser-style baseline (no P-Models) has only full and vel_full.
+// A single-stream model (Table 5) has its stream's terms, consist (on its own output) and
+// its KL. The regression baseline (Arch::Regress) has only full and vel_full;
+// Arch::AvatarPoser has AvatarPoser's own loss: ap_orient (x 0.02), ap_local, ap_fk (L1 of
+// the pelvis's world orientation, the parent-relative rotations and the pelvis-relative FK
+// positions of the last frame).
 // L1 and L2 terms are means over their elements; a velocity term compares frame-to-frame
 // differences; KL is the batch mean of each sample's summed KL.
 #include <string>
@@ -25,6 +29,7 @@ struct LossTargets {
   nn::Tensor upper_traj, lower_traj;  // the same in R_traj
   nn::Tensor contact;                 // (B, T, 2) 0/1, left foot, right foot
   nn::Tensor offsets;                 // (B, 23, 3) each sample's skeleton (for FK)
+  nn::Tensor proj_to_world;           // (B, 3, 3) R_proj's axes in the world (Arch::AvatarPoser)
 };
 
 struct LossTerms {

@@ -5,6 +5,7 @@
 #include "nn/ops/elementwise.h"
 #include "nn/ops/matmul.h"
 #include "nn/ops/reduce.h"
+#include "nn/ops/rotation.h"
 #include "nn/ops/shape.h"
 
 namespace diva::model {
@@ -13,12 +14,52 @@ using nn::Rng;
 using nn::Tensor;
 namespace ops = nn::ops;
 
-const char* arch_name(Arch a) { return a == Arch::AvatarPoser ? "avatarposer" : "divatrack"; }
+const char* arch_name(Arch a) {
+  switch (a) {
+    case Arch::DivaTrack: return "divatrack";
+    case Arch::Regress: return "regress";
+    case Arch::AvatarPoser: return "avatarposer";
+  }
+  return "divatrack";
+}
 
 Arch parse_arch(const std::string& s) {
   if (s == "divatrack") return Arch::DivaTrack;
+  if (s == "regress") return Arch::Regress;
   if (s == "avatarposer") return Arch::AvatarPoser;
-  DIVA_FAIL("architecture '", s, "' is not one of divatrack, avatarposer");
+  DIVA_FAIL("architecture '", s, "' is not one of divatrack, regress, avatarposer");
+}
+
+const char* blend_form_name(BlendForm b) {
+  switch (b) {
+    case BlendForm::Paper: return "paper";
+    case BlendForm::Residual: return "residual";
+    case BlendForm::Weights: return "weights";
+  }
+  return "paper";
+}
+
+BlendForm parse_blend_form(const std::string& s) {
+  if (s == "paper") return BlendForm::Paper;
+  if (s == "residual") return BlendForm::Residual;
+  if (s == "weights") return BlendForm::Weights;
+  DIVA_FAIL("B-Model form '", s, "' is not one of paper, residual, weights");
+}
+
+const char* streams_name(Streams s) {
+  switch (s) {
+    case Streams::Both: return "both";
+    case Streams::Proj: return "proj";
+    case Streams::Traj: return "traj";
+  }
+  return "both";
+}
+
+Streams parse_streams(const std::string& s) {
+  if (s == "both") return Streams::Both;
+  if (s == "proj") return Streams::Proj;
+  if (s == "traj") return Streams::Traj;
+  DIVA_FAIL("streams '", s, "' is not one of both, proj, traj");
 }
 
 nn::EncoderOptions NetOptions::encoder() const {
@@ -171,15 +212,52 @@ PModelOut PModel::forward(const PModelInputs& in, Rng* rng) {
   return out;
 }
 
-BModel::BModel(const NetOptions& o, Rng& rng) : Module("BModel") {
-  embed_x = register_module("embed_x", std::make_shared<nn::Linear>(nn::LinearOptions{kInputDim, o.dim, true}, rng));
-  embed_proj = register_module("embed_proj", std::make_shared<nn::Linear>(nn::LinearOptions{kCondDim, o.dim, true}, rng));
-  embed_traj = register_module("embed_traj", std::make_shared<nn::Linear>(nn::LinearOptions{kCondDim, o.dim, true}, rng));
+BModel::BModel(const NetOptions& o, Rng& rng) : Module("BModel"), form(o.blend) {
+  auto lin = [&](const char* name, int64_t in) {
+    return register_module(name, std::make_shared<nn::Linear>(nn::LinearOptions{in, o.dim, true}, rng));
+  };
+  if (form == BlendForm::Weights) {
+    embed = lin("embed", kInputDim + 2 * kCondDim);
+  } else {
+    embed_x = lin("embed_x", kInputDim);
+    embed_proj = lin("embed_proj", kCondDim);
+    embed_traj = lin("embed_traj", kCondDim);
+  }
   pos = register_module("pos", std::make_shared<nn::PositionalEncoding>(o.dim, o.frames));
   encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
-  full_dec = register_module("full_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kFullDim, o.dec_kernel, rng));
-  contact_dec = register_module("contact_dec", std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, kContactDim, o.dec_kernel, rng));
-  residual = o.blend_residual;
+  auto dec = [&](const char* name, int64_t out) {
+    return register_module(name, std::make_shared<ConvDecoder>(o.dim, o.dec_hidden, out, o.dec_kernel, rng));
+  };
+  if (form == BlendForm::Weights) {
+    weight_dec = dec("weight_dec", kWeights);
+  } else {
+    full_dec = dec("full_dec", kFullDim);
+    contact_dec = dec("contact_dec", kContactDim);
+  }
+}
+
+Tensor BModel::tokens(const Tensor& x, const Tensor& p_proj, const Tensor& p_traj) {
+  if (form == BlendForm::Weights) return pos->forward(embed->forward(ops::concat({x, p_proj, p_traj}, 2)));  // (B, T, d)
+  return ops::concat({pos->forward(embed_x->forward(x)), pos->forward(embed_proj->forward(p_proj)),
+                      pos->forward(embed_traj->forward(p_traj))}, 1);  // (B, 3T, d)
+}
+
+// logits: (B, T, 25), p_proj, p_traj: (B, T, 209) -> full (B, T, 207), contact (B, T, 2)
+BModel::Out BModel::mix_streams(const Tensor& logits, const Tensor& p_proj, const Tensor& p_traj) {
+  DIVA_CHECK(logits.dim() == 3 && logits.size(2) == kWeights, "BModel::mix_streams: logits ", logits.shape(),
+             " are not (B, T, ", kWeights, ")");
+  const int64_t B = logits.size(0), T = logits.size(1);
+  check_btc(p_proj, T, kCondDim, "BModel::mix_streams", "R_proj pose");
+  check_btc(p_traj, T, kCondDim, "BModel::mix_streams", "R_traj pose");
+  const Tensor w = ops::sigmoid(logits);
+  const Tensor ws = ops::reshape(ops::slice(w, 2, 0, kNumSegments), {B, T, kNumSegments, 1});
+  const Tensor fp = ops::reshape(ops::slice(p_proj, 2, 0, kFullDim), {B, T, kNumSegments, 9});
+  const Tensor ft = ops::reshape(ops::slice(p_traj, 2, 0, kFullDim), {B, T, kNumSegments, 9});
+  const Tensor cp = ops::slice(p_proj, 2, kFullDim, kCondDim), ct = ops::slice(p_traj, 2, kFullDim, kCondDim);
+  const Tensor wc = ops::slice(w, 2, kNumSegments, kWeights);
+  // w p + (1 - w) q = q + w (p - q)
+  return {ops::reshape(ops::add(ft, ops::mul(ws, ops::sub(fp, ft))), {B, T, kFullDim}),
+          ops::add(ct, ops::mul(wc, ops::sub(cp, ct)))};
 }
 
 BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor& p_traj, Rng* rng) {
@@ -187,14 +265,15 @@ BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor&
   check_btc(x, T, kInputDim, "BModel", "input");
   check_btc(p_proj, T, kCondDim, "BModel", "R_proj pose");
   check_btc(p_traj, T, kCondDim, "BModel", "R_traj pose");
-  Tensor tokens = ops::concat({pos->forward(embed_x->forward(x)), pos->forward(embed_proj->forward(p_proj)),
-                               pos->forward(embed_traj->forward(p_traj))}, 1);  // (B, 3T, d)
+  const Tensor tok = tokens(x, p_proj, p_traj);
+  if (form == BlendForm::Weights)  // the decoder reads every frame's token
+    return mix_streams(weight_dec->forward(encoder->forward(tok, Tensor(), rng)), p_proj, p_traj);
   // (B, T, d): the decoders read the first T rows; at inference the last layer runs for
   // those alone (bit for bit the same rows).
-  Tensor h = is_training() ? ops::slice(encoder->forward(tokens, Tensor(), rng), 1, 0, T)
-                           : encoder->forward_rows(tokens, Tensor(), 0, T);
+  Tensor h = is_training() ? ops::slice(encoder->forward(tok, Tensor(), rng), 1, 0, T)
+                           : encoder->forward_rows(tok, Tensor(), 0, T);
   Tensor full = full_dec->forward(h);
-  if (residual)
+  if (form == BlendForm::Residual)
     full = ops::add(full, ops::mul_scalar(ops::add(ops::slice(p_proj, 2, 0, kFullDim), ops::slice(p_traj, 2, 0, kFullDim)), 0.5));
   return {full, ops::sigmoid(contact_dec->forward(h))};
 }
@@ -214,6 +293,52 @@ Tensor RegressionModel::forward(const Tensor& x, Rng* rng) {
   return head2->forward(ops::linear_relu(h, head1->weight, head1->bias));
 }
 
+AvatarPoserModel::AvatarPoserModel(const NetOptions& o, Rng& rng) : Module("AvatarPoserModel"), frames(o.frames) {
+  auto lin = [&](const char* name, int64_t in, int64_t out) {
+    return register_module(name, std::make_shared<nn::Linear>(nn::LinearOptions{in, out, true}, rng));
+  };
+  embed = lin("embed", kAvatarPoserInputDim, o.dim);
+  encoder = register_module("encoder", std::make_shared<nn::TransformerEncoder>(o.encoder(), rng));
+  stab1 = lin("stab1", o.dim, kAvatarPoserHidden);
+  stab2 = lin("stab2", kAvatarPoserHidden, 6);
+  rot1 = lin("rot1", o.dim, kAvatarPoserHidden);
+  rot2 = lin("rot2", kAvatarPoserHidden, (kNumSegments - 1) * 6);
+  // Its code initialises the four MLP weights Kaiming-normal (fan in, gain sqrt 2).
+  for (nn::Linear* l : {stab1.get(), stab2.get(), rot1.get(), rot2.get()})
+    l->weight.copy_from(nn::randn(l->weight.shape(), rng, nn::DType::F32, std::sqrt(2.0 / double(l->weight.size(1)))));
+}
+
+// x: (B, T, 54) -> orient (B, 6), local (B, 22, 6)
+AvatarPoserModel::Out AvatarPoserModel::forward(const Tensor& x, Rng* rng) {
+  check_btc(x, frames, kAvatarPoserInputDim, "AvatarPoserModel", "input");
+  const int64_t B = x.size(0), T = frames;
+  const Tensor tok = embed->forward(x);
+  // Only the last frame's token is read: at inference the last layer runs for it alone.
+  const Tensor h = is_training() ? ops::slice(encoder->forward(tok, Tensor(), rng), 1, T - 1, T)
+                                 : encoder->forward_rows(tok, Tensor(), T - 1, T);
+  const Tensor last = ops::reshape(h, {B, h.size(2)});
+  Out out;
+  out.orient = stab2->forward(ops::linear_relu(last, stab1->weight, stab1->bias));
+  out.local = ops::reshape(rot2->forward(ops::linear_relu(last, rot1->weight, rot1->bias)), {B, kNumSegments - 1, 6});
+  return out;
+}
+
+// orient (B, 6), local (B, 22, 6) -> (B, 23, 3, 3)
+Tensor avatarposer_global_rotations(const Tensor& orient, const Tensor& local) {
+  DIVA_CHECK(orient.dim() == 2 && orient.size(1) == 6, "avatarposer_global_rotations: orient ", orient.shape(),
+             " is not (B, 6)");
+  const int64_t B = orient.size(0);
+  DIVA_CHECK(local.dim() == 3 && local.size(0) == B && local.size(1) == kNumSegments - 1 && local.size(2) == 6,
+             "avatarposer_global_rotations: local ", local.shape(), " is not (", B, ", 22, 6)");
+  const Tensor L = ops::rot6d_to_matrix(local);  // (B, 22, 3, 3)
+  const auto& parents = segment_parents();
+  std::vector<Tensor> G(static_cast<size_t>(kNumSegments));
+  G[0] = ops::reshape(ops::rot6d_to_matrix(orient), {B, 1, 3, 3});
+  for (int j = 1; j < kNumSegments; ++j)  // a parent precedes its child
+    G[size_t(j)] = ops::rotmat_mul(G[size_t(parents[size_t(j)])], ops::slice(L, 1, j - 1, j));
+  return ops::concat(G, 1);
+}
+
 // pose: (B, T, 209), R: (B, 3, 3) -> (B, T, 209)
 Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
   DIVA_CHECK(pose.dim() == 3 && pose.size(2) == kCondDim, "rotate_pose: pose ", pose.shape(), " is not (B, T, 209)");
@@ -227,12 +352,14 @@ Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
 }
 
 FModel::FModel(const NetOptions& o, Rng& rng) : Module("FModel"), options(o) {
-  if (o.arch == Arch::AvatarPoser) {
+  if (o.arch == Arch::Regress) {
     regress = register_module("regress", std::make_shared<RegressionModel>(o, rng));
+  } else if (o.arch == Arch::AvatarPoser) {
+    avatarposer = register_module("avatarposer", std::make_shared<AvatarPoserModel>(o, rng));
   } else {
-    proj = register_module("proj", std::make_shared<PModel>(o, rng));
-    traj = register_module("traj", std::make_shared<PModel>(o, rng));
-    blend = register_module("blend", std::make_shared<BModel>(o, rng));
+    if (o.streams != Streams::Traj) proj = register_module("proj", std::make_shared<PModel>(o, rng));
+    if (o.streams != Streams::Proj) traj = register_module("traj", std::make_shared<PModel>(o, rng));
+    if (o.streams == Streams::Both) blend = register_module("blend", std::make_shared<BModel>(o, rng));
   }
   mean_proj = register_buffer("mean_proj", Tensor::zeros({kInputDim}));
   std_proj = register_buffer("std_proj", Tensor::ones({kInputDim}));
@@ -257,21 +384,61 @@ void FModel::set_normalization(const Tensor& mp, const Tensor& sp, const Tensor&
   std_traj.copy_from(st);
 }
 
+void FModel::forward_streams(const FModelInputs& in, Rng* rng, FModelOut& out) {
+  DIVA_CHECK(!is_baseline(), "FModel::forward_streams: model.arch ", arch_name(options.arch), " has no P-Models");
+  if (proj) {
+    PModelInputs pin = in.proj;
+    pin.x = normalize_proj(in.proj.x);
+    out.proj = proj->forward(pin, rng);
+  }
+  if (traj) {
+    PModelInputs tin = in.traj;
+    tin.x = normalize_traj(in.traj.x);
+    out.traj = traj->forward(tin, rng);
+  }
+}
+
+// The AvatarPoser output as a full body in R_proj (B, 1, 207): its global rotations turned
+// into R_proj; positions zero (the reconstruction of §3.7 reads only rotations).
+static Tensor avatarposer_full(const Tensor& orient, const Tensor& local, const Tensor& proj_to_world) {
+  const int64_t B = orient.size(0);
+  DIVA_CHECK(proj_to_world.dim() == 3 && proj_to_world.size(0) == B && proj_to_world.size(1) == 3 &&
+                 proj_to_world.size(2) == 3,
+             "FModel (avatarposer): proj_to_world ", proj_to_world.defined() ? proj_to_world.shape().str() : "undefined",
+             " is not (", B, ", 3, 3)");
+  const Tensor to_proj = ops::reshape(ops::rotmat_transpose(proj_to_world), {B, 1, 3, 3});
+  const Tensor six = ops::matrix_to_rot6d(ops::rotmat_mul(to_proj, avatarposer_global_rotations(orient, local)));
+  const Tensor zeros = Tensor::zeros({B, kNumSegments, 3}, orient.dtype());
+  return ops::reshape(ops::concat({zeros, six}, 2), {B, 1, kFullDim});
+}
+
 FModelOut FModel::forward(const FModelInputs& in, Rng* rng) {
   FModelOut out;
-  if (is_baseline()) {
+  if (regress) {
     out.full = regress->forward(normalize_proj(in.proj.x), rng);
     return out;
   }
-  PModelInputs pin = in.proj, tin = in.traj;
-  pin.x = normalize_proj(in.proj.x);
-  tin.x = normalize_traj(in.traj.x);
-  out.proj = proj->forward(pin, rng);
-  out.traj = traj->forward(tin, rng);
-  Tensor traj_in_proj = rotate_pose(out.traj.pose(), in.traj_to_proj);
-  BModel::Out b = blend->forward(pin.x, out.proj.pose(), traj_in_proj, rng);
-  out.full = b.full;
-  out.contact = b.contact;
+  if (avatarposer) {
+    AvatarPoserModel::Out a = avatarposer->forward(in.x_world, rng);
+    out.ap_orient = a.orient;
+    out.ap_local = a.local;
+    out.full = avatarposer_full(a.orient, a.local, in.proj_to_world);
+    return out;
+  }
+  forward_streams(in, rng, out);
+  if (blend) {
+    Tensor traj_in_proj = rotate_pose(out.traj.pose(), in.traj_to_proj);
+    BModel::Out b = blend->forward(normalize_proj(in.proj.x), out.proj.pose(), traj_in_proj, rng);
+    out.full = b.full;
+    out.contact = b.contact;
+  } else if (proj) {  // R_proj alone (Table 5)
+    out.full = ops::concat({out.proj.upper, out.proj.lower}, 2);
+    out.contact = out.proj.contact;
+  } else {  // R_traj alone, re-expressed in R_proj (Table 5)
+    Tensor p = rotate_pose(out.traj.pose(), in.traj_to_proj);
+    out.full = ops::slice(p, 2, 0, kFullDim);
+    out.contact = ops::slice(p, 2, kFullDim, kCondDim);
+  }
   return out;
 }
 

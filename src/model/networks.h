@@ -13,6 +13,7 @@
 #include <memory>
 #include <string>
 
+#include "model/skeleton.h"
 #include "nn/layers.h"
 #include "nn/transformer.h"
 
@@ -26,12 +27,41 @@ constexpr int64_t kFullDim = 207;
 constexpr int64_t kContactDim = 2;
 constexpr int64_t kCondDim = kUpperDim + kLowerDim + kContactDim;  // 209
 
-// Which network a config builds: the DivaTrack F-Model (§3.7), or an AvatarPoser-style
-// baseline (one transformer encoder over the R_proj input regressing the full body, no
-// CVAE, contacts or blending; the paper's Table 2 comparison).
-enum class Arch { DivaTrack, AvatarPoser };
-const char* arch_name(Arch a);            // "divatrack", "avatarposer"
+// Which network a config builds (the paper's Table 2 comparison):
+//   DivaTrack    the F-Model (§3.7)
+//   Regress      an AvatarPoser-style regression on our representation: one transformer
+//                encoder over the R_proj input (IMU and head projection included, our
+//                normalisation) regressing the full body of every frame; no CVAE,
+//                contacts or blending
+//   AvatarPoser  AvatarPoser (Jiang et al. 2022) as its authors built it: its own input
+//                (world-frame tracker rotations, angular velocities, positions and
+//                per-frame position differences; no IMU, no head projection, no
+//                normalisation), no positional encoding, the last frame's token decoded into
+//                the pelvis's global orientation and the other segments' parent-relative
+//                rotations, its own loss (ARCHITECTURE.md)
+enum class Arch { DivaTrack, Regress, AvatarPoser };
+const char* arch_name(Arch a);            // "divatrack", "regress", "avatarposer"
 Arch parse_arch(const std::string& s);  // throws naming the accepted values
+
+// How the B-Model forms the full body and the contacts (§3.7; ARCHITECTURE.md):
+//   Paper     decoded outright from the encoder's UC-input tokens (the paper)
+//   Residual  a decoded correction added to the mean of the two streams' full bodies;
+//             contacts decoded outright
+//   Weights   per frame, per segment and per foot a blend weight w = sigmoid(decoded) over
+//             the two streams: w * R_proj stream + (1 - w) * R_traj stream (R_traj already
+//             in R_proj). It can copy either stream exactly, frame by frame.
+enum class BlendForm { Paper, Residual, Weights };
+const char* blend_form_name(BlendForm b);       // "paper", "residual", "weights"
+BlendForm parse_blend_form(const std::string& s);  // throws naming the accepted values
+
+// Which P-Models a DivaTrack F-Model holds (Table 5): both and the B-Model (the paper), or
+// one stream alone, trained on its own (its output is the model's output, in R_proj).
+enum class Streams { Both, Proj, Traj };
+const char* streams_name(Streams s);          // "both", "proj", "traj"
+Streams parse_streams(const std::string& s);  // throws naming the accepted values
+
+constexpr int64_t kAvatarPoserInputDim = 54;  // 3 trackers x (6D 6, angular velocity 6D 6, position 3, velocity 3)
+constexpr int64_t kAvatarPoserHidden = 256;   // the width of its two output MLPs (its code)
 
 struct NetOptions {
   Arch arch = Arch::DivaTrack;
@@ -45,9 +75,8 @@ struct NetOptions {
   int64_t dec_hidden = 128; // conv decoder width
   int64_t dec_kernel = 29;  // first decoder conv; padding kernel / 2 keeps T
   bool norm_first = false;  // post-norm, PyTorch's default
-  // B-Model output: false (the paper, §3.7) decodes the full body outright; true decodes a
-  // correction added to the mean of the two streams' bodies (ARCHITECTURE.md).
-  bool blend_residual = false;
+  BlendForm blend = BlendForm::Paper;  // the B-Model's output (§3.7 decodes it outright)
+  Streams streams = Streams::Both;     // DivaTrack only
   nn::EncoderOptions encoder() const;
 };
 
@@ -137,13 +166,22 @@ class PModel : public nn::Module {
   std::shared_ptr<LModel> l;
 };
 
-// B-Model (§3.7): embeddings of the UC input (81 -> d) and of each P-Model output
-// (209 -> d, the R_traj one already re-expressed in R_proj), positional encoding on each,
-// concatenated along time (3T tokens) -> transformer encoder -> conv decoders. The
+// B-Model (§3.7). Inputs: the UC input x (B, T, 81) and both P-Model outputs (B, T, 209),
+// the R_traj one already re-expressed in R_proj; the output is in R_proj.
+// Paper and Residual forms: embeddings of the UC input (81 -> d) and of each P-Model
+// output (209 -> d), positional encoding on each, concatenated along time (3T tokens) ->
+// transformer encoder -> conv decoders of the full body (207) and the contacts (2). The
 // decoders read the T output tokens of the UC-input stream (the first T), which attend to
-// both P-Model streams; the output is in R_proj. With NetOptions::blend_residual the full
-// body is the decoded value plus the mean of the two streams' full bodies (the R_traj one
-// already in R_proj); contacts are decoded outright either way.
+// both P-Model streams. Residual adds the mean of the two streams' full bodies to the
+// decoded one; contacts are decoded outright in both.
+// Weights form: per frame the three inputs concatenated (81 + 209 + 209 = 499) ->
+// Linear(499 -> d) + positional encoding (T tokens) -> transformer encoder -> one conv
+// decoder of 25 logits per frame (23 segments, 2 feet) -> mix_streams.
+//
+// Why the paper's form cannot copy its inputs: the decoders see a P-Model pose only through
+// attention from another stream's tokens and then a conv decoder whose tanh layer has
+// dec_hidden (128) channels, fewer than the 138 degrees of freedom of a pose, so even
+// ground-truth streams are not reproduced exactly (ARCHITECTURE.md).
 class BModel : public nn::Module {
  public:
   BModel(const NetOptions& o, nn::Rng& rng);
@@ -151,16 +189,27 @@ class BModel : public nn::Module {
     nn::Tensor full, contact;  // (B, T, 207), (B, T, 2)
   };
   Out forward(const nn::Tensor& x, const nn::Tensor& p_proj, const nn::Tensor& p_traj, nn::Rng* rng);
+  // The encoder's input tokens: (B, 3T, d) for Paper and Residual, (B, T, d) for Weights.
+  nn::Tensor tokens(const nn::Tensor& x, const nn::Tensor& p_proj, const nn::Tensor& p_traj);
+  // The Weights form's blend: logits (B, T', 25) = 23 segments | 2 feet; p_proj, p_traj
+  // (B, T', 209). Each segment's 9 values and each foot's contact probability are
+  // w p_proj + (1 - w) p_traj with w = sigmoid(logit). Any T' (the runtime mixes 1 frame).
+  static Out mix_streams(const nn::Tensor& logits, const nn::Tensor& p_proj, const nn::Tensor& p_traj);
+  static constexpr int64_t kWeights = kNumSegments + kContactDim;  // 25 logits per frame
+  // Paper and Residual:
   std::shared_ptr<nn::Linear> embed_x, embed_proj, embed_traj;
+  std::shared_ptr<ConvDecoder> full_dec, contact_dec;
+  // Weights:
+  std::shared_ptr<nn::Linear> embed;
+  std::shared_ptr<ConvDecoder> weight_dec;
   std::shared_ptr<nn::PositionalEncoding> pos;
   std::shared_ptr<nn::TransformerEncoder> encoder;
-  std::shared_ptr<ConvDecoder> full_dec, contact_dec;
-  bool residual = false;  // NetOptions::blend_residual
+  BlendForm form = BlendForm::Paper;
 };
 
-// AvatarPoser-style baseline: x (B, T, 81) in R_proj -> Linear(81 -> d) -> positional
-// encoding -> transformer encoder -> per-frame MLP (d -> d, ReLU, d -> 207): the full body
-// in R_proj, without contacts.
+// The AvatarPoser-style regression on our representation (Arch::Regress): x (B, T, 81) in
+// R_proj -> Linear(81 -> d) -> positional encoding -> transformer encoder -> per-frame MLP
+// (d -> d, ReLU, d -> 207): the full body in R_proj, without contacts.
 class RegressionModel : public nn::Module {
  public:
   RegressionModel(const NetOptions& o, nn::Rng& rng);
@@ -170,6 +219,29 @@ class RegressionModel : public nn::Module {
   std::shared_ptr<nn::TransformerEncoder> encoder;
 };
 
+// AvatarPoser as published (Arch::AvatarPoser): x (B, T, 54) of data::avatarposer_features
+// (world frame, not normalised) -> Linear(54 -> d) -> transformer encoder (no positional
+// encoding) -> the last frame's token -> two MLPs (d -> 256, ReLU, -> out): the "stabilizer"
+// gives the pelvis's global orientation (6D, world), the other the 22 other segments'
+// rotations relative to their parents (22 x 6D).
+class AvatarPoserModel : public nn::Module {
+ public:
+  AvatarPoserModel(const NetOptions& o, nn::Rng& rng);
+  struct Out {
+    nn::Tensor orient;  // (B, 6)
+    nn::Tensor local;   // (B, 22, 6)
+  };
+  Out forward(const nn::Tensor& x, nn::Rng* rng);
+  std::shared_ptr<nn::Linear> embed, stab1, stab2, rot1, rot2;
+  std::shared_ptr<nn::TransformerEncoder> encoder;
+  int64_t frames = 29;
+};
+
+// AvatarPoser's output as global rotations: orient (B, 6) and local (B, 22, 6) ->
+// (B, 23, 3, 3), each segment's rotation = its parent's times its own parent-relative one,
+// the pelvis's = orient. Differentiable.
+nn::Tensor avatarposer_global_rotations(const nn::Tensor& orient, const nn::Tensor& local);
+
 // Re-expresses a (B, T, 209) pose from one reference frame in another that shares its
 // origin: R (B, 3, 3) maps the source frame's axes into the target's. Positions and both
 // 6D columns of every segment rotate; contacts are unchanged.
@@ -178,32 +250,45 @@ nn::Tensor rotate_pose(const nn::Tensor& pose, const nn::Tensor& R);
 struct FModelInputs {
   PModelInputs proj, traj;  // x in each frame (raw features: normalised inside)
   nn::Tensor traj_to_proj;  // (B, 3, 3)
+  // Arch::AvatarPoser only: its input (B, T, 54), and R_proj's axes in the world (B, 3, 3:
+  // v_world = proj_to_world v_proj) to express its world-frame output in R_proj.
+  nn::Tensor x_world, proj_to_world;
 };
 
 struct FModelOut {
-  PModelOut proj, traj;      // undefined tensors for the AvatarPoser baseline
-  nn::Tensor full, contact;  // blended, in R_proj: (B, T, 207), (B, T, 2); the baseline has no contact
+  PModelOut proj, traj;      // undefined tensors for the baselines and a missing stream
+  // The model's output in R_proj: (B, T, 207), (B, T, 2). The baselines have no contact;
+  // Arch::AvatarPoser gives the last frame only (B, 1, 207), its positions the forward
+  // kinematics of its rotations with the head at the tracked head (in.proj.x).
+  nn::Tensor full, contact;
+  nn::Tensor ap_orient, ap_local;  // Arch::AvatarPoser: its own outputs, (B, 6), (B, 22, 6), world
 };
 
 // F-Model (§3.7): two P-Models with their own weights (R_proj, R_traj) + the B-Model.
 // Holds the input normalisation statistics of each stream as buffers, so they are saved
-// with the weights; forward() takes raw features and normalises them. With
-// options.arch == AvatarPoser it holds only the baseline `regress` (proj, traj and blend
-// are null) and forward() fills only `full` from in.proj.x.
+// with the weights; forward() takes raw features and normalises them. With one stream
+// (options.streams) it holds only that P-Model and its output is the model's (R_traj's
+// re-expressed in R_proj). With options.arch == Regress it holds only `regress` and
+// forward() fills only `full` from in.proj.x; with AvatarPoser only `avatarposer`, which
+// reads in.x_world unnormalised (the statistics buffers stay, unused).
 class FModel : public nn::Module {
  public:
   FModel(const NetOptions& o, nn::Rng& rng);
   FModelOut forward(const FModelInputs& in, nn::Rng* rng);
+  // The P-Models' outputs alone (no B-Model), e.g. for a rollout of the previous lower
+  // body; the stream a single-stream model lacks stays undefined.
+  void forward_streams(const FModelInputs& in, nn::Rng* rng, FModelOut& out);
   // (x - mean) / std with a stream's stored statistics; x: (..., 81).
   nn::Tensor normalize_proj(const nn::Tensor& x) const;
   nn::Tensor normalize_traj(const nn::Tensor& x) const;
   // Each (81); every std must be positive and finite.
   void set_normalization(const nn::Tensor& mean_proj, const nn::Tensor& std_proj, const nn::Tensor& mean_traj,
                          const nn::Tensor& std_traj);
-  std::shared_ptr<PModel> proj, traj;
-  std::shared_ptr<BModel> blend;
+  std::shared_ptr<PModel> proj, traj;  // null when not held (baselines, single stream)
+  std::shared_ptr<BModel> blend;       // null unless both streams
   std::shared_ptr<RegressionModel> regress;
-  bool is_baseline() const { return options.arch == Arch::AvatarPoser; }
+  std::shared_ptr<AvatarPoserModel> avatarposer;
+  bool is_baseline() const { return options.arch != Arch::DivaTrack; }
   nn::Tensor mean_proj, std_proj, mean_traj, std_traj;  // (81) buffers
   NetOptions options;
 };

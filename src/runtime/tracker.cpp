@@ -211,10 +211,12 @@ struct Tracker::Impl {
     lm = std::move(loaded);
     DIVA_CHECK(lm.model->options.frames == kWindow, source, ": the model's window is ", lm.model->options.frames,
                " frames; the runtime provides ", kWindow);
-    DIVA_CHECK(!lm.model->is_baseline(), source, ": model.arch is avatarposer; the runtime runs DivaTrack models "
-               "(evaluate the baseline with divaeval)");
+    DIVA_CHECK(!lm.model->is_baseline(), source, ": model.arch is ", model::arch_name(lm.model->options.arch),
+               "; the runtime runs DivaTrack models (evaluate the baseline with divaeval)");
+    DIVA_CHECK(lm.model->blend, source, ": model.streams is ", model::streams_name(lm.model->options.streams),
+               "; the runtime runs two-stream DivaTrack models (evaluate a single stream with divaeval)");
     use_contacts = lm.config.cvae.use_contacts;
-    features.accel = lm.config.data.accel;
+    features = lm.config.data.features();
     table = data::FrameTable(kRawWindow, opt.fps);
     xp = Tensor::zeros({1, kWindow, kFeatureDim});
     xt = Tensor::zeros({1, kWindow, kFeatureDim});
@@ -407,13 +409,24 @@ struct Tracker::Impl {
     const bool two = nt >= 2 && opt.parallel_streams;  // else threaded products
     run_pair(two, [&] { out.proj = m.proj->forward(pin, nullptr); },
              [&] { out.traj = m.traj->forward(tin, nullptr); });
-    const model::BModel& b = *m.blend;
+    model::BModel& b = *m.blend;
     const Tensor proj_pose = out.proj.pose();
     const Tensor traj_in_proj = model::rotate_pose(out.traj.pose(), in.traj_to_proj);
-    const Tensor tokens = nn::ops::concat({b.pos->forward(b.embed_x->forward(pin.x)),
-                                           b.pos->forward(b.embed_proj->forward(proj_pose)),
-                                           b.pos->forward(b.embed_traj->forward(traj_in_proj))},
-                                          1);  // (1, 3T, d) as BModel::forward
+    const Tensor tokens = b.tokens(pin.x, proj_pose, traj_in_proj);  // as BModel::forward
+    if (b.form == model::BlendForm::Weights) {
+      // The decoder's last frame reads the last k/2 + 1 tokens (all T are the encoder's
+      // input): the last encoder layer runs for those alone. Its 25 logits blend the
+      // streams' last frames through BModel::mix_streams itself.
+      const auto rw = decoder_last_rows(*b.weight_dec, kWindow);
+      const Tensor h = b.encoder->forward_rows(tokens, Tensor(), rw.first, rw.second);
+      Tensor logits = Tensor::empty({1, 1, model::BModel::kWeights});
+      decoder_last_frame(*b.weight_dec, h.data<float>(), rw.first, kWindow, h.size(2), logits.data<float>());
+      const model::BModel::Out mix = model::BModel::mix_streams(
+          logits, nn::ops::slice(proj_pose, 1, kWindow - 1, kWindow), nn::ops::slice(traj_in_proj, 1, kWindow - 1, kWindow));
+      std::copy_n(mix.full.data<float>(), model::kFullDim, out.full);
+      std::copy_n(mix.contact.data<float>(), 2, out.contact);
+      return;
+    }
     // The decoders read the first T rows, and their last frame only the rows its kernel
     // covers (15 of 87 in the paper config): the last encoder layer runs for those alone.
     const auto rf = decoder_last_rows(*b.full_dec, kWindow), rc = decoder_last_rows(*b.contact_dec, kWindow);
@@ -425,7 +438,7 @@ struct Tracker::Impl {
     const float* hr = h.data<float>();
     run_pair(two, [&] { decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, out.full); },
              [&] { decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, out.contact); });
-    if (b.residual) {  // as BModel::forward: plus the mean of the streams' last frames
+    if (b.form == model::BlendForm::Residual) {  // as BModel::forward: plus the mean of the streams' last frames
       const float* pp = proj_pose.data<float>() + (kWindow - 1) * model::kCondDim;
       const float* pt = traj_in_proj.data<float>() + (kWindow - 1) * model::kCondDim;
       for (int64_t k = 0; k < model::kFullDim; ++k) out.full[k] += (pp[k] + pt[k]) * 0.5f;

@@ -1,5 +1,6 @@
 #include "train/config.h"
 
+#include <algorithm>
 #include <sstream>
 
 #include "nn/error.h"
@@ -60,7 +61,17 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   n.dec_hidden = t.get_int("model.dec_hidden", n.dec_hidden);
   n.dec_kernel = t.get_int("model.dec_kernel", n.dec_kernel);
   n.norm_first = t.get_bool("model.norm_first", n.norm_first);
-  n.blend_residual = t.get_bool("model.blend_residual", n.blend_residual);
+  n.blend = parse_named<model::BlendForm>(t, "model.blend", model::blend_form_name(n.blend), model::parse_blend_form);
+  // model.blend_residual: the key model.blend replaced, still read in older configs and
+  // checkpoints (true is blend = "residual").
+  if (t.has("model.blend_residual")) {
+    const bool residual = t.get_bool("model.blend_residual", false);
+    const bool given = t.has("model.blend");
+    DIVA_CHECK(!given || residual == (n.blend == model::BlendForm::Residual), t.source(),
+               ": keys 'model.blend' and 'model.blend_residual' disagree; model.blend replaces model.blend_residual");
+    if (!given) n.blend = residual ? model::BlendForm::Residual : model::BlendForm::Paper;
+  }
+  n.streams = parse_named<model::Streams>(t, "model.streams", model::streams_name(n.streams), model::parse_streams);
   n.arch = parse_named<model::Arch>(t, "model.arch", model::arch_name(n.arch), model::parse_arch);
 
   model::LossWeights& w = c.loss;
@@ -78,6 +89,9 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   v.contact_source = parse_source(t, "cvae.contact_source", v.contact_source);
   v.use_contacts = t.get_bool("cvae.use_contacts", v.use_contacts);
   v.sample_z = t.get_bool("cvae.sample_z", v.sample_z);
+  v.prev_rollout = t.get_double("cvae.prev_rollout", v.prev_rollout);
+  v.prev_rollout_windows = int(t.get_int("cvae.prev_rollout_windows", v.prev_rollout_windows));
+  v.prev_rollout_ramp = t.get_int("cvae.prev_rollout_ramp", v.prev_rollout_ramp);
 
   OptimConfig& o = c.optim;
   o.optimizer = t.get_string("optim.optimizer", o.optimizer);
@@ -114,6 +128,7 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   d.stride = int(t.get_int("data.stride", d.stride));
   d.norm_windows = t.get_int("data.norm_windows", d.norm_windows);
   d.accel = parse_named<data::AccelSource>(t, "data.accel", data::accel_source_name(d.accel), data::parse_accel_source);
+  d.traj_fallback = t.get_bool("data.traj_fallback", d.traj_fallback);
 
   c.eval.val_clips = int(t.get_int("eval.val_clips", c.eval.val_clips));
   c.eval.val_max_frames = t.get_int("eval.val_max_frames", c.eval.val_max_frames);
@@ -134,6 +149,18 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
 
 TrainConfig TrainConfig::load(const std::string& path) { return from_toml(Toml::load(path)); }
 
+data::FeatureOptions DataConfig::features() const {
+  data::FeatureOptions f;
+  f.accel = accel;
+  f.traj_fallback = traj_fallback;
+  return f;
+}
+
+double CvaeConfig::rollout_prob(int64_t step) const {
+  if (prev_rollout_ramp <= 0 || step >= prev_rollout_ramp) return prev_rollout;
+  return prev_rollout * double(std::max<int64_t>(step, 0)) / double(prev_rollout_ramp);
+}
+
 void TrainConfig::validate() const {
   require(net.frames >= 3, "model.frames", "must be at least 3");
   require(net.dim > 0 && net.heads > 0 && net.dim % net.heads == 0, "model.dim",
@@ -151,6 +178,13 @@ void TrainConfig::validate() const {
   require(cvae.prev_dropout_mode == "element" || cvae.prev_dropout_mode == "sample", "cvae.prev_dropout_mode",
           "must be \"element\" or \"sample\"");
   require(cvae.contact_flip >= 0 && cvae.contact_flip <= 1, "cvae.contact_flip", "must be in [0, 1]");
+  require(cvae.prev_rollout >= 0 && cvae.prev_rollout <= 1, "cvae.prev_rollout", "must be in [0, 1]");
+  require(cvae.prev_rollout_windows >= 1, "cvae.prev_rollout_windows", "must be at least 1");
+  require(cvae.prev_rollout_ramp >= 0, "cvae.prev_rollout_ramp", "must be >= 0 (0: no ramp)");
+  require(cvae.prev_rollout == 0 || net.arch == model::Arch::DivaTrack, "cvae.prev_rollout",
+          "needs model.arch = \"divatrack\" (the baselines have no previous lower body)");
+  require(net.streams == model::Streams::Both || net.arch == model::Arch::DivaTrack, "model.streams",
+          "applies to model.arch = \"divatrack\" only");
   require(optim.optimizer == "adam" || optim.optimizer == "adamw", "optim.optimizer", "must be \"adam\" or \"adamw\"");
   require(optim.lr > 0, "optim.lr", "must be positive");
   require(optim.weight_decay >= 0, "optim.weight_decay", "must be >= 0");
@@ -184,14 +218,16 @@ std::string TrainConfig::to_toml() const {
     << "frames = " << net.frames << "\ndim = " << net.dim << "\nheads = " << net.heads << "\nlayers = " << net.layers
     << "\nff = " << net.ff << "\ndropout = " << net.dropout << "\nlatent = " << net.latent
     << "\ndec_hidden = " << net.dec_hidden << "\ndec_kernel = " << net.dec_kernel << "\nnorm_first = " << b(net.norm_first)
-    << "\narch = " << str(model::arch_name(net.arch)) << "\nblend_residual = " << b(net.blend_residual)
+    << "\narch = " << str(model::arch_name(net.arch)) << "\nblend = " << str(model::blend_form_name(net.blend))
+    << "\nstreams = " << str(model::streams_name(net.streams))
     << "\n\n[loss]\npose = " << loss.pose << "\nvel = " << loss.vel << "\ncontact = " << loss.contact
     << "\nconsist = " << loss.consist << "\nkl = " << loss.kl
     << "\n\n[cvae]\nprev_dropout = " << cvae.prev_dropout << "\nprev_dropout_mode = " << str(cvae.prev_dropout_mode)
     << "\ncontact_flip = " << cvae.contact_flip
     << "\nupper_source = " << str(source_name(cvae.upper_source))
     << "\ncontact_source = " << str(source_name(cvae.contact_source)) << "\nuse_contacts = " << b(cvae.use_contacts)
-    << "\nsample_z = " << b(cvae.sample_z)
+    << "\nsample_z = " << b(cvae.sample_z) << "\nprev_rollout = " << cvae.prev_rollout
+    << "\nprev_rollout_windows = " << cvae.prev_rollout_windows << "\nprev_rollout_ramp = " << cvae.prev_rollout_ramp
     << "\n\n[optim]\noptimizer = " << str(optim.optimizer) << "\nlr = " << optim.lr
     << "\nweight_decay = " << optim.weight_decay << "\nclip_grad = " << optim.clip_grad
     << "\nschedule = " << str(schedule_name(optim.schedule.kind)) << "\nwarmup_steps = " << optim.schedule.warmup_steps
@@ -205,6 +241,7 @@ std::string TrainConfig::to_toml() const {
     << "\ngen_val_subjects = " << data.gen_val_subjects << "\ngen_hours = " << data.gen_hours
     << "\ngen_clip_seconds = " << data.gen_clip_seconds << "\nstride = " << data.stride
     << "\nnorm_windows = " << data.norm_windows << "\naccel = " << str(data::accel_source_name(data.accel))
+    << "\ntraj_fallback = " << b(data.traj_fallback)
     << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
     << "\n\n[calib]\nhidden = " << calib.hidden << "\nsteps = " << calib.steps << "\nbatch = " << calib.batch
     << "\nlr = " << calib.lr << "\n";

@@ -27,6 +27,11 @@ struct DataConfig {
   // Acceleration input channels (Table 7): the IMU's, finite differences, or none. Part of
   // the model: evaluation and the runtime build the features the same way.
   data::AccelSource accel = data::AccelSource::Imu;
+  // R_traj for a (nearly) stationary head: blend towards R_proj's forward (true, ours) or
+  // the paper's d / |d| (false; features.h). Part of the model like accel.
+  bool traj_fallback = true;
+  // The feature options these keys give (training, evaluation and the runtime use them).
+  data::FeatureOptions features() const;
 };
 
 struct CvaeConfig {
@@ -41,6 +46,15 @@ struct CvaeConfig {
   model::ConditionSource contact_source = model::ConditionSource::GroundTruth;
   bool use_contacts = true;
   bool sample_z = false;       // inference: z ~ N(0, I) seeded (true) or z = 0 (false)
+  // Scheduled sampling against exposure bias: the probability that a training window's
+  // previous lower body is the model's own prediction (rolled out, without gradients,
+  // over the prev_rollout_windows windows before it, the first from no history, as the
+  // online protocol does) instead of the ground truth; it ramps up linearly from 0 over
+  // the first prev_rollout_ramp steps (0: from the start).
+  double prev_rollout = 0;
+  int prev_rollout_windows = 2;
+  int64_t prev_rollout_ramp = 0;
+  double rollout_prob(int64_t step) const;  // at this step
 };
 
 struct OptimConfig {

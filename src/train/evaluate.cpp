@@ -95,7 +95,8 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   model.eval();
   nn::Rng zrng(opt.seed);
   const int64_t T = kWindow, latent = model.options.latent;
-  const bool streams = !model.is_baseline();  // the AvatarPoser baseline has no P-Models
+  const bool has_proj = bool(model.proj), has_traj = bool(model.traj);  // the baselines have neither
+  const bool world_input = model.options.arch == model::Arch::AvatarPoser;
   std::vector<float> gt_proj(size_t(T * kFullDim)), contacts(size_t(T * 2));
   int done = 0;
   for (int64_t s = 0; s < longest; ++s) {
@@ -106,6 +107,8 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
     Tensor xp = Tensor::empty({A, T, kFeatureDim}), xt = Tensor::empty({A, T, kFeatureDim});
     Tensor lp = Tensor::empty({A, T, kLowerDim}), lt = Tensor::empty({A, T, kLowerDim});
     Tensor D = Tensor::empty({A, 3, 3});
+    Tensor xw = world_input ? Tensor::empty({A, T, data::kAvatarPoserDim}) : Tensor();
+    Tensor P = world_input ? Tensor::empty({A, 3, 3}) : Tensor();
     Tensor gc = opt.oracle_contacts ? Tensor::empty({A, T, 2}) : Tensor();
     std::vector<data::WindowFrames> frames(static_cast<size_t>(A));
     for (int64_t a = 0; a < A; ++a) {
@@ -127,6 +130,12 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       const model::Mat3 M = data::traj_to_proj(wf);
       for (int r = 0; r < 3; ++r)
         for (int k = 0; k < 3; ++k) D.data<float>()[a * 9 + r * 3 + k] = float(M(r, k));
+      if (world_input) {
+        data::avatarposer_features(*tr.table, s, xw.data<float>() + a * T * data::kAvatarPoserDim);
+        const model::Mat3 R = wf.proj.rotation();
+        for (int r = 0; r < 3; ++r)
+          for (int k = 0; k < 3; ++k) P.data<float>()[a * 9 + r * 3 + k] = float(R(r, k));
+      }
     }
     model::FModelInputs in;
     in.proj.x = xp;
@@ -142,7 +151,10 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       in.traj.noise.eps = nn::randn({A, latent}, zrng);
     }
     in.traj_to_proj = D;
+    in.x_world = xw;
+    in.proj_to_world = P;
     model::FModelOut out = model.forward(in, nullptr);
+    const int64_t To = out.full.size(1);  // T, or 1 for AvatarPoser (its last frame)
 
     for (int64_t a = 0; a < A; ++a) {
       Track& tr = tracks[size_t(active[size_t(a)])];
@@ -170,31 +182,35 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       const model::Pose gt = world(model::pose_from_vector(gt_proj.data() + (T - 1) * kFullDim), wf.proj);
       const int seq = active[size_t(a)];
 
-      const float* full = out.full.data<float>() + (a * T + T - 1) * kFullDim;
-      const float* cb = out.contact.defined() ? out.contact.data<float>() + (a * T + T - 1) * 2 : nullptr;
+      const float* full = out.full.data<float>() + (a * To + To - 1) * kFullDim;
+      const float* cb = out.contact.defined() ? out.contact.data<float>() + (a * To + To - 1) * 2 : nullptr;
       const model::Pose pb = world(model::reconstruct_pose(full, head_proj, tr.skeleton), wf.proj);
-      res.blend.add(pb, gt, cb, cb ? cg : nullptr, cat, seq);
+      res.blend.add(pb, gt, cb, cg, cat, seq);
       if (opt.on_frame) opt.on_frame(active[size_t(a)], s + T, pb, cb);
       ++res.frames;
       if (!opt.mean_pose.empty())
         res.baseline.add(world(model::reconstruct_pose(opt.mean_pose.data(), head_proj, tr.skeleton), wf.proj), gt,
-                         nullptr, nullptr, cat, seq);
+                         nullptr, cg, cat, seq);
       if (s + 1 == tr.windows) {
         ++done;
         if (opt.on_clip_done) opt.on_clip_done(done, int(tracks.size()));
       }
-      if (!streams) continue;
+      if (!has_proj && !has_traj) continue;
       float fp[kFullDim], ft[kFullDim];
-      last_frame_full(out.proj.upper.data<float>() + a * T * kUpperDim, out.proj.lower.data<float>() + a * T * kLowerDim, fp);
-      last_frame_full(out.traj.upper.data<float>() + a * T * kUpperDim, out.traj.lower.data<float>() + a * T * kLowerDim, ft);
-      res.proj.add(world(model::reconstruct_pose(fp, head_proj, tr.skeleton), wf.proj), gt,
-                   out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
-      res.traj.add(world(model::reconstruct_pose(ft, head_traj, tr.skeleton), wf.traj), gt,
-                   out.traj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
-      std::copy(out.proj.lower.data<float>() + a * T * kLowerDim, out.proj.lower.data<float>() + (a + 1) * T * kLowerDim,
-                tr.prev_proj.begin());
-      std::copy(out.traj.lower.data<float>() + a * T * kLowerDim, out.traj.lower.data<float>() + (a + 1) * T * kLowerDim,
-                tr.prev_traj.begin());
+      if (has_proj) {
+        last_frame_full(out.proj.upper.data<float>() + a * T * kUpperDim, out.proj.lower.data<float>() + a * T * kLowerDim, fp);
+        res.proj.add(world(model::reconstruct_pose(fp, head_proj, tr.skeleton), wf.proj), gt,
+                     out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
+        std::copy(out.proj.lower.data<float>() + a * T * kLowerDim, out.proj.lower.data<float>() + (a + 1) * T * kLowerDim,
+                  tr.prev_proj.begin());
+      }
+      if (has_traj) {
+        last_frame_full(out.traj.upper.data<float>() + a * T * kUpperDim, out.traj.lower.data<float>() + a * T * kLowerDim, ft);
+        res.traj.add(world(model::reconstruct_pose(ft, head_traj, tr.skeleton), wf.traj), gt,
+                     out.traj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
+        std::copy(out.traj.lower.data<float>() + a * T * kLowerDim, out.traj.lower.data<float>() + (a + 1) * T * kLowerDim,
+                  tr.prev_traj.begin());
+      }
       tr.prev_frames = wf;
       tr.has_prev = true;
     }

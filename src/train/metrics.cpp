@@ -10,7 +10,7 @@ using model::kNumUpper;
 
 std::vector<std::pair<std::string, double>> Metrics::named() const {
   return {{"MPPE", mppe},   {"MPRE", mpre},   {"MJPE", mjpe},   {"MJRE", mjre},
-          {"ContAcc", contact_acc}, {"MUJPE", mujpe}, {"MUJRE", mujre}, {"MLJPE", mljpe},
+          {"ContAcc", contact_acc}, {"ContPrior", contact_prior}, {"MUJPE", mujpe}, {"MUJRE", mujre}, {"MLJPE", mljpe},
           {"MLJRE", mljre}, {"MPJVE", mpjve}, {"Jitter", jitter}, {"JitterGT", jitter_gt}};
 }
 
@@ -35,6 +35,7 @@ void MetricAccumulator::Sums::finish(Metrics& m) const {
   m.mljpe = l_p / (f * model::kNumLower);
   m.mljre = l_r / (f * model::kNumLower);
   m.contact_acc = contact_n > 0 ? 100.0 * contact_ok / contact_n : NAN;  // no contacts predicted
+  m.contact_prior = prior_n > 0 ? 100.0 * prior_ok / prior_n : NAN;      // no labels given
   m.mpjve = vel_n ? vel / double(vel_n * kNumSegments) : 0.0;
   m.jitter = jit_n ? jit / double(jit_n * kNumSegments) : 0.0;
   m.jitter_gt = jit_n ? jit_gt / double(jit_n * kNumSegments) : 0.0;
@@ -66,6 +67,11 @@ void MetricAccumulator::add_to(Sums& s, const model::Pose& pred, const model::Po
     for (int k = 0; k < 2; ++k) {
       s.contact_ok += ((cp[k] > 0.5f) == (cg[k] > 0.5f)) ? 1.0 : 0.0;
       s.contact_n += 1.0;
+    }
+  if (cg)
+    for (int k = 0; k < 2; ++k) {  // "always in contact"
+      s.prior_ok += cg[k] > 0.5f ? 1.0 : 0.0;
+      s.prior_n += 1.0;
     }
 }
 

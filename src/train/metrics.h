@@ -6,7 +6,10 @@
 //   MUJPE / MUJRE   upper body without the pelvis (14 segments: L5 .. LeftHand)
 //   MLJPE / MLJRE   lower body (8 segments)
 //   contact_acc     % of (frame, foot) where (p > 0.5) equals the label; NaN when no
-//                   contacts were predicted (mean pose, AvatarPoser baseline)
+//                   contacts were predicted (mean pose, the baselines)
+//   contact_prior   the same for the trivial prior "always in contact" (% of (frame, foot)
+//                   labelled in contact): the floor a contact accuracy must beat; NaN when
+//                   no labels were given
 //   MPJVE           all 23 segments, |v_pred - v_gt| with v = finite difference x fps
 //   jitter          all 23 segments, mean |third difference| x fps^3 of the prediction
 //                   (jitter_gt: the same of the ground truth, for reference)
@@ -26,7 +29,7 @@ std::string format_metric(double v);
 
 struct Metrics {
   double mppe = 0, mpre = 0, mjpe = 0, mjre = 0, mujpe = 0, mujre = 0, mljpe = 0, mljre = 0;
-  double contact_acc = 0, mpjve = 0, jitter = 0, jitter_gt = 0;
+  double contact_acc = 0, contact_prior = 0, mpjve = 0, jitter = 0, jitter_gt = 0;
   int64_t frames = 0;
   // (name, value) in table order.
   std::vector<std::pair<std::string, double>> named() const;
@@ -52,7 +55,7 @@ class MetricAccumulator {
  private:
   struct Sums {
     double pel_p = 0, pel_r = 0, j_p = 0, j_r = 0, u_p = 0, u_r = 0, l_p = 0, l_r = 0;
-    double contact_ok = 0, contact_n = 0, vel = 0, jit = 0, jit_gt = 0;
+    double contact_ok = 0, contact_n = 0, prior_ok = 0, prior_n = 0, vel = 0, jit = 0, jit_gt = 0;
     int64_t frames = 0, vel_n = 0, jit_n = 0;
     void finish(Metrics& m) const;
   };

@@ -24,11 +24,22 @@ model::Offsets predict_skeleton(const model::CalibModel& calib, const data::Clip
   return off;
 }
 
+std::string model_label(const model::FModel& m) {
+  switch (m.options.arch) {
+    case model::Arch::Regress: return "AvatarPoser-style (ours)";
+    case model::Arch::AvatarPoser: return "AvatarPoser";
+    case model::Arch::DivaTrack: break;
+  }
+  if (m.options.streams == model::Streams::Proj) return "DivaTrack (R_proj only)";
+  if (m.options.streams == model::Streams::Traj) return "DivaTrack (R_traj only)";
+  return "DivaTrack";
+}
+
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req) {
   EvalReport r;
   r.clips = int(clips.size());
   r.sample_z = req.sample_z;
-  r.model_label = model.is_baseline() ? "AvatarPoser-style" : "DivaTrack";
+  r.model_label = model_label(model);
   r.oracle_contacts = req.oracle_contacts;
   OnlineOptions oo;
   oo.max_frames = req.max_frames;
@@ -102,7 +113,8 @@ std::string format_report(const EvalReport& r) {
   o << r.model_label << " evaluation: " << r.clips << " clips, " << r.frames << " frames (" << r.split
     << "), online protocol, " << (r.sample_z ? "z ~ N(0, I) seeded" : "z = 0")
     << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "") << "\n\n";
-  const std::vector<std::string> t2 = {"MPPE", "MPRE", "MJPE", "MJRE", "ContAcc", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
+  const std::vector<std::string> t2 = {"MPPE",  "MPRE",  "MJPE",  "MJRE",  "ContAcc",
+                                       "ContPrior", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
   o << "Table 2 layout (cm, deg, %):\n" << header(t2);
   o << row(r.model_label, r.blend, t2);
   if (r.has_calibrated) o << row(r.model_label + "* (calibrated)", r.calibrated, t2);
@@ -112,19 +124,21 @@ std::string format_report(const EvalReport& r) {
     std::snprintf(buf, sizeof buf, "(calibrated skeletons: mean bone-length error %.2f cm)\n", r.calib_bone_error_cm);
     o << buf;
   }
-  const std::vector<std::string> t5 = {"MPPE", "MJPE", "ContAcc", "MPJVE", "Jitter"};
-  o << "\nTable 5 layout: reference frames (cm, %, cm/s, 10^2 m/s^3):\n" << header(t5);
-  if (r.proj.frames) o << row("R_proj", r.proj, t5) << row("R_traj", r.traj, t5);
-  o << row(r.proj.frames ? std::string("R_proj,traj (blend)") : r.model_label, r.blend, t5);
+  const std::vector<std::string> t5 = {"MPPE", "MJPE", "ContAcc", "ContPrior", "MPJVE", "Jitter"};
+  o << "\nTable 5 layout: reference frames (cm, %, cm/s, 10^2 m/s^3; ContPrior: \"always in contact\"):\n"
+    << header(t5);
+  const bool both = r.proj.frames && r.traj.frames;
+  if (both) o << row("R_proj stream", r.proj, t5) << row("R_traj stream", r.traj, t5);
+  o << row(both ? std::string("R_proj,traj (blend)") : r.model_label, r.blend, t5);
   char jb[96];
   std::snprintf(jb, sizeof jb, "(ground-truth jitter %.2f)\n", r.blend.jitter_gt);
   o << jb;
-  o << "\nPer motion category (blend):\n" << header({"frames", "MPPE", "MJPE", "MLJPE", "ContAcc"});
+  o << "\nPer motion category (blend):\n" << header({"frames", "MPPE", "MJPE", "MLJPE", "ContAcc", "ContPrior"});
   for (const auto& [c, m] : r.by_category) {
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "%-26s %8ld %8.2f %8.2f %8.2f %8s\n",
+    char buf[192];
+    std::snprintf(buf, sizeof buf, "%-26s %8ld %8.2f %8.2f %8.2f %8s %8s\n",
                   c < int(r.category_names.size()) ? r.category_names[size_t(c)].c_str() : "?", long(m.frames), m.mppe,
-                  m.mjpe, m.mljpe, format_metric(m.contact_acc).c_str());
+                  m.mjpe, m.mljpe, format_metric(m.contact_acc).c_str(), format_metric(m.contact_prior).c_str());
     o << buf;
   }
   o << "\nPer segment (blend): position cm / rotation deg\n";
@@ -200,10 +214,8 @@ void write_report_csv(const std::string& path, const EvalReport& r) {
     f << "\n";
   };
   line("overall", "blend", r.blend);
-  if (r.proj.frames) {
-    line("overall", "proj", r.proj);
-    line("overall", "traj", r.traj);
-  }
+  if (r.proj.frames) line("overall", "proj", r.proj);
+  if (r.traj.frames) line("overall", "traj", r.traj);
   if (r.baseline.frames) line("overall", "baseline_mean_pose", r.baseline);
   if (r.has_calibrated) line("overall", "calibrated", r.calibrated);
   for (const auto& [c, m] : r.by_category)

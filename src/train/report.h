@@ -18,7 +18,7 @@ namespace diva::train {
 
 struct EvalReport {
   std::string checkpoint, data_dir, split;
-  std::string model_label = "DivaTrack";  // "AvatarPoser-style" for the baseline arch
+  std::string model_label = "DivaTrack";  // model_label() of the model
   bool oracle_contacts = false;
   int clips = 0;
   bool sample_z = false;
@@ -44,6 +44,9 @@ struct EvalRequest {
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;
 };
+
+// "DivaTrack", "DivaTrack (R_proj only)", "AvatarPoser", "AvatarPoser-style (ours)", ...
+std::string model_label(const model::FModel& m);
 
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req);
 

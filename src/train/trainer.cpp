@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -73,6 +74,81 @@ void truncate_csv(const std::string& path, int64_t step) {
   std::ofstream(path, std::ios::trunc) << kept;
 }
 
+// Scheduled sampling (cvae.prev_rollout): the previous lower body of the chosen windows of
+// `batch` becomes the model's own prediction of it. The model runs as at inference (eval
+// mode, no gradients, z = 0 or drawn) over the prev_rollout_windows windows before each
+// chosen one, the first with no history and each later one fed the one before, as
+// evaluate_online does; a window at the start of its clip has no history (zeros). Writes
+// into batch.y_prev_lower_proj / _traj, in the batch windows' own frames.
+void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data::Batch& batch,
+                        const std::vector<int64_t>& chosen, const TrainConfig& cfg, nn::Rng& noise) {
+  const int64_t T = data::kWindow, L = data::kLowerDim, n = int64_t(chosen.size());
+  const int k = cfg.cvae.prev_rollout_windows;
+  // (n, T, 72) per stream: the latest prediction of each chosen window's rollout.
+  std::vector<float> prev[2] = {std::vector<float>(size_t(n * T * L), 0.f), std::vector<float>(size_t(n * T * L), 0.f)};
+  std::vector<char> has(static_cast<size_t>(n), 0);
+  std::vector<data::WindowFrames> at(static_cast<size_t>(n));  // the frames of each one's latest prediction
+  nn::NoGrad no_grad;
+  net.eval();
+  data::Batch rb;
+  for (int r = k; r >= 1; --r) {  // window start - r
+    std::vector<int64_t> act;
+    std::vector<data::WindowRef> refs;
+    for (int64_t c = 0; c < n; ++c) {
+      const int64_t s = batch.start[size_t(chosen[size_t(c)])] - r;
+      if (s < 0) continue;
+      act.push_back(c);
+      refs.push_back({batch.clip[size_t(chosen[size_t(c)])], s});
+    }
+    if (act.empty()) continue;
+    const int64_t A = int64_t(act.size());
+    ds.fill_refs(refs.data(), A, rb);
+    model::FModelInputs in;
+    in.proj.x = rb.x_proj;
+    in.traj.x = rb.x_traj;
+    Tensor lp = Tensor::zeros({A, T, L}), lt = Tensor::zeros({A, T, L});
+    for (int64_t a = 0; a < A; ++a) {
+      const int64_t c = act[size_t(a)];
+      if (!has[size_t(c)]) continue;  // the first window of the rollout: no history
+      reexpress_lower(prev[0].data() + c * T * L, at[size_t(c)].proj, rb.frames[size_t(a)].proj,
+                      lp.data<float>() + a * T * L, int(T));
+      reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, rb.frames[size_t(a)].traj,
+                      lt.data<float>() + a * T * L, int(T));
+    }
+    in.proj.prev_lower = lp;
+    in.traj.prev_lower = lt;
+    in.proj.use_contacts = in.traj.use_contacts = cfg.cvae.use_contacts;
+    in.proj.zero_z = in.traj.zero_z = !cfg.cvae.sample_z;
+    if (cfg.cvae.sample_z) {
+      in.proj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
+      in.traj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
+    }
+    in.traj_to_proj = rb.traj_to_proj;
+    model::FModelOut out;
+    net.forward_streams(in, nullptr, out);
+    for (int64_t a = 0; a < A; ++a) {
+      const int64_t c = act[size_t(a)];
+      if (out.proj.lower.defined())
+        std::copy_n(out.proj.lower.data<float>() + a * T * L, T * L, prev[0].begin() + c * T * L);
+      if (out.traj.lower.defined())
+        std::copy_n(out.traj.lower.data<float>() + a * T * L, T * L, prev[1].begin() + c * T * L);
+      at[size_t(c)] = rb.frames[size_t(a)];
+      has[size_t(c)] = 1;
+    }
+  }
+  float* dst[2] = {batch.y_prev_lower_proj.data<float>(), batch.y_prev_lower_traj.data<float>()};
+  for (int64_t c = 0; c < n; ++c) {
+    const int64_t i = chosen[size_t(c)];
+    const data::WindowFrames& to = batch.frames[size_t(i)];
+    if (!has[size_t(c)]) {  // the clip's first window: no history, as online
+      for (float* d : dst) std::fill_n(d + i * T * L, T * L, 0.f);
+      continue;
+    }
+    reexpress_lower(prev[0].data() + c * T * L, at[size_t(c)].proj, to.proj, dst[0] + i * T * L, int(T));
+    reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, to.traj, dst[1] + i * T * L, int(T));
+  }
+}
+
 }  // namespace
 
 void install_stop_handlers() {
@@ -139,7 +215,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   }
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;
-  wo.features.accel = cfg.data.accel;
+  wo.features = cfg.data.features();
   data::WindowDataset ds(train_clips, wo);
   DIVA_CHECK(ds.size() >= cfg.train.batch, "training set has ", ds.size(), " windows, fewer than one batch of ",
              cfg.train.batch);
@@ -171,9 +247,11 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     TrainConfig stored = TrainConfig::from_toml(Toml::parse(info.config, opt.resume + " (stored config)"));
     DIVA_CHECK(stored.net.dim == cfg.net.dim && stored.net.layers == cfg.net.layers &&
                    stored.train.seed == cfg.train.seed && stored.train.batch == cfg.train.batch &&
-                   stored.net.arch == cfg.net.arch && stored.data.accel == cfg.data.accel,
+                   stored.net.arch == cfg.net.arch && stored.net.blend == cfg.net.blend &&
+                   stored.net.streams == cfg.net.streams && stored.data.accel == cfg.data.accel &&
+                   stored.data.traj_fallback == cfg.data.traj_fallback,
                opt.resume, ": checkpoint was written by a run with a different model, seed, batch size, "
-               "architecture or acceleration source");
+               "architecture, B-Model form, streams, acceleration source or R_traj fallback");
     log("resume: " + opt.resume + " at step " + std::to_string(step));
   } else {
     data::NormStats ns = ds.compute_stats(cfg.data.norm_windows, cfg.train.seed + 3);
@@ -226,7 +304,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     oo.seed = cfg.train.seed + 11;
     oo.mean_pose = mean_pose;
     oo.use_contacts = cfg.cvae.use_contacts;
-    oo.features.accel = cfg.data.accel;
+    oo.features = cfg.data.features();
     OnlineResult r = evaluate_online(net, val_set, oo);
     net.train();
     sum.has_val = true;
@@ -300,6 +378,17 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     stream(in.proj, batch.x_proj, batch.y_proj, batch.y_prev_lower_proj);
     stream(in.traj, batch.x_traj, batch.y_traj, batch.y_prev_lower_traj);
     in.traj_to_proj = batch.traj_to_proj;
+    in.x_world = batch.x_world;
+    in.proj_to_world = batch.proj_to_world;
+    const double p_roll = cfg.cvae.rollout_prob(step);
+    if (p_roll > 0) {
+      std::vector<int64_t> chosen;
+      for (int64_t i = 0; i < B; ++i)
+        if (noise.uniform() < p_roll) chosen.push_back(i);
+      if (!chosen.empty()) rollout_prev_lower(net, ds, batch, chosen, cfg, noise);
+      net.train();
+    }
+    tg.proj_to_world = batch.proj_to_world;
     tg.upper_proj = in.proj.gt_upper;
     tg.lower_proj = in.proj.gt_lower;
     tg.upper_traj = in.traj.gt_upper;

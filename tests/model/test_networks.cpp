@@ -234,28 +234,46 @@ TEST_CASE("gradcheck: UC, L, B and calibration models at a tiny size", "[network
       return ops::concat({ops::reshape(m.decode(z, v[1], nullptr), {2, -1}), mu, lv}, 1);
     }, in, gco);
   }
-  for (const bool residual : {false, true}) {
+  for (const BlendForm form : {BlendForm::Paper, BlendForm::Residual, BlendForm::Weights}) {
     NetOptions ob = o;
-    ob.blend_residual = residual;
+    ob.blend = form;
     BModel m(ob, rng);
     m.to(nn::DType::F64);
     V in{diva::test::rand64({2, 5, kInputDim}, 5), diva::test::rand64({2, 5, kCondDim}, 6),
          diva::test::rand64({2, 5, kCondDim}, 7)};
     params_into(m, in);
-    CHECK_GRAD(residual ? "BModel (residual)" : "BModel", [&](const V& v) {
+    CHECK_GRAD(std::string("BModel (") + blend_form_name(form) + ")", [&](const V& v) {
       BModel::Out r = m.forward(v[0], v[1], v[2], nullptr);
       return ops::concat({r.full, r.contact}, 2);
     }, in, gco);
-    if (residual) {  // the decoded value plus the mean of the streams' full bodies
+    if (form == BlendForm::Residual) {  // the decoded value plus the mean of the streams' full bodies
       nn::NoGrad ng;
       const Tensor a = m.forward(in[0], in[1], in[2], nullptr).full;
-      m.residual = false;
+      m.form = BlendForm::Paper;
       const Tensor b = m.forward(in[0], in[1], in[2], nullptr).full;
       for (int64_t i = 0; i < a.numel(); ++i) {
         const int64_t c = i % kFullDim, bt = i / kFullDim;
         const double mean = 0.5 * (in[1].get(bt * kCondDim + c) + in[2].get(bt * kCondDim + c));
         REQUIRE(a.get(i) == Approx(b.get(i) + mean).epsilon(1e-12).margin(1e-12));
       }
+    }
+    if (form == BlendForm::Weights) {
+      // Every segment's 9 values and every foot's contact: w p_proj + (1 - w) p_traj with
+      // w the sigmoid of that segment's (foot's) logit of the frame.
+      CHECK(!m.full_dec);
+      CHECK(!m.embed_x);
+      CHECK(m.embed->weight.shape() == nn::Shape{o.dim, kInputDim + 2 * kCondDim});
+      nn::NoGrad ng;
+      const Tensor logits = diva::test::rand64({2, 5, BModel::kWeights}, 9);
+      const BModel::Out r = BModel::mix_streams(logits, in[1], in[2]);
+      for (int64_t bt = 0; bt < 10; ++bt)
+        for (int64_t c = 0; c < kCondDim; ++c) {
+          const int64_t k = c < kFullDim ? c / 9 : kNumSegments + (c - kFullDim);
+          const double w = 1.0 / (1.0 + std::exp(-logits.get(bt * BModel::kWeights + k)));
+          const double want = w * in[1].get(bt * kCondDim + c) + (1 - w) * in[2].get(bt * kCondDim + c);
+          const double got = c < kFullDim ? r.full.get(bt * kFullDim + c) : r.contact.get(bt * 2 + c - kFullDim);
+          REQUIRE(got == Approx(want).epsilon(1e-12).margin(1e-12));
+        }
     }
   }
   {
@@ -324,7 +342,7 @@ TEST_CASE("loss: every term of Eq. 1 is present, finite and weighted", "[loss]")
 
 TEST_CASE("baseline: the AvatarPoser-style regression model, its gradient and its loss", "[networks][grad][baseline]") {
   NetOptions o = tiny();
-  o.arch = Arch::AvatarPoser;
+  o.arch = Arch::Regress;
   nn::Rng rng(6);
   FModel f(o, rng);
   f.to(nn::DType::F64);
@@ -356,8 +374,12 @@ TEST_CASE("baseline: the AvatarPoser-style regression model, its gradient and it
   V in{diva::test::rand64({2, 5, kInputDim}, 61)};
   params_into(*f.regress, in);
   CHECK_GRAD("RegressionModel", [&](const V& v) { return f.regress->forward(v[0], nullptr); }, in, gco);
-  CHECK(std::string(arch_name(parse_arch("avatarposer"))) == "avatarposer");
-  CHECK_THROWS_WITH(parse_arch("avatar"), Catch::Contains("divatrack, avatarposer"));
+  for (const char* a : {"divatrack", "regress", "avatarposer"}) CHECK(std::string(arch_name(parse_arch(a))) == a);
+  CHECK_THROWS_WITH(parse_arch("avatar"), Catch::Contains("divatrack, regress, avatarposer"));
+  for (const char* b : {"paper", "residual", "weights"}) CHECK(std::string(blend_form_name(parse_blend_form(b))) == b);
+  CHECK_THROWS_WITH(parse_blend_form("mean"), Catch::Contains("paper, residual, weights"));
+  for (const char* st : {"both", "proj", "traj"}) CHECK(std::string(streams_name(parse_streams(st))) == st);
+  CHECK_THROWS_WITH(parse_streams("one"), Catch::Contains("both, proj, traj"));
 }
 
 TEST_CASE("PModel: oracle contacts replace the predicted ones in the L-Model's condition", "[networks]") {

@@ -9,6 +9,8 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <map>
+#include <tuple>
 
 #include "data/features.h"
 #include "model/reconstruct.h"
@@ -31,21 +33,37 @@ struct RefFrame {
   float contact[2];
 };
 
-// The untrained checkpoint with the residual B-Model (model.blend_residual): same weights;
-// the loaders build the model from the config text, so that is all that changes.
-std::string residual_checkpoint() {
-  static const std::string path = [] {
-    train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
-    lm.config.net.blend_residual = true;
-    const std::filesystem::path dir = std::filesystem::path(DIVA_BINARY_DIR) / "test_tmp";
-    std::filesystem::create_directories(dir);
-    const std::string p = (dir / "untrained_residual.h5").string();
-    nn::CheckpointInfo info;
-    info.config = lm.config.to_toml();
-    info.step = lm.step;
+// An untrained checkpoint with another B-Model form (model.blend). The residual form has
+// the paper's weights (the loaders build the model from the config text, so that is all
+// that changes); the weights form has its own, from a fresh model of the same config.
+std::string blend_checkpoint(model::BlendForm form) {
+  train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+  lm.config.net.blend = form;
+  const std::filesystem::path dir = std::filesystem::path(DIVA_BINARY_DIR) / "test_tmp";
+  std::filesystem::create_directories(dir);
+  const std::string p = (dir / (std::string("untrained_") + model::blend_form_name(form) + ".h5")).string();
+  nn::CheckpointInfo info;
+  info.config = lm.config.to_toml();
+  info.step = lm.step;
+  if (form == model::BlendForm::Weights) {
+    nn::Rng rng(5);
+    model::FModel m(lm.config.net, rng);
+    std::map<std::string, nn::Tensor> dst;
+    for (const auto& [n, t] : m.state()) dst[n] = t;
+    for (const auto& [n, t] : lm.model->state())  // the P-Models and the normalisation
+      if (n.rfind("blend.", 0) != 0) dst.at(n).copy_from(t);
+    nn::save_checkpoint(p, m, nullptr, info);
+  } else {
     nn::save_checkpoint(p, *lm.model, nullptr, info);
-    return p;
-  }();
+  }
+  return p;
+}
+std::string residual_checkpoint() {
+  static const std::string path = blend_checkpoint(model::BlendForm::Residual);
+  return path;
+}
+std::string weights_checkpoint() {
+  static const std::string path = blend_checkpoint(model::BlendForm::Weights);
   return path;
 }
 
@@ -145,9 +163,12 @@ TEST_CASE("runtime: tracker-only frame tables give the training features bit for
 TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seeded z, 1 and 2 threads)", "[runtime]") {
   const data::Clip& clip = runtime_clip();
   const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
-  REQUIRE(train::load_fmodel(residual_checkpoint()).model->blend->residual);  // the variant is really built
-  for (const std::string& ckpt : {untrained_checkpoint(), residual_checkpoint()})
+  // The variants are really built.
+  REQUIRE(train::load_fmodel(residual_checkpoint()).model->blend->form == model::BlendForm::Residual);
+  REQUIRE(train::load_fmodel(weights_checkpoint()).model->blend->form == model::BlendForm::Weights);
+  for (const std::string& ckpt : {untrained_checkpoint(), residual_checkpoint(), weights_checkpoint()})
   for (const bool sample_z : {false, true}) {
+    if (sample_z && ckpt == weights_checkpoint()) continue;  // z reaches the B-Model as in the other forms
     const std::vector<RefFrame> ref = reference(clip, sample_z, 7, ckpt);
     for (const int threads : {1, 2}) {
       TrackerOptions o;
@@ -413,17 +434,21 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
   const char junk[] = "definitely not HDF5";
   CHECK_THROWS_WITH(Tracker::from_memory(junk, sizeof junk), Catch::Contains("not an HDF5 file image"));
   CHECK_THROWS_WITH(Tracker::from_file(diva::test::untrained_calib()), Catch::Contains("not an F-Model"));
-  {
-    // The AvatarPoser-style baseline is for divaeval only: the runtime names the reason.
+  for (const auto& [arch, streams, says] :
+       {std::tuple{model::Arch::Regress, model::Streams::Both, "model.arch is regress"},
+        std::tuple{model::Arch::AvatarPoser, model::Streams::Both, "model.arch is avatarposer"},
+        std::tuple{model::Arch::DivaTrack, model::Streams::Proj, "model.streams is proj"}}) {
+    // The baselines and single streams are for divaeval only: the runtime names the reason.
     train::TrainConfig cfg = train::TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
-    cfg.net.arch = model::Arch::AvatarPoser;
+    cfg.net.arch = arch;
+    cfg.net.streams = streams;
     nn::Rng rng(1);
     model::FModel m(cfg.net, rng);
     nn::CheckpointInfo info;
     info.config = cfg.to_toml();
     const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_baseline.h5").string();
     nn::save_checkpoint(path, m, nullptr, info);
-    CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("model.arch is avatarposer"));
+    CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains(says));
     std::filesystem::remove(path);
   }
   TrackerOptions o;

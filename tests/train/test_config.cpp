@@ -94,26 +94,59 @@ TEST_CASE("config: the shipped configs load", "[config]") {
   }
 }
 
-TEST_CASE("config: model.arch, model.blend_residual and data.accel select the ablations and round-trip", "[config]") {
+TEST_CASE("config: model.arch, model.blend, model.streams, data.accel and the rollout keys round-trip", "[config]") {
   TrainConfig c = TrainConfig::from_toml(Toml::parse(
-      "[model]\narch = \"avatarposer\"\nblend_residual = true\n[data]\naccel = \"finite_diff\"\n", "x"));
+      "[model]\narch = \"avatarposer\"\nblend = \"weights\"\n[data]\naccel = \"finite_diff\"\ntraj_fallback = false\n", "x"));
   CHECK(c.net.arch == model::Arch::AvatarPoser);
-  CHECK(c.net.blend_residual);
+  CHECK(c.net.blend == model::BlendForm::Weights);
   CHECK(c.data.accel == data::AccelSource::FiniteDiff);
+  CHECK_FALSE(c.data.traj_fallback);
+  CHECK_FALSE(c.data.features().traj_fallback);
+  CHECK(c.data.features().accel == data::AccelSource::FiniteDiff);
   TrainConfig d = TrainConfig::from_toml(Toml::parse(c.to_toml(), "dump"));
   CHECK(d.net.arch == model::Arch::AvatarPoser);
-  CHECK(d.net.blend_residual);
+  CHECK(d.net.blend == model::BlendForm::Weights);
   CHECK(d.data.accel == data::AccelSource::FiniteDiff);
+  CHECK_FALSE(d.data.traj_fallback);
+  TrainConfig r = TrainConfig::from_toml(Toml::parse(
+      "[model]\nstreams = \"traj\"\n[cvae]\nprev_rollout = 0.5\nprev_rollout_windows = 3\nprev_rollout_ramp = 100\n", "r"));
+  TrainConfig r2 = TrainConfig::from_toml(Toml::parse(r.to_toml(), "dump"));
+  CHECK(r2.net.streams == model::Streams::Traj);
+  CHECK(r2.cvae.prev_rollout == 0.5);
+  CHECK(r2.cvae.prev_rollout_windows == 3);
+  CHECK(r2.cvae.prev_rollout_ramp == 100);
+  // The ramp: linear from 0 to prev_rollout over its steps, then constant.
+  CHECK(r2.cvae.rollout_prob(0) == 0.0);
+  CHECK(r2.cvae.rollout_prob(50) == Approx(0.25));
+  CHECK(r2.cvae.rollout_prob(100) == 0.5);
+  CHECK(r2.cvae.rollout_prob(5000) == 0.5);
   const TrainConfig def = TrainConfig::from_toml(Toml::parse("", "empty"));
   CHECK(def.net.arch == model::Arch::DivaTrack);
-  CHECK_FALSE(def.net.blend_residual);  // the paper's B-Model
+  CHECK(def.net.blend == model::BlendForm::Paper);  // the paper's B-Model
+  CHECK(def.net.streams == model::Streams::Both);
   CHECK(def.data.accel == data::AccelSource::Imu);
+  CHECK(def.data.traj_fallback);
+  CHECK(def.cvae.prev_rollout == 0.0);
+  CHECK(def.cvae.rollout_prob(1000) == 0.0);
+  // The key model.blend replaced is still read (configs and checkpoints written before).
+  CHECK(TrainConfig::from_toml(Toml::parse("[model]\nblend_residual = true\n", "old")).net.blend == model::BlendForm::Residual);
+  CHECK(TrainConfig::from_toml(Toml::parse("[model]\nblend_residual = false\n", "old")).net.blend == model::BlendForm::Paper);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\nblend_residual = true\nblend = \"weights\"\n", "both")); })
+            .find("disagree") != std::string::npos);
   const std::string a = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"poser\"\n", "b.toml")); });
   CHECK(a.find("b.toml: key 'model.arch'") != std::string::npos);
-  CHECK(a.find("divatrack, avatarposer") != std::string::npos);
+  CHECK(a.find("divatrack, regress, avatarposer") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\nblend = \"mean\"\n", "b.toml")); })
+            .find("b.toml: key 'model.blend'") != std::string::npos);
   const std::string e = error_of([] { TrainConfig::from_toml(Toml::parse("[data]\naccel = \"fd\"\n", "b.toml")); });
   CHECK(e.find("b.toml: key 'data.accel'") != std::string::npos);
   CHECK(e.find("imu, finite_diff, none") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[cvae]\nprev_rollout = 1.5\n", "b.toml")); })
+            .find("cvae.prev_rollout") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"regress\"\n[cvae]\nprev_rollout = 0.5\n", "b")); })
+            .find("needs model.arch") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"regress\"\nstreams = \"proj\"\n", "b")); })
+            .find("model.streams") != std::string::npos);
 }
 
 TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {

@@ -74,13 +74,32 @@ TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration sou
   OnlineOptions oo;
   oo.max_frames = 30;
 
-  o.arch = model::Arch::AvatarPoser;
-  model::FModel base(o, rng);
-  const OnlineResult rb = evaluate_online(base, {&clip}, oo);
-  CHECK(rb.blend.result().frames == 30);
-  CHECK(rb.proj.result().frames == 0);
-  CHECK(std::isnan(rb.blend.result().contact_acc));  // no contacts predicted
-  CHECK(std::isfinite(rb.blend.result().mjpe));
+  for (const model::Arch arch : {model::Arch::Regress, model::Arch::AvatarPoser}) {
+    INFO(model::arch_name(arch));
+    o.arch = arch;
+    model::FModel base(o, rng);
+    const OnlineResult rb = evaluate_online(base, {&clip}, oo);
+    CHECK(rb.blend.result().frames == 30);
+    CHECK(rb.proj.result().frames == 0);
+    CHECK(std::isnan(rb.blend.result().contact_acc));     // no contacts predicted
+    CHECK(std::isfinite(rb.blend.result().contact_prior)); // but the prior is the data's
+    CHECK(std::isfinite(rb.blend.result().mjpe));
+  }
+  for (const model::Streams st : {model::Streams::Proj, model::Streams::Traj}) {
+    INFO(model::streams_name(st));
+    o.arch = model::Arch::DivaTrack;
+    o.streams = st;
+    model::FModel one(o, rng);
+    const OnlineResult r1 = evaluate_online(one, {&clip}, oo);
+    CHECK(r1.blend.result().frames == 30);
+    CHECK(r1.proj.result().frames == (st == model::Streams::Proj ? 30 : 0));
+    CHECK(r1.traj.result().frames == (st == model::Streams::Traj ? 30 : 0));
+    // The model's output is its one stream's: the same errors.
+    const Metrics a = r1.blend.result(), b = (st == model::Streams::Proj ? r1.proj : r1.traj).result();
+    CHECK(a.mjre == Approx(b.mjre).epsilon(1e-6));
+    CHECK(a.contact_acc == Approx(b.contact_acc).epsilon(1e-9));
+  }
+  o.streams = model::Streams::Both;
 
   o.arch = model::Arch::DivaTrack;
   model::FModel div(o, rng);

@@ -74,12 +74,8 @@ void truncate_csv(const std::string& path, int64_t step) {
   std::ofstream(path, std::ios::trunc) << kept;
 }
 
-// Scheduled sampling (cvae.prev_rollout): the previous lower body of the chosen windows of
-// `batch` becomes the model's own prediction of it. The model runs as at inference (eval
-// mode, no gradients, z = 0 or drawn) over the prev_rollout_windows windows before each
-// chosen one, the first with no history and each later one fed the one before, as
-// evaluate_online does; a window at the start of its clip has no history (zeros). Writes
-// into batch.y_prev_lower_proj / _traj, in the batch windows' own frames.
+}  // namespace
+
 void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data::Batch& batch,
                         const std::vector<int64_t>& chosen, const TrainConfig& cfg, nn::Rng& noise) {
   const int64_t T = data::kWindow, L = data::kLowerDim, n = int64_t(chosen.size());
@@ -148,8 +144,6 @@ void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data:
     reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, to.traj, dst[1] + i * T * L, int(T));
   }
 }
-
-}  // namespace
 
 void install_stop_handlers() {
   std::signal(SIGINT, on_stop_signal);

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "data/windows.h"
 #include "train/config.h"
 #include "train/metrics.h"
 
@@ -48,6 +49,16 @@ CalibSummary train_calibration(const TrainConfig& cfg, const TrainerOptions& opt
 // Makes sure the config's dataset exists (generating it when data.dir is empty) and
 // returns its folder.
 std::string ensure_dataset(const DataConfig& d, const std::function<void(const std::string&)>& log);
+
+// Scheduled sampling (cvae.prev_rollout): the previous lower body of the windows `chosen`
+// (indices into `batch`) becomes the model's own prediction of it. The model runs as at
+// inference (eval mode, no gradients, z = 0 or drawn from `noise` with cvae.sample_z) over
+// the cvae.prev_rollout_windows windows before each chosen one, the first with no history
+// and each later one fed the one before, exactly as evaluate_online slides over a clip; a
+// window at the start of its clip has no history (zeros). Writes batch.y_prev_lower_proj /
+// _traj, in the batch windows' own frames, and leaves the model in eval mode.
+void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data::Batch& batch,
+                        const std::vector<int64_t>& chosen, const TrainConfig& cfg, nn::Rng& noise);
 
 // Ctrl-C / SIGTERM: the running training loop writes a checkpoint and returns.
 void install_stop_handlers();

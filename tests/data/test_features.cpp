@@ -301,3 +301,56 @@ TEST_CASE("features: the acceleration source (IMU, finite differences, none)", "
   CHECK(std::string(accel_source_name(parse_accel_source("finite_diff"))) == "finite_diff");
   CHECK_THROWS_WITH(parse_accel_source("fd"), Catch::Contains("imu, finite_diff, none"));
 }
+
+TEST_CASE("features: without the fallback R_traj is the paper's d / |d| however small the drift", "[features]") {
+  FeatureOptions paper;
+  paper.traj_fallback = false;
+  // Drifting along +X facing yaw 0.4: the paper's R_traj faces +X (yaw pi/2) even for a
+  // millimetre; ours blends towards R_proj below traj_min_disp.
+  for (double d : {0.001, 0.01, 0.04}) {
+    const Clip m = hand_made(40, [d](int t, Vec3& p, Mat3& R) { R = rot_y(0.4), p.x() += d * t / 29.0; });
+    FrameTable fm(m);
+    INFO("drift " << d << " m");
+    CHECK(reference_frames(fm, 3, paper).traj.yaw == Approx(3.14159265358979 / 2).margin(1e-5));
+    CHECK(std::abs(reference_frames(fm, 3).traj.yaw - 3.14159265358979 / 2) > 1e-3);
+  }
+  // A head that does not move at all: d / |d| is undefined; R_proj's forward, never NaN.
+  const Clip c = hand_made(40, [](int, Vec3&, Mat3& R) { R = rot_y(0.4); });
+  FrameTable ft(c);
+  CHECK(reference_frames(ft, 3, paper).traj.yaw == Approx(0.4));
+}
+
+TEST_CASE("features: AvatarPoser's input is the trackers' world rotations, angular velocities, positions and "
+          "per-frame differences", "[features]") {
+  const Clip& c = walk_clip();
+  FrameTable ft(c);
+  const int64_t start = 100;
+  std::vector<float> x(kWindow * kAvatarPoserDim);
+  avatarposer_features(ft, start, x.data());
+  for (int t = 0; t < kWindow; ++t) {
+    const int64_t raw = start + 1 + t;
+    const float* f = &x[size_t(t) * kAvatarPoserDim];
+    for (int k = 0; k < 3; ++k) {
+      const int seg = kTrackerSegments[size_t(k)];
+      const Vec6 six = matrix_to_6d(c.rot(raw, seg));
+      const Vec6 dr = matrix_to_6d(c.rot(raw - 1, seg).transpose() * c.rot(raw, seg));
+      const Vec3 p = c.pos(raw, seg), dp = c.pos(raw, seg) - c.pos(raw - 1, seg);
+      for (int d = 0; d < 6; ++d) {
+        CHECK(f[k * 6 + d] == Approx(six[d]).margin(1e-6));
+        CHECK(f[18 + k * 6 + d] == Approx(dr[d]).margin(1e-5));
+      }
+      for (int d = 0; d < 3; ++d) {
+        CHECK(f[36 + k * 3 + d] == Approx(p[d]).margin(1e-5));
+        CHECK(f[45 + k * 3 + d] == Approx(dp[d]).margin(1e-6));  // metres per frame, not per second
+      }
+    }
+  }
+  // World coordinates: moving the clip moves the input (the reference-frame features do not).
+  Clip moved = c;
+  transform_clip(moved, 0.9, Vec3(4, 0, -2));
+  FrameTable fm(moved);
+  std::vector<float> xm(x.size());
+  avatarposer_features(fm, start, xm.data());
+  CHECK(max_abs_diff(x, xm) > 1.0);
+  CHECK_THROWS_WITH(avatarposer_features(ft, c.frames, x.data()), Catch::Contains("outside the clip"));
+}

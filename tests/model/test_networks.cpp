@@ -410,3 +410,155 @@ TEST_CASE("PModel: oracle contacts replace the predicted ones in the L-Model's c
   missing.oracle_contacts = true;
   CHECK_THROWS_WITH(m.forward(missing, nullptr), Catch::Contains("oracle contacts"));
 }
+
+TEST_CASE("AvatarPoser: global rotations chain its parent-relative ones; its output in R_proj; its own loss",
+          "[networks][grad][baseline]") {
+  NetOptions o = tiny();
+  o.arch = Arch::AvatarPoser;
+  nn::Rng rng(8);
+  FModel f(o, rng);
+  f.to(nn::DType::F64);
+  REQUIRE(f.is_baseline());
+  REQUIRE(f.avatarposer);
+  CHECK(!f.proj);
+  CHECK(!f.regress);
+  for (const auto& [n, p] : f.named_parameters()) CHECK(n.rfind("avatarposer.", 0) == 0);
+  CHECK(f.avatarposer->embed->weight.shape() == nn::Shape{o.dim, kAvatarPoserInputDim});
+  // Its heads: 256 wide, 6 + 22 x 6 out (its code).
+  CHECK(f.avatarposer->stab1->weight.shape() == nn::Shape{kAvatarPoserHidden, o.dim});
+  CHECK(f.avatarposer->rot2->weight.shape() == nn::Shape{(kNumSegments - 1) * 6, kAvatarPoserHidden});
+
+  const int64_t B = 2;
+  Batch b = make_batch(o, B, 80);
+  b.in.x_world = rand({B, o.frames, kAvatarPoserInputDim}, 81);
+  Tensor P = Tensor::zeros({B, 3, 3}, nn::DType::F64);
+  for (int64_t i = 0; i < B; ++i) {
+    const Mat3 R = rot_y(1.1 - 2.0 * double(i));
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) P.set(i * 9 + r * 3 + c, R(r, c));
+  }
+  b.in.proj_to_world = P;
+  b.t.proj_to_world = P;
+  FModelOut out = f.forward(b.in, nullptr);
+  REQUIRE(out.full.shape() == nn::Shape{B, 1, kFullDim});  // the last frame only
+  CHECK(!out.contact.defined());
+  REQUIRE(out.ap_orient.shape() == nn::Shape{B, 6});
+  REQUIRE(out.ap_local.shape() == nn::Shape{B, kNumSegments - 1, 6});
+  // The R_proj features play no part: AvatarPoser reads only its own input.
+  FModelInputs other = b.in;
+  other.proj.x = rand({B, o.frames, kInputDim}, 82);
+  CHECK(diva::test::max_abs_diff(f.forward(other, nullptr).full, out.full) == 0.0);
+  // Global rotations = the skeleton's local_to_global of (orient, local), and the output's
+  // rotations are those in R_proj.
+  const Tensor G = avatarposer_global_rotations(out.ap_orient, out.ap_local);
+  for (int64_t i = 0; i < B; ++i) {
+    Rotations local;
+    auto six_at = [](const Tensor& t, int64_t off) {
+      Vec6 v;
+      for (int k = 0; k < 6; ++k) v[k] = t.get(off + k);
+      return v;
+    };
+    local[0] = sixd_to_matrix(six_at(out.ap_orient, i * 6));
+    for (int j = 1; j < kNumSegments; ++j) local[size_t(j)] = sixd_to_matrix(six_at(out.ap_local, (i * 22 + j - 1) * 6));
+    const Rotations want = local_to_global(local);
+    Mat3 Pi;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) Pi(r, c) = P.get(i * 9 + r * 3 + c);
+    for (int j = 0; j < kNumSegments; ++j) {
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) CHECK(G.get(((i * 23 + j) * 3 + r) * 3 + c) == Approx(want[size_t(j)](r, c)).margin(1e-12));
+      const Vec6 six = matrix_to_6d(Pi.transpose() * want[size_t(j)]);
+      for (int k = 0; k < 6; ++k) CHECK(out.full.get(i * kFullDim + j * 9 + 3 + k) == Approx(six[k]).margin(1e-12));
+    }
+  }
+  // Its loss: 0.02 x orientation + rotations + positions, and zero for outputs that are the
+  // targets' last frame (world orientation, parent-relative rotations).
+  LossTerms L = fmodel_loss(out, b.t, LossWeights{});
+  REQUIRE(L.terms.size() == 3);
+  CHECK(L.terms[0].first == "ap_orient");
+  CHECK(L.terms[1].first == "ap_local");
+  CHECK(L.terms[2].first == "ap_fk");
+  CHECK(L.total.item() ==
+        Approx(0.02 * L.terms[0].second.item() + L.terms[1].second.item() + L.terms[2].second.item()).epsilon(1e-12));
+  FModelOut exact;
+  exact.ap_orient = Tensor::zeros({B, 6}, nn::DType::F64);
+  exact.ap_local = Tensor::zeros({B, kNumSegments - 1, 6}, nn::DType::F64);
+  for (int64_t i = 0; i < B; ++i) {
+    Rotations Gp;
+    const int64_t last = (i * o.frames + o.frames - 1);
+    for (int j = 0; j < kNumSegments; ++j) {
+      Vec6 six;
+      for (int k = 0; k < 6; ++k)
+        six[k] = j < kNumUpper ? b.t.upper_proj.get(last * kUpperDim + j * 9 + 3 + k)
+                               : b.t.lower_proj.get(last * kLowerDim + (j - kNumUpper) * 9 + 3 + k);
+      Gp[size_t(j)] = sixd_to_matrix(six);
+    }
+    Mat3 Pi;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) Pi(r, c) = P.get(i * 9 + r * 3 + c);
+    const Rotations local = global_to_local(Gp);
+    const Vec6 ori = matrix_to_6d(Pi * Gp[0]);
+    for (int k = 0; k < 6; ++k) exact.ap_orient.set(i * 6 + k, ori[k]);
+    for (int j = 1; j < kNumSegments; ++j) {
+      const Vec6 l6 = matrix_to_6d(local[size_t(j)]);
+      for (int k = 0; k < 6; ++k) exact.ap_local.set((i * 22 + j - 1) * 6 + k, l6[k]);
+    }
+  }
+  const LossTerms L0 = fmodel_loss(exact, b.t, LossWeights{});
+  for (const auto& [n, v] : L0.terms) {
+    INFO(n);
+    CHECK(v.item() < 1e-10);
+  }
+
+  diva::test::GradCheckOptions gco;
+  gco.max_checks_per_input = 4;
+  V in{b.in.x_world};
+  params_into(f, in);
+  CHECK_GRAD("AvatarPoser loss", [&](const V& v) {
+    FModelInputs fi = b.in;
+    fi.x_world = v[0];
+    return fmodel_loss(f.forward(fi, nullptr), b.t, LossWeights{}).total;
+  }, in, gco);
+}
+
+TEST_CASE("networks: a single-stream F-Model holds one P-Model, and its output is that stream's", "[networks][grad]") {
+  for (const Streams st : {Streams::Proj, Streams::Traj}) {
+    INFO(streams_name(st));
+    NetOptions o = tiny();
+    o.streams = st;
+    nn::Rng rng(9);
+    FModel f(o, rng);
+    f.to(nn::DType::F64);
+    CHECK(!f.blend);
+    CHECK(bool(f.proj) == (st == Streams::Proj));
+    CHECK(bool(f.traj) == (st == Streams::Traj));
+    const std::string mine = st == Streams::Proj ? "proj." : "traj.";
+    for (const auto& [n, p] : f.named_parameters()) CHECK(n.rfind(mine, 0) == 0);
+    Batch b = make_batch(o, 2, 90);
+    FModelOut out = f.forward(b.in, &rng);
+    const PModelOut& s = st == Streams::Proj ? out.proj : out.traj;
+    REQUIRE(s.upper.defined());
+    CHECK(!(st == Streams::Proj ? out.traj : out.proj).upper.defined());
+    // Its pose, R_traj's re-expressed in R_proj.
+    const Tensor pose = st == Streams::Proj ? s.pose() : rotate_pose(s.pose(), b.in.traj_to_proj);
+    CHECK(diva::test::max_abs_diff(out.full, ops::slice(pose, 2, 0, kFullDim)) < 1e-12);
+    CHECK(diva::test::max_abs_diff(out.contact, ops::slice(pose, 2, kFullDim, kCondDim)) < 1e-12);
+    // Eq. 1 restricted to the stream: its terms, consistency on its pose, its KL.
+    const std::string sfx = st == Streams::Proj ? "proj" : "traj";
+    LossTerms L = fmodel_loss(out, b.t, LossWeights{});
+    std::vector<std::string> names;
+    for (const auto& [n, v] : L.terms) names.push_back(n);
+    CHECK(names == std::vector<std::string>{"upper_" + sfx, "lower_" + sfx, "vel_upper_" + sfx, "vel_lower_" + sfx,
+                                            "contact_" + sfx, "consist", "kl_" + sfx});
+    if (st == Streams::Traj) {
+      diva::test::GradCheckOptions gco;
+      gco.max_checks_per_input = 3;
+      V in;
+      params_into(f, in);
+      CHECK_GRAD("single-stream loss", [&](const V&) {
+        nn::Rng noise(99);
+        return fmodel_loss(f.forward(b.in, &noise), b.t, LossWeights{}).total;
+      }, in, gco);
+    }
+  }
+}

@@ -40,4 +40,12 @@ inline double max_abs_diff(const nn::Tensor& a, const nn::Tensor& b) {
   return m;
 }
 
+// mean |a - b| over all elements (shapes must agree).
+inline double mean_abs_diff(const nn::Tensor& a, const nn::Tensor& b) {
+  DIVA_CHECK(a.shape() == b.shape(), "mean_abs_diff: shapes ", a.shape(), " and ", b.shape());
+  double s = 0;
+  for (int64_t i = 0; i < a.numel(); ++i) s += std::abs(a.get(i) - b.get(i));
+  return a.numel() ? s / double(a.numel()) : 0.0;
+}
+
 }  // namespace diva::test

@@ -4,6 +4,7 @@
 
 #include <csignal>
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <sys/wait.h>
 #include <thread>
@@ -11,6 +12,10 @@
 
 #include "model/networks.h"
 #include "nn/checkpoint.h"
+#include "nn/tape.h"
+#include "data/synth.h"
+#include "model/reconstruct.h"
+#include "train/evaluate.h"
 #include "train/trainer.h"
 #include "support/helpers.h"
 
@@ -72,6 +77,10 @@ TEST_CASE("trainer: a resumed run equals an uninterrupted one bitwise", "[traine
   const std::string dir = tmp_dir("resume");
   TrainConfig cfg = ci_config(dir);
   cfg.train.steps = 24;
+  // With scheduled sampling, whose rollouts draw from the saved noise stream and run the
+  // model in eval mode between training steps.
+  cfg.cvae.prev_rollout = 0.5;
+  cfg.cvae.prev_rollout_ramp = 12;
   cfg.train.val_every = 1000;
   cfg.optim.schedule.kind = nn::LrSchedule::Kind::Cosine;
   cfg.optim.schedule.warmup_steps = 5;
@@ -94,6 +103,100 @@ TEST_CASE("trainer: a resumed run equals an uninterrupted one bitwise", "[traine
   for (size_t i = 0; i < 14; ++i) {
     INFO("step " << 10 + i);
     CHECK(second.losses[i] == full.losses[10 + i]);
+  }
+}
+
+TEST_CASE("trainer: a rolled-out previous lower body is what the online protocol feeds back", "[trainer][rollout]") {
+  // Windows at the first starts of a clip, rolled out over at least as many windows as lie
+  // before them: the chain starts at the clip's first window with no history, as
+  // evaluate_online's does, so the next prediction must be the one evaluate_online makes.
+  nn::Rng rng(4);
+  data::GenClipOptions go;
+  go.seconds = 3;
+  std::vector<data::Clip> clips = {data::generate_clip(data::sample_subject("s03", rng),
+                                                       {data::Category::Walk, data::Category::Kick}, 5, go, "roll")};
+  const data::Clip& clip = clips[0];
+  data::WindowDataset ds(clips);
+  TrainConfig cfg = ci_config(tmp_dir("rollout"));
+  cfg.cvae.prev_rollout = 1;
+  cfg.cvae.prev_rollout_windows = 3;
+  nn::Rng init(2);
+  model::FModel net(cfg.net, init);
+  const data::NormStats ns = ds.compute_stats(500, 1);
+  auto t81 = [](const std::vector<float>& v) { return nn::Tensor::from_vector(v, {81}); };
+  net.set_normalization(t81(ns.mean_proj), t81(ns.std_proj), t81(ns.mean_traj), t81(ns.std_traj));
+  // An untrained L-Model barely reads its previous lower body; amplify that part of its
+  // condition's embedding so that a wrong history shows in the pose.
+  for (model::PModel* p : {net.proj.get(), net.traj.get()}) {
+    float* w = p->l->dec_cond->weight.data<float>();
+    for (int64_t o = 0; o < cfg.net.dim; ++o)
+      for (int64_t c = model::kUpperDim; c < model::kUpperDim + model::kLowerDim; ++c) w[o * model::kCondDim + c] *= 30.f;
+  }
+  std::vector<int64_t> idx = {0, 1, 2, 3, 40};
+  data::Batch b;
+  ds.fill(idx.data(), int64_t(idx.size()), b);
+  const nn::Tensor gt_prev = b.y_prev_lower_proj.clone();
+  nn::Rng noise(1);
+  rollout_prev_lower(net, ds, b, {0, 1, 2, 3, 4}, cfg, noise);
+
+  std::map<int64_t, model::Pose> online;  // frame -> world pose
+  OnlineOptions oo;
+  oo.max_frames = 4;
+  oo.on_frame = [&](int, int64_t frame, const model::Pose& w, const float*) { online[frame] = w; };
+  evaluate_online(net, {&clip}, oo);
+  nn::NoGrad ng;
+  net.eval();
+  model::FModelInputs in;
+  in.proj.x = b.x_proj;
+  in.traj.x = b.x_traj;
+  in.proj.prev_lower = b.y_prev_lower_proj;
+  in.traj.prev_lower = b.y_prev_lower_traj;
+  in.proj.zero_z = in.traj.zero_z = true;
+  in.traj_to_proj = b.traj_to_proj;
+  const model::FModelOut out = net.forward(in, nullptr);
+  const int64_t T = data::kWindow;
+  for (int64_t i = 0; i < 4; ++i) {
+    INFO("window " << i);
+    const float* x = b.x_proj.data<float>() + (i * T + T - 1) * data::kFeatureDim;
+    const model::Pose p = model::reconstruct_pose(out.full.data<float>() + (i * T + T - 1) * data::kFullDim,
+                                                  model::Vec3(x[0], x[1], x[2]), clip.offsets);
+    const model::Mat3 R = b.frames[size_t(i)].proj.rotation();
+    const model::Pose& want = online.at(i + T);
+    double err = 0;
+    for (int j = 0; j < model::kNumSegments; ++j)
+      err = std::max(err, (R * p.pos[size_t(j)] + b.frames[size_t(i)].proj.origin - want.pos[size_t(j)]).norm());
+    CHECK(err < 3e-6);
+  }
+  // The first window has no history; a later one's is the model's, not the ground truth.
+  for (int64_t k = 0; k < T * data::kLowerDim; ++k) REQUIRE(b.y_prev_lower_proj.get(k) == 0.0);
+  double diff = 0;
+  for (int64_t k = 4 * T * data::kLowerDim; k < 5 * T * data::kLowerDim; ++k)
+    diff = std::max(diff, std::abs(b.y_prev_lower_proj.get(k) - gt_prev.get(k)));
+  CHECK(diff > 0.05);
+}
+
+TEST_CASE("trainer: AvatarPoser, the regression baseline and a single stream train on generated data",
+          "[trainer][baseline]") {
+  const std::string dir = tmp_dir("variants");
+  for (const auto& [arch, streams] : {std::pair{model::Arch::AvatarPoser, model::Streams::Both},
+                                      std::pair{model::Arch::Regress, model::Streams::Both},
+                                      std::pair{model::Arch::DivaTrack, model::Streams::Traj}}) {
+    INFO(model::arch_name(arch) << ", streams " << model::streams_name(streams));
+    TrainConfig cfg = ci_config(dir);
+    cfg.net.arch = arch;
+    cfg.net.streams = streams;
+    cfg.train.steps = 30;
+    cfg.train.val_every = 30;
+    cfg.eval.val_clips = 1;
+    cfg.eval.val_max_frames = 30;
+    const TrainSummary s = train_fmodel(cfg, quiet());
+    REQUIRE(s.end_step == 30);
+    for (size_t i = 0; i < s.term_names.size(); ++i) {
+      INFO(s.term_names[i] << ": " << s.first_terms[i] << " -> " << s.last_terms[i]);
+      if (s.term_names[i] != "consist") CHECK(s.last_terms[i] < s.first_terms[i]);
+    }
+    CHECK(s.has_val);
+    CHECK(std::isfinite(s.val.mjpe));
   }
 }
 

@@ -1,34 +1,57 @@
 #!/usr/bin/env bash
-# The paper's ablations on generated data (Tables 2, 5, 6, 7), each variant trained with
-# the same budget (configs/ablation.toml) and the same seeds, evaluated with divaeval on the
-# held-out test subjects, and printed side by side as the mean (and sample std) over seeds.
+# The paper's ablations on generated data (Tables 2, 5, 6, 7, and the exposure-bias check
+# of the lower-body feedback) under one protocol (models/README.md, "The protocol"):
+#   - every variant of configs/ablations/ (each `base = "../ablation.toml"` plus the key it
+#     ablates) is trained for each step budget (--budgets: steps of the reference DivaTrack,
+#     the largest last; a learning curve over the budgets) and each seed (--seeds);
+#   - the variants whose steps cost a different time (--wallclock: the baselines, single
+#     streams, scheduled sampling) are also trained at equal wall-clock: as many steps as
+#     they run in the seconds the reference took for that budget and seed, both measured
+#     on this machine from train_log.csv's `seconds`;
+#   - every model is evaluated with divaeval on the whole clips of the test split (its
+#     subjects are held out; the script checks there are at least 6 and that they cover
+#     every category), with the lower-body feedback and, for --nofeedback variants,
+#     without it; the reference also with ground-truth contacts (Table 6);
+#   - every cell is the mean over the seeds +- the half-width of its 95 % t-interval; each
+#     contact accuracy has the trivial prior ("always in contact") beside it.
 #
-#   scripts/ablations.sh                  # full run: seeds 1 2, 1200 steps each (about 1.5 h on one core)
-#   scripts/ablations.sh --seeds "1 2 3"  # more seeds
-#   scripts/ablations.sh --mini           # CI miniature: the ci-sized model, a few steps
+#   scripts/ablations.sh                          # the full protocol (hours; see --plan)
+#   scripts/ablations.sh --plan                   # what it would train and evaluate, nothing run
+#   scripts/ablations.sh --budgets "100 200 400" --seeds "1 2"   # a smaller one
+#   scripts/ablations.sh --mini                   # CI miniature: tiny model and data, a few steps
 #   THREADS=1 scripts/ablations.sh & THREADS=1 scripts/ablations.sh   # two instances share the runs
 #
-# Variants (configs/ablations/): blend (DivaTrack; its report also holds the R_proj and
-# R_traj streams, and an --oracle-contacts evaluation gives Table 6's ground-truth row),
-# no_contacts, accel_none, accel_fd, avatarposer. Reports go to OUT/<variant>/seed<S>/.
+# Runs go to OUT/<variant>/<steps|wall><budget>/seed<S>/ (train.log, train_log.csv,
+# last.h5, eval*.csv/.txt); a finished run is not redone, an interrupted one resumes; the
+# tables are printed at the end (and into OUT/tables.txt).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-seeds="1 2"
+seeds="1 2 3"
+budgets="300 600 1200"
+variants="blend blend_weights rollout no_contacts accel_none accel_fd proj_only traj_only traj_nofallback avatarposer regress"
+wallclock="avatarposer regress proj_only traj_only rollout"
+nofeedback="blend blend_weights rollout"
+ref=blend
 out=runs/ablations
 mini=0
+plan=0
 threads=${THREADS:-2}
-max_frames=1200
+min_test_subjects=6
 extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --seeds) seeds="$2"; shift 2 ;;
+    --budgets) budgets="$2"; shift 2 ;;
+    --variants) variants="$2"; shift 2 ;;
+    --wallclock) wallclock="$2"; shift 2 ;;
+    --nofeedback) nofeedback="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --mini) mini=1; shift ;;
+    --plan) plan=1; shift ;;
     --threads) threads="$2"; shift 2 ;;
-    --max-frames) max_frames="$2"; shift 2 ;;
     --set) extra+=(--set "$2"); shift 2 ;;
-    -h|--help) sed -n 2,13p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,29p "$0"; exit 0 ;;
     *) echo "ablations.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -37,24 +60,62 @@ if [ "$mini" = 1 ]; then
   # and lands in the tables; the numbers mean nothing.
   out=${out%/}-mini
   rm -rf "$out"  # a miniature always runs from scratch
-  max_frames=60
+  seeds="1 2"
+  budgets="6"
+  min_test_subjects=1
   extra+=(--set 'model.dim=16' --set 'model.heads=2' --set 'model.layers=1' --set 'model.ff=32'
           --set 'model.latent=8' --set 'model.dec_hidden=8' --set 'model.dec_kernel=9'
-          --set 'train.steps=6' --set 'train.batch=16' --set 'train.val_every=6' --set 'train.log_every=3'
-          --set 'train.checkpoint_every=6' --set 'eval.val_clips=1' --set 'eval.val_max_frames=40'
+          --set 'train.batch=16' --set 'optim.warmup_steps=0' --set 'cvae.prev_rollout_ramp=0'
+          --set 'eval.val_clips=1' --set 'eval.val_max_frames=40'
           --set "data.gen_dir=\"$out/data\"" --set 'data.gen_subjects=4' --set 'data.gen_test_subjects=1'
           --set 'data.gen_val_subjects=1' --set 'data.gen_hours=0.02' --set 'data.gen_clip_seconds=18'
           --set 'data.stride=4' --set 'data.norm_windows=2000')
+  eval_frames=(--max-frames 60)
+else
+  eval_frames=()  # whole test clips
 fi
+in_list() { case " $2 " in *" $1 "*) return 0 ;; esac; return 1; }
+max_budget=0
+for b in $budgets; do [ "$b" -gt "$max_budget" ] && max_budget=$b; done
+for v in $variants; do
+  [ -f "configs/ablations/$v.toml" ] || { echo "ablations.sh: no configs/ablations/$v.toml" >&2; exit 2; }
+done
+in_list "$ref" "$variants" || { echo "ablations.sh: the reference variant '$ref' must be among --variants" >&2; exit 2; }
+
+n_seeds=$(echo $seeds | wc -w)
+n_budgets=$(echo $budgets | wc -w)
+n_wall=0
+for v in $wallclock; do in_list "$v" "$variants" && n_wall=$((n_wall + 1)); done
+n_var=$(echo $variants | wc -w)
+n_runs=$(( (n_var + n_wall) * n_seeds * n_budgets ))
+steps_total=0
+for b in $budgets; do steps_total=$((steps_total + b)); done
+echo "ablations: $n_var variants ($variants), $n_wall also at equal wall-clock ($wallclock); seeds: $seeds;"
+echo "  budgets (steps of the reference '$ref'): $budgets; $n_runs training runs, about $(( (n_var + n_wall) * n_seeds * steps_total )) reference-step equivalents;"
+echo "  evaluated on the whole test clips ($([ "$mini" = 1 ] && echo "mini: 60 frames" || echo all frames)), $threads threads; runs in $out"
+[ "$plan" = 1 ] && exit 0
 
 if [ -z "${DIVA_BIN:-}" ]; then
   scripts/build.sh > /dev/null
   DIVA_BIN=build
 fi
-variants="blend no_contacts accel_none accel_fd avatarposer"
 mkdir -p "$out"
 # The shared dataset first, once, even with several instances starting together.
-flock "$out/.data.lock" "$DIVA_BIN/divatrain" data --config configs/ablation.toml "${extra[@]}" > /dev/null
+data_dir=$(flock "$out/.data.lock" "$DIVA_BIN/divatrain" data --config configs/ablation.toml "${extra[@]}" |
+           sed -n 's/^dataset: //p')
+[ -f "$data_dir/manifest.tsv" ] || { echo "ablations.sh: no dataset at '$data_dir'" >&2; exit 1; }
+# The test split: enough held-out subjects, every category of the dataset among them.
+awk -F'\t' -v need="$min_test_subjects" -v mini="$mini" '
+  NR == 1 { next }
+  { n = split($7, cs, ","); for (i = 1; i <= n; ++i) { all[cs[i]] = 1; if ($3 == "test") test[cs[i]] = 1 } }
+  $3 == "test" { subj[$2] = 1 }
+  END {
+    ns = 0; for (s in subj) ++ns
+    miss = ""; for (c in all) if (!(c in test)) miss = miss " " c
+    printf "test split: %d subjects, %s\n", ns, miss == "" ? "every category" : "lacks" miss
+    if (ns < need || miss != "") { if (mini) print "  (mini: not enforced)"; else exit 1 }
+  }' "$data_dir/manifest.tsv" ||
+  { echo "ablations.sh: the test split of $data_dir needs >= $min_test_subjects subjects covering every category (configs/ablation.toml data.gen_*)" >&2; exit 1; }
 
 # A run belongs to the instance that creates its lock (several may share the work, e.g.
 # one per core); a lock whose process is gone is taken over.
@@ -70,103 +131,212 @@ take_lock() {
   echo $$ > "$lock/pid"
 }
 
-for seed in $seeds; do
-  for v in $variants; do
-    dir="$out/$v/seed$seed"
-    if [ -f "$dir/eval.csv" ]; then echo "== $v seed $seed: done already ($dir/eval.csv)"; continue; fi
-    mkdir -p "$(dirname "$dir")"
-    if ! take_lock "$dir.lock"; then echo "== $v seed $seed: another instance has it"; continue; fi
-    trap 'rm -rf "$dir.lock"' EXIT
-    mkdir -p "$dir"
-    if [ -f "$dir/trained" ]; then
-      echo "== $v seed $seed: trained already, evaluating"
-    else
-      resume=()
-      [ -f "$dir/last.h5" ] && resume=(--resume "$dir/last.h5") && echo "   (resuming $dir/last.h5)"
-      echo "== $v seed $seed: training"
-      "$DIVA_BIN/divatrain" train --config "configs/ablations/$v.toml" --set "train.seed=$seed" "${extra[@]}" \
-        --out "$dir" --threads "$threads" "${resume[@]}" >> "$dir/train.log"
-      touch "$dir/trained"
+# Training seconds (validation excluded) of a finished run: train_log.csv's last `seconds`.
+train_seconds() { awk -F, 'NR == 1 { for (i = 1; i <= NF; ++i) if ($i == "seconds") c = i; next } END { print $c }' "$1/train_log.csv"; }
+
+# run VARIANT MODE BUDGET SEED STEPS: trains (or resumes) and evaluates one run.
+run() {
+  local v="$1" mode="$2" budget="$3" seed="$4" steps="$5"
+  local dir="$out/$v/$mode$budget/seed$seed"
+  if [ -f "$dir/done" ]; then return 0; fi
+  mkdir -p "$(dirname "$dir")"
+  if ! take_lock "$dir.lock"; then echo "== $v $mode$budget seed $seed: another instance has it"; busy=1; return 0; fi
+  trap 'rm -rf "$dir.lock"' EXIT
+  mkdir -p "$dir"
+  if [ -f "$dir/trained" ]; then
+    echo "== $v $mode$budget seed $seed: trained already, evaluating"
+  else
+    local resume=()
+    [ -f "$dir/last.h5" ] && resume=(--resume "$dir/last.h5") && echo "   (resuming $dir/last.h5)"
+    echo "== $v $mode$budget seed $seed: training $steps steps"
+    "$DIVA_BIN/divatrain" train --config "configs/ablations/$v.toml" "${extra[@]}" --set "train.seed=$seed" \
+      --set "train.steps=$steps" --set "train.val_every=$steps" --set "train.checkpoint_every=$(( (steps + 3) / 4 ))" \
+      --set "train.log_every=$(( (steps + 9) / 10 ))" --out "$dir" --threads "$threads" "${resume[@]}" >> "$dir/train.log"
+    echo "$steps" > "$dir/steps"
+    touch "$dir/trained"
+  fi
+  evaluate() {  # evaluate NAME [divaeval flags]
+    local name="$1"; shift
+    [ -f "$dir/$name.csv" ] && return 0
+    if ! "$DIVA_BIN/divaeval" "$dir/last.h5" "${eval_frames[@]}" --threads "$threads" "$@" \
+        --csv "$dir/$name.tmp.csv" > "$dir/$name.txt" 2> "$dir/$name.err"; then
+      echo "ablations.sh: divaeval failed on $dir/last.h5:" >&2
+      cat "$dir/$name.err" >&2
+      exit 1
     fi
-    grep -E "^val |MJPE:" "$dir/train.log" | tail -2 || true
-    ckpt="$dir/best.h5"
-    [ -f "$ckpt" ] || ckpt="$dir/last.h5"
-    evaluate() {  # evaluate NAME [divaeval flags]
-      local name="$1"; shift
-      if ! "$DIVA_BIN/divaeval" "$ckpt" --max-frames "$max_frames" --threads "$threads" "$@" \
-          --csv "$dir/$name.tmp.csv" > "$dir/$name.txt" 2> "$dir/$name.err"; then
-        echo "ablations.sh: divaeval failed on $ckpt:" >&2
-        cat "$dir/$name.err" >&2
-        exit 1
-      fi
-      mv "$dir/$name.tmp.csv" "$dir/$name.csv"
-    }
-    [ "$v" = blend ] && evaluate eval_oracle --oracle-contacts
-    evaluate eval
-    rm -rf "$dir.lock"
-    trap - EXIT
+    mv "$dir/$name.tmp.csv" "$dir/$name.csv"
+  }
+  evaluate eval
+  in_list "$v" "$nofeedback" && evaluate eval_nofb --no-feedback
+  [ "$v" = "$ref" ] && evaluate eval_oracle --oracle-contacts
+  touch "$dir/done"
+  rm -rf "$dir.lock"
+  trap - EXIT
+}
+
+busy=0
+# Equal steps: every variant, budget and seed.
+for budget in $budgets; do
+  for seed in $seeds; do
+    for v in $variants; do run "$v" steps "$budget" "$seed" "$budget"; done
   done
 done
-if ls -d "$out"/*/*.lock > /dev/null 2>&1; then
-  echo "== other instances are still running ($(ls -d "$out"/*/*.lock | tr '\n' ' ')); run again when they finish for the tables"
+# Equal wall-clock: the reference's seconds for this budget and seed times the variant's own
+# rate (steps per second in its equal-step run of the same budget and seed).
+for budget in $budgets; do
+  for seed in $seeds; do
+    r="$out/$ref/steps$budget/seed$seed"
+    for v in $wallclock; do
+      in_list "$v" "$variants" || continue
+      own="$out/$v/steps$budget/seed$seed"
+      if [ ! -f "$r/done" ] || [ ! -f "$own/done" ]; then busy=1; continue; fi
+      steps=$(awk -v b="$budget" -v tr="$(train_seconds "$r")" -v tv="$(train_seconds "$own")" \
+              'BEGIN { s = int(b * tr / tv + 0.5); print s < 1 ? 1 : s }')
+      run "$v" wall "$budget" "$seed" "$steps"
+    done
+  done
+done
+if [ "$busy" = 1 ] || ls -d "$out"/*/*/*.lock > /dev/null 2>&1; then
+  echo "== other instances are still running; run again when they finish for the tables"
   exit 0
 fi
 
-# tables ROWS... : each row "Label=variant:csvname:row" (csvname eval or eval_oracle; row
-# the CSV's overall name: blend, proj, traj, baseline_mean_pose); COLS set by the caller.
-table() {
-  local title="$1"; shift
-  echo
-  echo "$title (mean ± std over seeds: $seeds; cm, deg, %, cm/s, 10^2 m/s^3)"
-  printf "%-30s" ""
-  for c in $COLS; do printf " %15s" "$c"; done
-  echo
-  for spec in "$@"; do
-    local label="${spec%%=*}" rest="${spec#*=}"
-    local v="${rest%%:*}" rest2="${rest#*:}"
-    local file="${rest2%%:*}" row="${rest2#*:}"
-    local files=()
-    for seed in $seeds; do
-      [ -f "$out/$v/seed$seed/$file.csv" ] && files+=("$out/$v/seed$seed/$file.csv")
-    done
-    [ ${#files[@]} -gt 0 ] || files=(/dev/null)
-    awk -F, -v row="$row" -v cols="$COLS" -v label="$label" '
-      BEGIN { n = split(cols, cs, " ") }
-      FNR == 1 { for (i = 1; i <= NF; ++i) idx[$i] = i; next }
-      $1 == "overall" && $2 == row {
-        for (k = 1; k <= n; ++k) {
-          x = $(idx[cs[k]])
-          if (x ~ /nan/) { bad[k] = 1; continue }  # not defined for this model (contacts)
-          s[k] += x; q[k] += x * x
-        }
-        ++m
-      }
-      END {
-        printf "%-30s", label
-        for (k = 1; k <= n; ++k) {
-          if (m == 0) { printf " %15s", "missing"; continue }
-          mean = s[k] / m; var = m > 1 ? (q[k] - m * mean * mean) / (m - 1) : 0
-          if (var < 0) var = 0
-          if (bad[k]) printf " %15s", "-"
-          else printf " %7.2f ± %-5.2f", mean, sqrt(var)
-        }
-        printf "\n"
-      }' "${files[@]}"
+# The results in long form: variant, mode, budget, seed, file, row, metric, value; each
+# run's steps and training seconds as file "train".
+results="$out/results.tsv"
+for dir in "$out"/*/*/seed*; do
+  [ -f "$dir/done" ] || continue
+  rel=${dir#"$out"/}
+  v=${rel%%/*}; rest=${rel#*/}; mb=${rest%%/*}; seed=${rest##*/seed}
+  mode=${mb%%[0-9]*}; budget=${mb#"$mode"}
+  for f in "$dir"/eval*.csv; do
+    awk -F, -v key="$v	$mode	$budget	$seed	$(basename "$f" .csv)" '
+      NR == 1 { for (i = 1; i <= NF; ++i) h[i] = $i; next }
+      $1 == "overall" { for (i = 4; i <= NF; ++i) print key "\t" $2 "\t" h[i] "\t" $i }' "$f"
   done
-}
+  printf '%s\t%s\t%s\t%s\ttrain\tlog\tsteps\t%s\n' "$v" "$mode" "$budget" "$seed" "$(cat "$dir/steps")"
+  printf '%s\t%s\t%s\t%s\ttrain\tlog\tseconds\t%s\n' "$v" "$mode" "$budget" "$seed" "$(train_seconds "$dir")"
+done > "$results"
 
-COLS="MPPE MPRE MJPE MJRE ContAcc MUJPE MUJRE MLJPE MLJRE"
-table "Table 2: DivaTrack vs the AvatarPoser-style baseline" \
-  "AvatarPoser-style=avatarposer:eval:blend" "DivaTrack=blend:eval:blend" "mean pose=blend:eval:baseline_mean_pose"
-COLS="MPPE MJPE ContAcc MPJVE Jitter"
-table "Table 5: reference frames" \
-  "R_proj only=blend:eval:proj" "R_traj only=blend:eval:traj" "R_proj,traj blend=blend:eval:blend"
-COLS="MPPE MJPE MLJPE MLJRE Jitter"
-table "Table 6: contacts in the L-Model" \
-  "without contacts=no_contacts:eval:blend" "predicted contacts=blend:eval:blend" \
-  "ground-truth contacts=blend:eval_oracle:blend"
-COLS="ContAcc MPPE MJPE MLJPE MLJRE"
-table "Table 7: acceleration input" \
-  "no acceleration=accel_none:eval:blend" "finite differences=accel_fd:eval:blend" "IMU=blend:eval:blend"
+# The tables, from a spec read by one awk program:
+#   T <title> <budget>          a table (budget: the step budget its cells default to)
+#   C <header> <budget|*> <file> <row> <metric> [<file2> <row2> <metric2>]
+#                               a column: the metric, or the per-seed difference of two
+#   R <label> <variant> <mode> [<file>]
+#                               a row; <file> replaces the columns' file "eval"
+#   E                           print the table
+spec="$out/tables.spec"
+{
+  t2cols() {
+    for m in MPPE MPRE MJPE MJRE ContAcc ContPrior MUJPE MUJRE MLJPE MLJRE; do
+      printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"
+    done
+  }
+  row() { in_list "$2" "$variants" && printf 'R\t%s\t%s\t%s\t%s\n' "$1" "$2" "$3" "${4:-}" || true; }
+  wrow() { in_list "$2" "$variants" && in_list "$2" "$wallclock" && printf 'R\t%s\t%s\twall\n' "$1" "$2" || true; }
+  for b in $budgets; do
+    echo "== budget $b steps of the reference ($ref)"
+    printf 'T\tTable 2: DivaTrack against AvatarPoser\t%s\n' "$b"; t2cols
+    row "DivaTrack" "$ref" steps
+    row "AvatarPoser (equal steps)" avatarposer steps; wrow "AvatarPoser (equal wall-clock)" avatarposer
+    row "AvatarPoser-style, ours (equal steps)" regress steps; wrow "AvatarPoser-style, ours (equal wall-clock)" regress
+    echo E
+    printf 'T\tmean pose under the tracked head (the trivial baseline)\t%s\n' "$b"
+    for m in MPPE MPRE MJPE MJRE ContPrior MUJPE MUJRE MLJPE MLJRE; do printf 'C\t%s\t*\teval\tbaseline_mean_pose\t%s\n' "$m" "$m"; done
+    row "mean pose" "$ref" steps; echo E
+    printf 'T\tTable 5: reference frames\t%s\n' "$b"
+    for m in MPPE MJPE ContAcc ContPrior MPJVE Jitter; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
+    row "R_proj alone (equal steps)" proj_only steps; wrow "R_proj alone (equal wall-clock)" proj_only
+    row "R_traj alone (equal steps)" traj_only steps; wrow "R_traj alone (equal wall-clock)" traj_only
+    row "R_traj alone, no fallback" traj_nofallback steps
+    row "blend, paper's B-Model" blend steps
+    row "blend, weights B-Model" blend_weights steps
+    echo E
+    printf 'T\tTable 5 (the streams inside the blend models)\t%s\n' "$b"
+    for m in MPPE MJPE ContAcc ContPrior; do printf 'C\tproj %s\t*\teval\tproj\t%s\n' "$m" "$m"; done
+    for m in MPPE MJPE ContAcc; do printf 'C\ttraj %s\t*\teval\ttraj\t%s\n' "$m" "$m"; done
+    printf 'C\tblend-proj MJPE\t*\teval\tblend\tMJPE\teval\tproj\tMJPE\n'
+    row "paper's B-Model" blend steps; row "weights B-Model" blend_weights steps; echo E
+    printf 'T\tTable 6: contacts in the L-Model\t%s\n' "$b"
+    for m in MPPE MJPE MLJPE MLJRE Jitter; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
+    row "without contacts" no_contacts steps; row "predicted contacts" "$ref" steps
+    row "ground-truth contacts (--oracle-contacts)" "$ref" steps eval_oracle; echo E
+    printf 'T\tTable 7: acceleration input (UC: the R_proj UC-Model'"'"'s contacts; blend: the B-Model'"'"'s)\t%s\n' "$b"
+    printf 'C\tUC ContAcc\t*\teval\tproj\tContAcc\n'
+    printf 'C\tContAcc\t*\teval\tblend\tContAcc\n'
+    printf 'C\tContPrior\t*\teval\tblend\tContPrior\n'
+    for m in MPPE MJPE MLJPE MLJRE; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
+    row "no acceleration" accel_none steps; row "finite differences" accel_fd steps; row "IMU" "$ref" steps; echo E
+    printf 'T\tExposure bias: the online protocol with and without the lower-body feedback\t%s\n' "$b"
+    printf 'C\tMJPE fb\t*\teval\tblend\tMJPE\n'
+    printf 'C\tMJPE no-fb\t*\teval_nofb\tblend\tMJPE\n'
+    printf 'C\tMLJPE fb\t*\teval\tblend\tMLJPE\n'
+    printf 'C\tMLJPE no-fb\t*\teval_nofb\tblend\tMLJPE\n'
+    printf 'C\tMLJPE gain\t*\teval_nofb\tblend\tMLJPE\teval\tblend\tMLJPE\n'
+    for v in $nofeedback; do row "$v (equal steps)" "$v" steps; wrow "$v (equal wall-clock)" "$v"; done
+    echo E
+  done
+  echo "== learning curves (each cell a separate run of that budget)"
+  for m in MJPE MLJPE ContAcc; do
+    printf 'T\tLearning curve: %s by budget (steps of %s)\t%s\n' "$m" "$ref" "$max_budget"
+    for b in $budgets; do printf 'C\t%s\t%s\teval\tblend\t%s\n' "$b" "$b" "$m"; done
+    for v in $variants; do row "$v" "$v" steps; wrow "$v (wall-clock)" "$v"; done
+    echo E
+  done
+  printf 'T\tBudgets: steps trained and training seconds (validation excluded)\t%s\n' "$max_budget"
+  for b in $budgets; do printf 'C\tsteps@%s\t%s\ttrain\tlog\tsteps\n' "$b" "$b"; done
+  for b in $budgets; do printf 'C\tsec@%s\t%s\ttrain\tlog\tseconds\n' "$b" "$b"; done
+  for v in $variants; do row "$v" "$v" steps; wrow "$v (wall-clock)" "$v"; done
+  echo E
+} > "$spec"
+
+awk -F'\t' -v seeds="$seeds" '
+  # t quantile (0.975) for n - 1 degrees of freedom; large n: the normal 1.96.
+  function tq(df) { return df <= 10 ? T[df] : (df <= 30 ? 2.04 + (2.23 - 2.04) * (30 - df) / 20 : 1.96) }
+  function cell(vals, n,   s, q, i, m, v) {
+    if (n == 0) return sprintf(" %17s", "missing")
+    s = 0; for (i = 1; i <= n; ++i) s += vals[i]
+    m = s / n
+    if (n == 1) return sprintf(" %8.2f (n=1)    ", m)
+    q = 0; for (i = 1; i <= n; ++i) q += (vals[i] - m) ^ 2
+    return sprintf(" %8.2f ± %-6.2f", m, tq(n - 1) * sqrt(q / (n - 1)) / sqrt(n))
+  }
+  BEGIN {
+    split("12.706 4.303 3.182 2.776 2.571 2.447 2.365 2.306 2.262 2.228", T, " ")
+    ns = split(seeds, S, " ")
+  }
+  FNR == NR { val[$1 SUBSEP $2 SUBSEP $3 SUBSEP $4 SUBSEP $5 SUBSEP $6 SUBSEP $7] = $8; next }
+  $1 == "==" || /^== / { print "\n" $0; next }
+  $1 == "T" { title = $2; budget = $3; nc = 0; nr = 0; next }
+  $1 == "C" { ++nc; ch[nc] = $2; cb[nc] = $3; cf[nc] = $4; cr[nc] = $5; cm[nc] = $6; cf2[nc] = $7; cr2[nc] = $8; cm2[nc] = $9; next }
+  $1 == "R" { ++nr; rl[nr] = $2; rv[nr] = $3; rm[nr] = $4; rf[nr] = $5; next }
+  $1 == "E" {
+    if (nr == 0) next
+    printf "\n%s (mean ± 95 %% half-width over seeds %s; cm, deg, %%, cm/s, 10^2 m/s^3)\n%-44s", title, seeds, ""
+    for (c = 1; c <= nc; ++c) printf " %17s", ch[c]
+    printf "\n"
+    for (r = 1; r <= nr; ++r) {
+      printf "%-44s", rl[r]
+      for (c = 1; c <= nc; ++c) {
+        b = cb[c] == "*" ? budget : cb[c]; n = 0; bad = 0
+        f1 = rf[r] != "" && cf[c] == "eval" ? rf[r] : cf[c]
+        f2 = rf[r] != "" && cf2[c] == "eval" ? rf[r] : cf2[c]
+        for (i = 1; i <= ns; ++i) {
+          k = rv[r] SUBSEP rm[r] SUBSEP b SUBSEP S[i] SUBSEP f1 SUBSEP cr[c] SUBSEP cm[c]
+          if (!(k in val)) continue
+          x = val[k]
+          if (x ~ /nan/) { bad = 1; continue }
+          if (f2 != "") {
+            k2 = rv[r] SUBSEP rm[r] SUBSEP b SUBSEP S[i] SUBSEP f2 SUBSEP cr2[c] SUBSEP cm2[c]
+            if (!(k2 in val) || val[k2] ~ /nan/) continue
+            x -= val[k2]
+          }
+          vals[++n] = x
+        }
+        printf "%s", bad && n == 0 ? sprintf(" %17s", "-") : cell(vals, n)
+      }
+      printf "\n"
+    }
+  }' "$results" "$spec" | tee "$out/tables.txt"
 echo
-echo "ablations: all tables printed (runs in $out)"
+echo "ablations: all tables printed (runs in $out, tables in $out/tables.txt)"

@@ -228,6 +228,8 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   std::vector<float> mean_pose;
   int64_t step = 0;
   double best_mjpe = INFINITY;
+  double seconds_before = 0;  // training seconds of the run before this process (resumed)
+  double train_seconds = 0;   // up to the latest step, validation excluded
 
   if (!opt.resume.empty()) {
     h5::File f = h5::File::open(opt.resume);
@@ -237,6 +239,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     step = info.step;
     mean_pose = f.read<float>("train/mean_pose", {data::kFullDim});
     best_mjpe = f.attr_double("train", "best_mjpe");
+    if (f.has_attr("train", "seconds")) seconds_before = f.attr_double("train", "seconds");
     // The config that matters for the trajectory must agree.
     TrainConfig stored = TrainConfig::from_toml(Toml::parse(info.config, opt.resume + " (stored config)"));
     DIVA_CHECK(stored.net.dim == cfg.net.dim && stored.net.layers == cfg.net.layers &&
@@ -268,6 +271,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     nn::save_checkpoint(path, net, &adam, info, [&](h5::File& f) {
       f.write("train/mean_pose", mean_pose.data(), {data::kFullDim});
       f.set_attr("train", "best_mjpe", best_mjpe);
+      f.set_attr("train", "seconds", train_seconds);
     });
   };
 
@@ -333,6 +337,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   net.train();
   const bool tty = opt.progress && isatty(STDOUT_FILENO);
   auto t_start = std::chrono::steady_clock::now();
+  double val_seconds = 0;  // spent in validation, not counted as training time
   std::vector<double> window_sum;
   int64_t window_n = 0;
   const bool log_header_needed = !header_written;
@@ -436,7 +441,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     if (!csv_header) {
       tlog << "step,lr,total";
       for (const auto& [n, v] : L.terms) tlog << "," << n;
-      tlog << ",grad_norm\n";
+      tlog << ",grad_norm,seconds\n";
       csv_header = true;
     }
     if (sum.term_names.empty())
@@ -450,8 +455,11 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     }
     window_sum.back() += total;
     ++window_n;
-    tlog << "," << gnorm << "\n";
-    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    // seconds: the run's training wall-clock up to this step (validation excluded; a resumed
+    // run continues the count); scripts/ablations.sh derives equal wall-clock budgets from it.
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count() - val_seconds;
+    train_seconds = seconds_before + secs;
+    tlog << "," << gnorm << "," << train_seconds << "\n";
     const double sps = double(step - sum.start_step) / std::max(secs, 1e-9);
     const std::string progress = "step " + std::to_string(step) + "/" + std::to_string(cfg.train.steps) + " | loss " +
                                  fmt("%.4f", total) + " | " + fmt("%.2f", sps) + " steps/s | " +
@@ -471,7 +479,11 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       std::fill(window_sum.begin(), window_sum.end(), 0.0);
       window_n = 0;
     }
-    if (step % cfg.train.val_every == 0 || step == cfg.train.steps) validate(step);
+    if (step % cfg.train.val_every == 0 || step == cfg.train.steps) {
+      const auto v0 = std::chrono::steady_clock::now();
+      validate(step);
+      val_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - v0).count();
+    }
     if (step % cfg.train.checkpoint_every == 0 || step == cfg.train.steps) {
       save(last_path, step);
       sum.last_checkpoint = last_path;

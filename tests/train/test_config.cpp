@@ -85,9 +85,11 @@ TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[confi
 }
 
 TEST_CASE("config: the shipped configs load", "[config]") {
-  for (const char* f : {"paper.toml", "quick.toml", "ci.toml", "shipped.toml", "ablation.toml", "ablations/blend.toml",
-                        "ablations/no_contacts.toml", "ablations/accel_none.toml", "ablations/accel_fd.toml",
-                        "ablations/avatarposer.toml"}) {
+  for (const char* f :
+       {"paper.toml", "quick.toml", "ci.toml", "shipped.toml", "ablation.toml", "ablations/blend.toml",
+        "ablations/blend_weights.toml", "ablations/rollout.toml", "ablations/no_contacts.toml",
+        "ablations/accel_none.toml", "ablations/accel_fd.toml", "ablations/proj_only.toml", "ablations/traj_only.toml",
+        "ablations/traj_nofallback.toml", "ablations/avatarposer.toml", "ablations/regress.toml"}) {
     INFO(f);
     TrainConfig c = TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/" + f);
     CHECK(c.train.steps > 0);

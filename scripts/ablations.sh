@@ -22,8 +22,9 @@
 #   THREADS=1 scripts/ablations.sh & THREADS=1 scripts/ablations.sh   # two instances share the runs
 #
 # Runs go to OUT/<variant>/<steps|wall><budget>/seed<S>/ (train.log, train_log.csv,
-# last.h5, eval*.csv/.txt); a finished run is not redone, an interrupted one resumes; the
-# tables are printed at the end (and into OUT/tables.txt).
+# last.h5, eval*.csv/.txt); a finished run or evaluation is not redone, an interrupted run
+# resumes; the tables are printed at the end (and into OUT/tables.txt). Do not edit this
+# file while an instance runs (bash reads it as it goes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -51,7 +52,7 @@ while [ $# -gt 0 ]; do
     --plan) plan=1; shift ;;
     --threads) threads="$2"; shift 2 ;;
     --set) extra+=(--set "$2"); shift 2 ;;
-    -h|--help) sed -n 2,29p "$0"; exit 0 ;;
+    -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
     *) echo "ablations.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -138,7 +139,13 @@ train_seconds() { awk -F, 'NR == 1 { for (i = 1; i <= NF; ++i) if ($i == "second
 run() {
   local v="$1" mode="$2" budget="$3" seed="$4" steps="$5"
   local dir="$out/$v/$mode$budget/seed$seed"
-  if [ -f "$dir/done" ]; then return 0; fi
+  # Its evaluations: the online protocol; with no history and the ground-truth history
+  # (--nofeedback variants); with ground-truth contacts (the reference).
+  local evals=eval need=0 e
+  in_list "$v" "$nofeedback" && evals="$evals eval_nofb eval_gthist"
+  [ "$v" = "$ref" ] && evals="$evals eval_oracle"
+  for e in $evals; do [ -f "$dir/$e.csv" ] || need=1; done
+  if [ -f "$dir/trained" ] && [ "$need" = 0 ]; then return 0; fi
   mkdir -p "$(dirname "$dir")"
   if ! take_lock "$dir.lock"; then echo "== $v $mode$budget seed $seed: another instance has it"; busy=1; return 0; fi
   trap 'rm -rf "$dir.lock"' EXIT
@@ -166,10 +173,14 @@ run() {
     fi
     mv "$dir/$name.tmp.csv" "$dir/$name.csv"
   }
-  evaluate eval
-  in_list "$v" "$nofeedback" && evaluate eval_nofb --no-feedback
-  [ "$v" = "$ref" ] && evaluate eval_oracle --oracle-contacts
-  touch "$dir/done"
+  for e in $evals; do
+    case "$e" in
+      eval) evaluate eval ;;
+      eval_nofb) evaluate eval_nofb --no-feedback ;;
+      eval_gthist) evaluate eval_gthist --oracle-history ;;
+      eval_oracle) evaluate eval_oracle --oracle-contacts ;;
+    esac
+  done
   rm -rf "$dir.lock"
   trap - EXIT
 }
@@ -189,7 +200,7 @@ for budget in $budgets; do
     for v in $wallclock; do
       in_list "$v" "$variants" || continue
       own="$out/$v/steps$budget/seed$seed"
-      if [ ! -f "$r/done" ] || [ ! -f "$own/done" ]; then busy=1; continue; fi
+      if [ ! -f "$r/trained" ] || [ ! -f "$own/trained" ]; then busy=1; continue; fi
       steps=$(awk -v b="$budget" -v tr="$(train_seconds "$r")" -v tv="$(train_seconds "$own")" \
               'BEGIN { s = int(b * tr / tv + 0.5); print s < 1 ? 1 : s }')
       run "$v" wall "$budget" "$seed" "$steps"
@@ -205,7 +216,7 @@ fi
 # run's steps and training seconds as file "train".
 results="$out/results.tsv"
 for dir in "$out"/*/*/seed*; do
-  [ -f "$dir/done" ] || continue
+  [ -f "$dir/trained" ] || continue
   rel=${dir#"$out"/}
   v=${rel%%/*}; rest=${rel#*/}; mb=${rest%%/*}; seed=${rest##*/seed}
   mode=${mb%%[0-9]*}; budget=${mb#"$mode"}
@@ -267,12 +278,14 @@ spec="$out/tables.spec"
     printf 'C\tContPrior\t*\teval\tblend\tContPrior\n'
     for m in MPPE MJPE MLJPE MLJRE; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
     row "no acceleration" accel_none steps; row "finite differences" accel_fd steps; row "IMU" "$ref" steps; echo E
-    printf 'T\tExposure bias: the online protocol with and without the lower-body feedback\t%s\n' "$b"
-    printf 'C\tMJPE fb\t*\teval\tblend\tMJPE\n'
-    printf 'C\tMJPE no-fb\t*\teval_nofb\tblend\tMJPE\n'
+    printf 'T\tExposure bias: the lower body with the ground-truth history (teacher forcing), its own (feedback) and none\t%s\n' "$b"
+    printf 'C\tMLJPE gt-hist\t*\teval_gthist\tblend\tMLJPE\n'
     printf 'C\tMLJPE fb\t*\teval\tblend\tMLJPE\n'
     printf 'C\tMLJPE no-fb\t*\teval_nofb\tblend\tMLJPE\n'
-    printf 'C\tMLJPE gain\t*\teval_nofb\tblend\tMLJPE\teval\tblend\tMLJPE\n'
+    printf 'C\tfb - gt-hist\t*\teval\tblend\tMLJPE\teval_gthist\tblend\tMLJPE\n'
+    printf 'C\tno-fb - fb\t*\teval_nofb\tblend\tMLJPE\teval\tblend\tMLJPE\n'
+    printf 'C\tMJPE fb\t*\teval\tblend\tMJPE\n'
+    printf 'C\tMJPE no-fb\t*\teval_nofb\tblend\tMJPE\n'
     for v in $nofeedback; do row "$v (equal steps)" "$v" steps; wrow "$v (equal wall-clock)" "$v"; done
     echo E
   done

@@ -34,6 +34,10 @@ int main(int argc, char** argv) {
   app.add_flag("--oracle-contacts", oracle_contacts,
                "condition the L-Model on ground-truth contacts instead of predicted ones (Table 6 upper bound)");
   app.add_flag("--no-feedback", no_feedback, "never feed the predicted lower body back (zero history)");
+  bool oracle_history = false;
+  app.add_flag("--oracle-history", oracle_history,
+               "condition the L-Model on the ground-truth previous lower body (teacher forcing; the feedback's upper bound)")
+      ->excludes("--no-feedback");
   app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   try {
@@ -53,12 +57,13 @@ int main(int argc, char** argv) {
     req.use_contacts = lm.config.cvae.use_contacts && !no_contacts;
     req.feedback = !no_feedback;
     req.oracle_contacts = oracle_contacts;
+    req.oracle_history = oracle_history;
     req.features = lm.config.data.features();
     if (oracle_contacts && !req.use_contacts)
       throw diva::Error("--oracle-contacts needs a model that reads contacts; " + ckpt +
                         (no_contacts ? " is evaluated with --no-contacts" : " was trained with cvae.use_contacts = false"));
-    if (lm.model->is_baseline() && (oracle_contacts || no_contacts))
-      throw diva::Error("--oracle-contacts and --no-contacts need a DivaTrack model; " + ckpt +
+    if (lm.model->is_baseline() && (oracle_contacts || no_contacts || oracle_history || no_feedback))
+      throw diva::Error("--oracle-contacts, --no-contacts, --oracle-history and --no-feedback need a DivaTrack model; " + ckpt +
                         " is a baseline (model.arch = " + diva::model::arch_name(lm.model->options.arch) +
                         "), which has no L-Model");
     req.mean_pose = lm.mean_pose;

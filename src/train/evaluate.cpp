@@ -120,7 +120,10 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       if (gc.defined()) data::window_contacts(*tr.table, s, gc.data<float>() + a * T * 2);
       float* pp = lp.data<float>() + a * T * kLowerDim;
       float* pt = lt.data<float>() + a * T * kLowerDim;
-      if (tr.has_prev && opt.feedback) {
+      if (opt.oracle_history) {
+        data::window_targets(*tr.table, s, wf.proj, nullptr, pp);
+        data::window_targets(*tr.table, s, wf.traj, nullptr, pt);
+      } else if (tr.has_prev && opt.feedback) {
         reexpress_lower(tr.prev_proj.data(), tr.prev_frames.proj, wf.proj, pp, int(T));
         reexpress_lower(tr.prev_traj.data(), tr.prev_frames.traj, wf.traj, pt, int(T));
       } else {  // no history at the start: as if all of it were dropped (§3.5)

@@ -21,6 +21,9 @@ struct OnlineOptions {
   uint64_t seed = 1;
   bool use_contacts = true; // the Table 6 ablation feeds zero contacts to the L-Model
   bool feedback = true;     // false: the previous lower body is always zero (no history)
+  // Teacher forcing: the previous lower body is the ground truth of every window (as in
+  // training without dropout), the upper bound the feedback is measured against.
+  bool oracle_history = false;
   bool oracle_contacts = false;  // condition the L-Model on ground-truth contacts (Table 6)
   data::FeatureOptions features;  // must match the training features (the config's data.accel)
   // Skeleton per clip for the reconstruction; empty: each clip's own (ground truth).

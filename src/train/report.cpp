@@ -41,6 +41,8 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   r.sample_z = req.sample_z;
   r.model_label = model_label(model);
   r.oracle_contacts = req.oracle_contacts;
+  r.feedback = req.feedback;
+  r.oracle_history = req.oracle_history;
   OnlineOptions oo;
   oo.max_frames = req.max_frames;
   oo.sample_z = req.sample_z;
@@ -48,6 +50,7 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   oo.use_contacts = req.use_contacts;
   oo.feedback = req.feedback;
   oo.oracle_contacts = req.oracle_contacts;
+  oo.oracle_history = req.oracle_history;
   oo.features = req.features;
   oo.mean_pose = req.mean_pose;
   if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
@@ -112,7 +115,10 @@ std::string format_report(const EvalReport& r) {
   std::ostringstream o;
   o << r.model_label << " evaluation: " << r.clips << " clips, " << r.frames << " frames (" << r.split
     << "), online protocol, " << (r.sample_z ? "z ~ N(0, I) seeded" : "z = 0")
-    << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "") << "\n\n";
+    << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "")
+    << (r.oracle_history ? ", ground-truth previous lower body (teacher forcing)"
+                         : r.feedback ? "" : ", no lower-body feedback (zero history)")
+    << "\n\n";
   const std::vector<std::string> t2 = {"MPPE",  "MPRE",  "MJPE",  "MJRE",  "ContAcc",
                                        "ContPrior", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
   o << "Table 2 layout (cm, deg, %):\n" << header(t2);
@@ -181,7 +187,9 @@ void write_report_json(const std::string& path, const EvalReport& r) {
   DIVA_CHECK(f.good(), path, ": cannot write the JSON report");
   f << "{\n  \"checkpoint\": " << json_str(r.checkpoint) << ",\n  \"data\": " << json_str(r.data_dir)
     << ",\n  \"split\": " << json_str(r.split) << ",\n  \"model\": " << json_str(r.model_label)
-    << ",\n  \"oracle_contacts\": " << (r.oracle_contacts ? "true" : "false") << ",\n  \"clips\": " << r.clips << ",\n  \"frames\": " << r.frames
+    << ",\n  \"oracle_contacts\": " << (r.oracle_contacts ? "true" : "false")
+    << ",\n  \"feedback\": " << (r.feedback ? "true" : "false")
+    << ",\n  \"oracle_history\": " << (r.oracle_history ? "true" : "false") << ",\n  \"clips\": " << r.clips << ",\n  \"frames\": " << r.frames
     << ",\n  \"units\": {\"position\": \"cm\", \"rotation\": \"deg\", \"contact\": \"%\", \"velocity\": \"cm/s\", "
        "\"jitter\": \"1e2 m/s^3\"},\n  \"blend\": " << json_metrics(r.blend)
     << ",\n  \"proj\": " << json_metrics(r.proj) << ",\n  \"traj\": " << json_metrics(r.traj)

@@ -20,6 +20,7 @@ struct EvalReport {
   std::string checkpoint, data_dir, split;
   std::string model_label = "DivaTrack";  // model_label() of the model
   bool oracle_contacts = false;
+  bool feedback = true, oracle_history = false;
   int clips = 0;
   bool sample_z = false;
   int64_t frames = 0;
@@ -39,6 +40,7 @@ struct EvalRequest {
   bool use_contacts = true;
   bool feedback = true;
   bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
+  bool oracle_history = false;    // the ground-truth previous lower body instead of the feedback
   data::FeatureOptions features;  // the checkpoint's (config data.accel)
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline

@@ -110,6 +110,18 @@ TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration sou
   oracle.oracle_contacts = true;
   const Metrics mo = evaluate_online(div, {&clip}, oracle).blend.result();
   CHECK(mo.mjpe != plain.mjpe);  // the L-Model saw other contacts
+  OnlineOptions nofb = oo;
+  nofb.feedback = false;
+  OnlineOptions gthist = oo;
+  gthist.oracle_history = true;
+  const OnlineResult fb = evaluate_online(div, {&clip}, oo);
+  const OnlineResult rf = evaluate_online(div, {&clip}, nofb), rg = evaluate_online(div, {&clip}, gthist);
+  CHECK(rf.blend.result().mljpe != plain.mljpe);  // the L-Model saw another history: none
+  CHECK(rg.blend.result().mljpe != plain.mljpe);  // the ground truth's
+  CHECK(rg.blend.result().mljpe != rf.blend.result().mljpe);
+  // In a stream the history reaches only the L-Model's lower body, not the UC's upper body.
+  CHECK(rg.proj.result().mujpe == Approx(fb.proj.result().mujpe).epsilon(1e-9));
+  CHECK(rg.proj.result().mljpe != fb.proj.result().mljpe);
   OnlineOptions noacc = oo;
   noacc.features.accel = data::AccelSource::None;
   const Metrics mn = evaluate_online(div, {&clip}, noacc).blend.result();

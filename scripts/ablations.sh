@@ -10,8 +10,9 @@
 #     on this machine from train_log.csv's `seconds`;
 #   - every model is evaluated with divaeval on the whole clips of the test split (its
 #     subjects are held out; the script checks there are at least 6 and that they cover
-#     every category), with the lower-body feedback and, for --nofeedback variants,
-#     without it; the reference also with ground-truth contacts (Table 6);
+#     every category), with the lower-body feedback and, for --nofeedback variants (two-
+#     stream models), also without it and with the ground-truth history; the reference
+#     also with ground-truth contacts (Table 6);
 #   - every cell is the mean over the seeds +- the half-width of its 95 % t-interval; each
 #     contact accuracy has the trivial prior ("always in contact") beside it.
 #
@@ -278,16 +279,23 @@ spec="$out/tables.spec"
     printf 'C\tContPrior\t*\teval\tblend\tContPrior\n'
     for m in MPPE MJPE MLJPE MLJRE; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
     row "no acceleration" accel_none steps; row "finite differences" accel_fd steps; row "IMU" "$ref" steps; echo E
-    printf 'T\tExposure bias: the lower body with the ground-truth history (teacher forcing), its own (feedback) and none\t%s\n' "$b"
-    printf 'C\tMLJPE gt-hist\t*\teval_gthist\tblend\tMLJPE\n'
-    printf 'C\tMLJPE fb\t*\teval\tblend\tMLJPE\n'
-    printf 'C\tMLJPE no-fb\t*\teval_nofb\tblend\tMLJPE\n'
-    printf 'C\tfb - gt-hist\t*\teval\tblend\tMLJPE\teval_gthist\tblend\tMLJPE\n'
-    printf 'C\tno-fb - fb\t*\teval_nofb\tblend\tMLJPE\teval\tblend\tMLJPE\n'
-    printf 'C\tMJPE fb\t*\teval\tblend\tMJPE\n'
-    printf 'C\tMJPE no-fb\t*\teval_nofb\tblend\tMJPE\n'
-    for v in $nofeedback; do row "$v (equal steps)" "$v" steps; wrow "$v (equal wall-clock)" "$v"; done
-    echo E
+    # The blend, and each stream's own lower body (the L-Model's): the paper's B-Model may
+    # not pass the streams' lower bodies on, which hides what the history does.
+    for r in blend proj traj; do
+      printf 'T\tExposure bias (%s): the lower body with the ground-truth history (teacher forcing), its own (feedback) and none\t%s\n' \
+        "$([ $r = blend ] && echo "the model's output" || echo "its $r stream")" "$b"
+      for m in MLJPE MLJRE; do
+        printf 'C\t%s gt-hist\t*\teval_gthist\t%s\t%s\n' "$m" "$r" "$m"
+        printf 'C\t%s fb\t*\teval\t%s\t%s\n' "$m" "$r" "$m"
+        printf 'C\t%s no-fb\t*\teval_nofb\t%s\t%s\n' "$m" "$r" "$m"
+      done
+      printf 'C\tMLJPE fb-gt\t*\teval\t%s\tMLJPE\teval_gthist\t%s\tMLJPE\n' "$r" "$r"
+      printf 'C\tMLJPE nofb-fb\t*\teval_nofb\t%s\tMLJPE\teval\t%s\tMLJPE\n' "$r" "$r"
+      for v in $nofeedback; do
+        row "$v (equal steps)" "$v" steps; wrow "$v (equal wall-clock)" "$v"
+      done
+      echo E
+    done
   done
   echo "== learning curves (each cell a separate run of that budget)"
   for m in MJPE MLJPE ContAcc; do

@@ -269,12 +269,14 @@ spec="$out/tables.spec"
     for m in MPPE MJPE ContAcc; do printf 'C\ttraj %s\t*\teval\ttraj\t%s\n' "$m" "$m"; done
     printf 'C\tblend-proj MJPE\t*\teval\tblend\tMJPE\teval\tproj\tMJPE\n'
     row "paper's B-Model" blend steps; row "weights B-Model" blend_weights steps; echo E
-    printf 'T\tTable 6: contacts in the L-Model\t%s\n' "$b"
+    printf 'T\tTable 6: contacts in the L-Model (the output, and each stream'"'"'s own lower body)\t%s\n' "$b"
     for m in MPPE MJPE MLJPE MLJRE Jitter; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
+    for r in proj traj; do for m in MLJPE MLJRE; do printf 'C\t%s %s\t*\teval\t%s\t%s\n' "$r" "$m" "$r" "$m"; done; done
     row "without contacts" no_contacts steps; row "predicted contacts" "$ref" steps
     row "ground-truth contacts (--oracle-contacts)" "$ref" steps eval_oracle; echo E
     printf 'T\tTable 7: acceleration input (UC: the R_proj UC-Model'"'"'s contacts; blend: the B-Model'"'"'s)\t%s\n' "$b"
     printf 'C\tUC ContAcc\t*\teval\tproj\tContAcc\n'
+    printf 'C\ttraj UC ContAcc\t*\teval\ttraj\tContAcc\n'
     printf 'C\tContAcc\t*\teval\tblend\tContAcc\n'
     printf 'C\tContPrior\t*\teval\tblend\tContPrior\n'
     for m in MPPE MJPE MLJPE MLJRE; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done

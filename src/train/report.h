@@ -33,8 +33,9 @@ struct ClipTrace {
 
 struct EvalReport {
   std::string checkpoint, data_dir, split;
-  std::string model_label = "DivaTrack";  // "AvatarPoser-style" for the baseline arch
+  std::string model_label = "DivaTrack";  // model_label() of the model
   bool oracle_contacts = false;
+  bool feedback = true, oracle_history = false;
   int clips = 0;
   bool sample_z = false;
   int64_t frames = 0;
@@ -55,6 +56,7 @@ struct EvalRequest {
   bool use_contacts = true;
   bool feedback = true;
   bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
+  bool oracle_history = false;    // the ground-truth previous lower body instead of the feedback
   data::FeatureOptions features;  // the checkpoint's (config data.accel)
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
@@ -62,6 +64,9 @@ struct EvalRequest {
   int trace_clip = -1;          // >= 0: keep this clip's frames in EvalReport::trace
   int64_t trace_frames = 900;   // at most this many frames of it (15 s at 60 Hz)
 };
+
+// "DivaTrack", "DivaTrack (R_proj only)", "AvatarPoser", "AvatarPoser-style (ours)", ...
+std::string model_label(const model::FModel& m);
 
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req);
 

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -83,6 +84,75 @@ void remove_stale_saves(const std::vector<std::string>& outputs, const std::func
 
 }  // namespace
 
+void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data::Batch& batch,
+                        const std::vector<int64_t>& chosen, const TrainConfig& cfg, nn::Rng& noise) {
+  const int64_t T = data::kWindow, L = data::kLowerDim, n = int64_t(chosen.size());
+  const int k = cfg.cvae.prev_rollout_windows;
+  // (n, T, 72) per stream: the latest prediction of each chosen window's rollout.
+  std::vector<float> prev[2] = {std::vector<float>(size_t(n * T * L), 0.f), std::vector<float>(size_t(n * T * L), 0.f)};
+  std::vector<char> has(static_cast<size_t>(n), 0);
+  std::vector<data::WindowFrames> at(static_cast<size_t>(n));  // the frames of each one's latest prediction
+  nn::NoGrad no_grad;
+  net.eval();
+  data::Batch rb;
+  for (int r = k; r >= 1; --r) {  // window start - r
+    std::vector<int64_t> act;
+    std::vector<data::WindowRef> refs;
+    for (int64_t c = 0; c < n; ++c) {
+      const int64_t s = batch.start[size_t(chosen[size_t(c)])] - r;
+      if (s < 0) continue;
+      act.push_back(c);
+      refs.push_back({batch.clip[size_t(chosen[size_t(c)])], s});
+    }
+    if (act.empty()) continue;
+    const int64_t A = int64_t(act.size());
+    ds.fill_refs(refs.data(), A, rb);
+    model::FModelInputs in;
+    in.proj.x = rb.x_proj;
+    in.traj.x = rb.x_traj;
+    Tensor lp = Tensor::zeros({A, T, L}), lt = Tensor::zeros({A, T, L});
+    for (int64_t a = 0; a < A; ++a) {
+      const int64_t c = act[size_t(a)];
+      if (!has[size_t(c)]) continue;  // the first window of the rollout: no history
+      reexpress_lower(prev[0].data() + c * T * L, at[size_t(c)].proj, rb.frames[size_t(a)].proj,
+                      lp.data<float>() + a * T * L, int(T));
+      reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, rb.frames[size_t(a)].traj,
+                      lt.data<float>() + a * T * L, int(T));
+    }
+    in.proj.prev_lower = lp;
+    in.traj.prev_lower = lt;
+    in.proj.use_contacts = in.traj.use_contacts = cfg.cvae.use_contacts;
+    in.proj.zero_z = in.traj.zero_z = !cfg.cvae.sample_z;
+    if (cfg.cvae.sample_z) {
+      in.proj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
+      in.traj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
+    }
+    in.traj_to_proj = rb.traj_to_proj;
+    model::FModelOut out;
+    net.forward_streams(in, nullptr, out);
+    for (int64_t a = 0; a < A; ++a) {
+      const int64_t c = act[size_t(a)];
+      if (out.proj.lower.defined())
+        std::copy_n(out.proj.lower.data<float>() + a * T * L, T * L, prev[0].begin() + c * T * L);
+      if (out.traj.lower.defined())
+        std::copy_n(out.traj.lower.data<float>() + a * T * L, T * L, prev[1].begin() + c * T * L);
+      at[size_t(c)] = rb.frames[size_t(a)];
+      has[size_t(c)] = 1;
+    }
+  }
+  float* dst[2] = {batch.y_prev_lower_proj.data<float>(), batch.y_prev_lower_traj.data<float>()};
+  for (int64_t c = 0; c < n; ++c) {
+    const int64_t i = chosen[size_t(c)];
+    const data::WindowFrames& to = batch.frames[size_t(i)];
+    if (!has[size_t(c)]) {  // the clip's first window: no history, as online
+      for (float* d : dst) std::fill_n(d + i * T * L, T * L, 0.f);
+      continue;
+    }
+    reexpress_lower(prev[0].data() + c * T * L, at[size_t(c)].proj, to.proj, dst[0] + i * T * L, int(T));
+    reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, to.traj, dst[1] + i * T * L, int(T));
+  }
+}
+
 void install_stop_handlers() {
   std::signal(SIGINT, on_stop_signal);
   std::signal(SIGTERM, on_stop_signal);
@@ -148,7 +218,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   }
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;
-  wo.features.accel = cfg.data.accel;
+  wo.features = cfg.data.features();
   data::WindowDataset ds(train_clips, wo);
   DIVA_CHECK(ds.size() >= cfg.train.batch, "training set has ", ds.size(), " windows, fewer than one batch of ",
              cfg.train.batch);
@@ -167,6 +237,8 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   std::vector<float> mean_pose;
   int64_t step = 0;
   double best_mjpe = INFINITY;
+  double seconds_before = 0;  // training seconds of the run before this process (resumed)
+  double train_seconds = 0;   // up to the latest step, validation excluded
 
   if (!opt.resume.empty()) {
     h5::File f = h5::File::open(opt.resume);
@@ -178,13 +250,18 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     best_mjpe = f.attr_double("train", "best_mjpe");  // inf before the first validation
     DIVA_CHECK(!std::isnan(best_mjpe) && best_mjpe >= 0, opt.resume, ": attribute train/best_mjpe = ", best_mjpe,
                ", expected a validation MJPE (cm) or inf");
+    if (f.has_attr("train", "seconds")) seconds_before = f.attr_double("train", "seconds");
+    DIVA_CHECK(std::isfinite(seconds_before) && seconds_before >= 0, opt.resume, ": attribute train/seconds = ",
+               seconds_before, ", expected the run's training seconds so far (>= 0)");
     // The config that matters for the trajectory must agree.
     TrainConfig stored = TrainConfig::from_toml(Toml::parse(info.config, opt.resume + " (stored config)"));
     DIVA_CHECK(stored.net.dim == cfg.net.dim && stored.net.layers == cfg.net.layers &&
                    stored.train.seed == cfg.train.seed && stored.train.batch == cfg.train.batch &&
-                   stored.net.arch == cfg.net.arch && stored.data.accel == cfg.data.accel,
+                   stored.net.arch == cfg.net.arch && stored.net.blend == cfg.net.blend &&
+                   stored.net.streams == cfg.net.streams && stored.data.accel == cfg.data.accel &&
+                   stored.data.traj_fallback == cfg.data.traj_fallback,
                opt.resume, ": checkpoint was written by a run with a different model, seed, batch size, "
-               "architecture or acceleration source");
+               "architecture, B-Model form, streams, acceleration source or R_traj fallback");
     log("resume: " + opt.resume + " at step " + std::to_string(step));
   } else {
     data::NormStats ns = ds.compute_stats(cfg.data.norm_windows, cfg.train.seed + 3);
@@ -207,6 +284,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     nn::save_checkpoint(path, net, &adam, info, [&](h5::File& f) {
       f.write("train/mean_pose", mean_pose.data(), {data::kFullDim});
       f.set_attr("train", "best_mjpe", best_mjpe);
+      f.set_attr("train", "seconds", train_seconds);
     });
   };
 
@@ -237,7 +315,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     oo.seed = cfg.train.seed + 11;
     oo.mean_pose = mean_pose;
     oo.use_contacts = cfg.cvae.use_contacts;
-    oo.features.accel = cfg.data.accel;
+    oo.features = cfg.data.features();
     OnlineResult r = evaluate_online(net, val_set, oo);
     net.train();
     sum.has_val = true;
@@ -272,6 +350,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   net.train();
   const bool tty = opt.progress && isatty(STDOUT_FILENO);
   auto t_start = std::chrono::steady_clock::now();
+  double val_seconds = 0;  // spent in validation, not counted as training time
   std::vector<double> window_sum;
   int64_t window_n = 0;
   const bool log_header_needed = !header_written;
@@ -311,6 +390,17 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     stream(in.proj, batch.x_proj, batch.y_proj, batch.y_prev_lower_proj);
     stream(in.traj, batch.x_traj, batch.y_traj, batch.y_prev_lower_traj);
     in.traj_to_proj = batch.traj_to_proj;
+    in.x_world = batch.x_world;
+    in.proj_to_world = batch.proj_to_world;
+    const double p_roll = cfg.cvae.rollout_prob(step);
+    if (p_roll > 0) {
+      std::vector<int64_t> chosen;
+      for (int64_t i = 0; i < B; ++i)
+        if (noise.uniform() < p_roll) chosen.push_back(i);
+      if (!chosen.empty()) rollout_prev_lower(net, ds, batch, chosen, cfg, noise);
+      net.train();
+    }
+    tg.proj_to_world = batch.proj_to_world;
     tg.upper_proj = in.proj.gt_upper;
     tg.lower_proj = in.proj.gt_lower;
     tg.upper_traj = in.traj.gt_upper;
@@ -364,7 +454,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     if (!csv_header) {
       tlog << "step,lr,total";
       for (const auto& [n, v] : L.terms) tlog << "," << n;
-      tlog << ",grad_norm\n";
+      tlog << ",grad_norm,seconds\n";
       csv_header = true;
     }
     if (sum.term_names.empty())
@@ -378,8 +468,11 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     }
     window_sum.back() += total;
     ++window_n;
-    tlog << "," << gnorm << "\n";
-    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    // seconds: the run's training wall-clock up to this step (validation excluded; a resumed
+    // run continues the count); scripts/ablations.sh derives equal wall-clock budgets from it.
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count() - val_seconds;
+    train_seconds = seconds_before + secs;
+    tlog << "," << gnorm << "," << train_seconds << "\n";
     const double sps = double(step - sum.start_step) / std::max(secs, 1e-9);
     const std::string progress = "step " + std::to_string(step) + "/" + std::to_string(cfg.train.steps) + " | loss " +
                                  fmt("%.4f", total) + " | " + fmt("%.2f", sps) + " steps/s | " +
@@ -399,7 +492,11 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       std::fill(window_sum.begin(), window_sum.end(), 0.0);
       window_n = 0;
     }
-    if (step % cfg.train.val_every == 0 || step == cfg.train.steps) validate(step);
+    if (step % cfg.train.val_every == 0 || step == cfg.train.steps) {
+      const auto v0 = std::chrono::steady_clock::now();
+      validate(step);
+      val_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - v0).count();
+    }
     if (step % cfg.train.checkpoint_every == 0 || step == cfg.train.steps) {
       save(last_path, step);
       sum.last_checkpoint = last_path;

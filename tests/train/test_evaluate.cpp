@@ -74,13 +74,32 @@ TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration sou
   OnlineOptions oo;
   oo.max_frames = 30;
 
-  o.arch = model::Arch::AvatarPoser;
-  model::FModel base(o, rng);
-  const OnlineResult rb = evaluate_online(base, {&clip}, oo);
-  CHECK(rb.blend.result().frames == 30);
-  CHECK(rb.proj.result().frames == 0);
-  CHECK(std::isnan(rb.blend.result().contact_acc));  // no contacts predicted
-  CHECK(std::isfinite(rb.blend.result().mjpe));
+  for (const model::Arch arch : {model::Arch::Regress, model::Arch::AvatarPoser}) {
+    INFO(model::arch_name(arch));
+    o.arch = arch;
+    model::FModel base(o, rng);
+    const OnlineResult rb = evaluate_online(base, {&clip}, oo);
+    CHECK(rb.blend.result().frames == 30);
+    CHECK(rb.proj.result().frames == 0);
+    CHECK(std::isnan(rb.blend.result().contact_acc));     // no contacts predicted
+    CHECK(std::isfinite(rb.blend.result().contact_prior)); // but the prior is the data's
+    CHECK(std::isfinite(rb.blend.result().mjpe));
+  }
+  for (const model::Streams st : {model::Streams::Proj, model::Streams::Traj}) {
+    INFO(model::streams_name(st));
+    o.arch = model::Arch::DivaTrack;
+    o.streams = st;
+    model::FModel one(o, rng);
+    const OnlineResult r1 = evaluate_online(one, {&clip}, oo);
+    CHECK(r1.blend.result().frames == 30);
+    CHECK(r1.proj.result().frames == (st == model::Streams::Proj ? 30 : 0));
+    CHECK(r1.traj.result().frames == (st == model::Streams::Traj ? 30 : 0));
+    // The model's output is its one stream's: the same errors.
+    const Metrics a = r1.blend.result(), b = (st == model::Streams::Proj ? r1.proj : r1.traj).result();
+    CHECK(a.mjre == Approx(b.mjre).epsilon(1e-6));
+    CHECK(a.contact_acc == Approx(b.contact_acc).epsilon(1e-9));
+  }
+  o.streams = model::Streams::Both;
 
   o.arch = model::Arch::DivaTrack;
   model::FModel div(o, rng);
@@ -91,6 +110,18 @@ TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration sou
   oracle.oracle_contacts = true;
   const Metrics mo = evaluate_online(div, {&clip}, oracle).blend.result();
   CHECK(mo.mjpe != plain.mjpe);  // the L-Model saw other contacts
+  OnlineOptions nofb = oo;
+  nofb.feedback = false;
+  OnlineOptions gthist = oo;
+  gthist.oracle_history = true;
+  const OnlineResult fb = evaluate_online(div, {&clip}, oo);
+  const OnlineResult rf = evaluate_online(div, {&clip}, nofb), rg = evaluate_online(div, {&clip}, gthist);
+  CHECK(rf.blend.result().mljpe != plain.mljpe);  // the L-Model saw another history: none
+  CHECK(rg.blend.result().mljpe != plain.mljpe);  // the ground truth's
+  CHECK(rg.blend.result().mljpe != rf.blend.result().mljpe);
+  // In a stream the history reaches only the L-Model's lower body, not the UC's upper body.
+  CHECK(rg.proj.result().mujpe == Approx(fb.proj.result().mujpe).epsilon(1e-9));
+  CHECK(rg.proj.result().mljpe != fb.proj.result().mljpe);
   OnlineOptions noacc = oo;
   noacc.features.accel = data::AccelSource::None;
   const Metrics mn = evaluate_online(div, {&clip}, noacc).blend.result();

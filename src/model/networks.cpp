@@ -360,10 +360,16 @@ Tensor rotate_pose(const Tensor& pose, const Tensor& R) {
 double min_parameters(const NetOptions& o) {
   const double d = double(o.dim), ff = double(o.ff), layers = double(o.layers);
   const double layer = 4 * d * d + 2 * d * ff;  // attention in/out projections, feed-forward
-  if (o.arch == Arch::AvatarPoser) return layers * layer + d * d;  // + head1
-  // Seven encoders (UC, L encoder, L decoder per P-Model; B), six conv decoders (upper and
-  // contact per UC; full and contact in B), mu / logvar / z projections per L-Model.
-  return 7 * layers * layer + 6 * d * double(o.dec_hidden) * double(o.dec_kernel) + 6 * d * double(o.latent);
+  const double decoder = d * double(o.dec_hidden) * double(o.dec_kernel);  // a conv decoder's first conv
+  if (o.arch == Arch::Regress) return layers * layer + d * d;                   // + head1
+  if (o.arch == Arch::AvatarPoser) return layers * layer + 2 * 256 * d;         // + the two heads' first layers
+  // Per P-Model: three encoders (UC, L encoder, L decoder), two conv decoders (upper and
+  // contact), the mu / logvar / z projections. The B-Model: one encoder and its decoders
+  // (full and contact, or the weights form's one).
+  const double streams = o.streams == Streams::Both ? 2 : 1;
+  double n = streams * (3 * layers * layer + 2 * decoder + 3 * d * double(o.latent));
+  if (o.streams == Streams::Both) n += layers * layer + (o.blend == BlendForm::Weights ? 1 : 2) * decoder;
+  return n;
 }
 
 double min_calib_parameters(int64_t hidden) { return double(hidden) * (162 + 66); }

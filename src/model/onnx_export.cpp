@@ -118,24 +118,44 @@ struct BOut {
 // the decoders' last frame reads (as the runtime). The variants of the B-Model branch here.
 BOut b_model(Ctx& c, const BModel& m, const std::string& name, const Value& x, const Value& p_proj,
              const Value& p_traj) {
-  auto stream = [&](const nn::Linear& embed, const char* what, const Value& in) {
-    return onnx::positional(c.g, *m.pos, name + ".pos", onnx::linear(c.g, embed, name + "." + what, in), c.T);
+  auto embed = [&](const nn::Linear& lin, const char* what, const Value& in) {
+    return onnx::positional(c.g, *m.pos, name + ".pos", onnx::linear(c.g, lin, name + "." + what, in), c.T);
   };
-  const Value tokens = c.g.node("Concat", {stream(*m.embed_x, "embed_x", x), stream(*m.embed_proj, "embed_proj", p_proj),
-                                           stream(*m.embed_traj, "embed_traj", p_traj)},
+  // The streams' newest frame: (B, 209) = pose 207 | contacts 2.
+  auto last = [&](const Value& p, int64_t from, int64_t to) {
+    const Value f = onnx::slice(c.g, onnx::slice(c.g, p, 1, c.T - 1, c.T), 2, from, to);
+    return c.g.node("Reshape", {f, c.g.ints({0, to - from})});
+  };
+  BOut out;
+  if (m.form == BlendForm::Weights) {
+    // One token per frame (the three inputs concatenated), one decoder of 25 logits, and the
+    // newest frame's blend of the streams: q + sigmoid(logit) (p - q), per segment and foot.
+    Graph::Scope s(c.g, name + ".weights");
+    const Value tokens = embed(*m.embed, "embed", c.g.node("Concat", {x, p_proj, p_traj}, {onnx::Attr::i("axis", 2)}));
+    const int64_t r0 = m.weight_dec->last_frame_rows(c.T).first;  // to the window's end
+    const Value h = onnx::encoder(c.g, *m.encoder, name + ".encoder", tokens, Rows{r0, c.T});
+    const Value w = c.g.node("Sigmoid", {conv_decoder_last_frame(c, *m.weight_dec, name + ".weight_dec", h, r0)});
+    const Value ws = c.g.node("Reshape", {onnx::slice(c.g, w, 1, 0, kNumSegments), c.g.ints({0, kNumSegments, 1})});
+    const Value wc = onnx::slice(c.g, w, 1, kNumSegments, BModel::kWeights);
+    auto mix = [&](const Value& a, const Value& b, const Value& wt) {  // b + wt (a - b)
+      return c.g.node("Add", {b, c.g.node("Mul", {wt, c.g.node("Sub", {a, b})})});
+    };
+    auto segs = [&](const Value& p) { return c.g.node("Reshape", {last(p, 0, kFullDim), c.g.ints({0, kNumSegments, 9})}); };
+    out.full = c.g.node("Reshape", {mix(segs(p_proj), segs(p_traj), ws), c.g.ints({0, kFullDim})});
+    out.contact = mix(last(p_proj, kFullDim, kCondDim), last(p_traj, kFullDim, kCondDim), wc);
+    return out;
+  }
+  const Value tokens = c.g.node("Concat", {embed(*m.embed_x, "embed_x", x), embed(*m.embed_proj, "embed_proj", p_proj),
+                                           embed(*m.embed_traj, "embed_traj", p_traj)},
                                 {onnx::Attr::i("axis", 1)});  // (B, 3T, d)
   const auto rf = m.full_dec->last_frame_rows(c.T), rc = m.contact_dec->last_frame_rows(c.T);
   const int64_t r0 = std::min(rf.first, rc.first), r1 = std::max(rf.second, rc.second);
   const Value h = onnx::encoder(c.g, *m.encoder, name + ".encoder", tokens, Rows{r0, r1});
-  BOut out;
   out.full = conv_decoder_last_frame(c, *m.full_dec, name + ".full_dec", h, r0);
-  if (m.residual) {  // plus the mean of the streams' bodies at the newest frame
+  if (m.form == BlendForm::Residual) {  // plus the mean of the streams' bodies at the newest frame
     Graph::Scope s(c.g, name + ".residual");
-    auto last = [&](const Value& p) {
-      const Value f = onnx::slice(c.g, onnx::slice(c.g, p, 1, c.T - 1, c.T), 2, 0, kFullDim);
-      return c.g.node("Reshape", {f, c.g.ints({0, kFullDim})});
-    };
-    const Value mean = c.g.node("Mul", {c.g.node("Add", {last(p_proj), last(p_traj)}), c.g.weight(name + ".half", {}, {0.5f})});
+    const Value mean = c.g.node("Mul", {c.g.node("Add", {last(p_proj, 0, kFullDim), last(p_traj, 0, kFullDim)}),
+                                        c.g.weight(name + ".half", {}, {0.5f})});
     out.full = c.g.node("Add", {out.full, mean});
   }
   out.contact = c.g.node("Sigmoid", {conv_decoder_last_frame(c, *m.contact_dec, name + ".contact_dec", h, r0)});
@@ -145,8 +165,10 @@ BOut b_model(Ctx& c, const BModel& m, const std::string& name, const Value& x, c
 }  // namespace
 
 OnnxExport export_onnx(const FModel& m, const OnnxExportOptions& o) {
-  DIVA_CHECK(!m.is_baseline(), "ONNX export: this checkpoint is the AvatarPoser-style baseline; the export (like "
-             "diva::Tracker) serves DivaTrack models");
+  DIVA_CHECK(!m.is_baseline(), "ONNX export: this checkpoint is a baseline (model.arch = ", arch_name(m.options.arch),
+             "); the export (like diva::Tracker) serves DivaTrack models");
+  DIVA_CHECK(m.options.streams == Streams::Both, "ONNX export: this checkpoint has one stream (model.streams = ",
+             streams_name(m.options.streams), "); the export (like diva::Tracker) serves two-stream models");
   const int64_t T = m.options.frames, d = m.options.dim;
   Graph g("divatrack_fmodel");
   const onnx::Dim B("batch");

@@ -454,7 +454,7 @@ struct Tracker::Impl {
       // The decoder's last frame reads the last k/2 + 1 tokens (all T are the encoder's
       // input): the last encoder layer runs for those alone. Its 25 logits blend the
       // streams' last frames through BModel::mix_streams itself.
-      const auto rw = decoder_last_rows(*b.weight_dec, kWindow);
+      const auto rw = b.weight_dec->last_frame_rows(kWindow);
       const Tensor h = b.encoder->forward_rows(tokens, Tensor(), rw.first, rw.second);
       Tensor logits = Tensor::empty({1, 1, model::BModel::kWeights});
       decoder_last_frame(*b.weight_dec, h.data<float>(), rw.first, kWindow, h.size(2), logits.data<float>());

@@ -12,12 +12,13 @@ OnnxFileSummary export_onnx_file(const std::string& checkpoint, const std::strin
   o.use_contacts = lm.config.cvae.use_contacts;
   o.info.producer_version = DIVA_VERSION;
   o.info.doc = "DivaTrack F-Model (Yang et al., EG 2024) per-window inference, z = 0: see docs/USER_GUIDE.md";
-  const data::FeatureOptions features{data::FeatureOptions{}.traj_min_disp, lm.config.data.accel};
+  const data::FeatureOptions features = lm.config.data.features();
   o.info.metadata = {{"diva.config", lm.config.to_toml()},
                      {"diva.config_name", lm.config.name},
                      {"diva.step", std::to_string(lm.step)},
                      {"diva.features.accel", data::accel_source_name(features.accel)},
                      {"diva.features.traj_min_disp_m", std::to_string(features.traj_min_disp)},
+                     {"diva.features.traj_fallback", features.traj_fallback ? "true" : "false"},
                      {"diva.use_contacts", lm.config.cvae.use_contacts ? "true" : "false"},
                      {"diva.z", "0"}};
   const model::OnnxExport e = model::export_onnx(*lm.model, o);

@@ -153,17 +153,33 @@ TEST_CASE("networks: paper configuration parameter counts per sub-network", "[ne
 // stay below the real counts, and close to them where models are big (at the paper size;
 // at tiny sizes the embeddings it leaves out dominate, and nothing is expensive).
 TEST_CASE("networks: min_parameters bounds num_parameters from below, within 2x at the paper size", "[networks]") {
-  std::vector<NetOptions> opts(4);
-  opts[1].dim = 16, opts[1].heads = 2, opts[1].layers = 1, opts[1].ff = 32, opts[1].latent = 8, opts[1].dec_hidden = 8,
-  opts[1].dec_kernel = 9;
-  opts[2] = opts[1];
-  opts[2].arch = Arch::AvatarPoser;
-  opts[3].arch = Arch::AvatarPoser;
+  // Every architecture, stream choice and blend form, at the paper size and a tiny one.
+  NetOptions tiny;
+  tiny.dim = 16, tiny.heads = 2, tiny.layers = 1, tiny.ff = 32, tiny.latent = 8, tiny.dec_hidden = 8, tiny.dec_kernel = 9;
+  std::vector<NetOptions> opts;
+  for (const NetOptions& base : {NetOptions{}, tiny}) {
+    for (Arch a : {Arch::DivaTrack, Arch::Regress, Arch::AvatarPoser}) {
+      NetOptions o = base;
+      o.arch = a;
+      opts.push_back(o);
+    }
+    for (Streams st : {Streams::Proj, Streams::Traj}) {
+      NetOptions o = base;
+      o.streams = st;
+      opts.push_back(o);
+    }
+    for (BlendForm b : {BlendForm::Residual, BlendForm::Weights}) {
+      NetOptions o = base;
+      o.blend = b;
+      opts.push_back(o);
+    }
+  }
   for (const NetOptions& o : opts) {
     nn::Rng rng(1);
     const FModel f(o, rng);
     const double n = double(f.num_parameters()), lb = min_parameters(o);
-    INFO("dim " << o.dim << " arch " << arch_name(o.arch) << ": " << n << " parameters, bound " << lb);
+    INFO("dim " << o.dim << " arch " << arch_name(o.arch) << " streams " << streams_name(o.streams) << " blend "
+                 << blend_form_name(o.blend) << ": " << n << " parameters, bound " << lb);
     CHECK(lb <= n);
     if (o.dim == NetOptions{}.dim) CHECK(lb > 0.5 * n);
   }

@@ -155,7 +155,12 @@ TEST_CASE("ONNX export: the baseline is refused, the file is deterministic, bad 
   cfg.net.arch = model::Arch::AvatarPoser;
   nn::Rng rng(1);
   model::FModel baseline(cfg.net, rng);
-  CHECK_THAT(test::error_of([&] { model::export_onnx(baseline); }), Catch::Contains("AvatarPoser-style baseline"));
+  CHECK_THAT(test::error_of([&] { model::export_onnx(baseline); }), Catch::Contains("is a baseline (model.arch = avatarposer)"));
+  // A single stream (Table 5) has no B-Model: refused too.
+  cfg.net.arch = model::Arch::DivaTrack;
+  cfg.net.streams = model::Streams::Proj;
+  model::FModel single(cfg.net, rng);
+  CHECK_THAT(test::error_of([&] { model::export_onnx(single); }), Catch::Contains("one stream (model.streams = proj)"));
   CHECK_THAT(test::error_of([&] { train::export_onnx_file(untrained_checkpoint(), "/nonexistent/dir/m.onnx"); }),
              Catch::Contains("/nonexistent/dir/m.onnx"));
 }
@@ -213,7 +218,8 @@ TEST_CASE("ONNX export equals diva::Tracker under ONNX Runtime", "[.][onnxruntim
   };
   std::vector<Case> cases = {
       {"ci (post-norm, BatchNorm and normalisation random)", perturbed_checkpoint("post", [](train::TrainConfig&) {})},
-      {"ci, residual B-Model", perturbed_checkpoint("residual", [](train::TrainConfig& c) { c.net.blend_residual = true; })},
+      {"ci, residual B-Model", perturbed_checkpoint("residual", [](train::TrainConfig& c) { c.net.blend = model::BlendForm::Residual; })},
+      {"ci, weights B-Model", perturbed_checkpoint("weights", [](train::TrainConfig& c) { c.net.blend = model::BlendForm::Weights; })},
       {"ci, pre-norm", perturbed_checkpoint("prenorm", [](train::TrainConfig& c) { c.net.norm_first = true; })},
       {"ci, no contacts in the condition", perturbed_checkpoint("nocontacts", [](train::TrainConfig& c) { c.cvae.use_contacts = false; })},
   };

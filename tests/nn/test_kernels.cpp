@@ -30,7 +30,10 @@ struct OpCase {
   std::function<std::vector<float>(const Kernels&)> run;
   std::function<std::vector<double>()> reference;
   double tol = 0;  // |got - want| <= tol * (1 + |want|)
+  bool large = false;  // over half a million multiply-adds: its own test case (slow under emulation)
 };
+
+constexpr int64_t kLargeWork = 500000;
 
 bool same_bits(float a, float b) {
   if (std::isnan(a) || std::isnan(b)) return std::isnan(a) && std::isnan(b);
@@ -73,6 +76,7 @@ OpCase packed_case(int64_t M, int64_t N, int64_t K, bool bias, bool ranges, int 
     return R;
   };
   c.tol = 1e-5 * std::sqrt(double(K));
+  c.large = M * N * K > kLargeWork;
   return c;
 }
 
@@ -103,6 +107,7 @@ OpCase blocked_case(int64_t M, int64_t N, int64_t K, bool tb, bool accumulate) {
     return R;
   };
   c.tol = 1e-5 * std::sqrt(double(K));
+  c.large = M * N * K > kLargeWork;
   return c;
 }
 
@@ -132,6 +137,7 @@ OpCase dot_case(int64_t M, int64_t N, int64_t K, int64_t j0, float alpha, float 
     return R;
   };
   c.tol = 1e-5 * std::sqrt(double(K));
+  c.large = M * N * K > kLargeWork;
   return c;
 }
 
@@ -146,15 +152,19 @@ void check_pack(const Kernels& kt, bool tb, int64_t kc, int64_t N) {
   float* dst = raw.data();
   while (reinterpret_cast<uintptr_t>(dst) % 64) ++dst;
   kt.pack_panels(tb, B.data<float>(), ldb, kc, N, dst);
-  for (int64_t q = 0; q < panels; ++q)
-    for (int64_t k = 0; k < kc; ++k)
-      for (int64_t c = 0; c < P; ++c) {
+  std::string first_bad;  // one assertion for the whole layout (cheap under emulation)
+  for (int64_t q = 0; q < panels && first_bad.empty(); ++q)
+    for (int64_t k = 0; k < kc && first_bad.empty(); ++k)
+      for (int64_t c = 0; c < P && first_bad.empty(); ++c) {
         const int64_t j = q * P + c;
         const float want = j >= N ? 0.0f : float(tb ? B.get(j * ldb + k) : B.get(k * ldb + j));
-        INFO(kt.name << " pack_panels trans=" << tb << " kc=" << kc << " N=" << N << " at panel " << q << " k " << k
-                     << " c " << c);
-        REQUIRE(dst[q * P * kc + k * P + c] == want);
+        const float got = dst[q * P * kc + k * P + c];
+        if (!(got == want))
+          first_bad = "panel " + std::to_string(q) + " k " + std::to_string(k) + " c " + std::to_string(c) + ": " +
+                      std::to_string(got) + ", expected " + std::to_string(want);
       }
+  INFO(kt.name << " pack_panels trans=" << tb << " kc=" << kc << " N=" << N << ": " << first_bad);
+  CHECK(first_bad.empty());
 }
 
 OpCase tanh_case() {
@@ -284,6 +294,40 @@ std::vector<OpCase> all_cases() {
   return cs;
 }
 
+// Every case of one size class on every table: the scalar reference's outputs within the
+// case's tolerance of the double-precision reference, every other table's bit for bit the
+// scalar reference's.
+void check_every_op(bool large) {
+  for (const OpCase& c : all_cases()) {
+    if (c.large != large) continue;
+    const std::vector<float> ref_bits = c.run(kernels::scalar());
+    const std::vector<double> want = c.reference();
+    REQUIRE(want.size() == ref_bits.size());
+    // The first element off the reference (a NaN must stay a NaN), reported alone: one
+    // Catch assertion per element would cost more than the kernels under emulation.
+    size_t off = want.size();
+    for (size_t i = 0; i < want.size() && off == want.size(); ++i) {
+      const double got = ref_bits[i];
+      const bool ok = std::isnan(want[i]) ? std::isnan(got) : std::abs(got - want[i]) <= c.tol * (1.0 + std::abs(want[i]));
+      if (!ok) off = i;
+    }
+    INFO(c.name << " (scalar): first element off the reference: " << off
+                << (off < want.size() ? ": " + std::to_string(ref_bits[off]) + " vs " + std::to_string(want[off]) : ""));
+    CHECK(off == want.size());
+    for (const Kernels* k : kernels::available()) {
+      if (k == &kernels::scalar()) continue;
+      const std::vector<float> got = c.run(*k);
+      REQUIRE(got.size() == ref_bits.size());
+      size_t bad = got.size();
+      for (size_t i = 0; i < got.size() && bad == got.size(); ++i)
+        if (!same_bits(got[i], ref_bits[i])) bad = i;
+      INFO(c.name << " on " << k->name << ": first difference from the scalar reference at element " << bad
+                  << (bad < got.size() ? ": " + std::to_string(got[bad]) + " vs " + std::to_string(ref_bits[bad]) : ""));
+      CHECK(bad == got.size());
+    }
+  }
+}
+
 }  // namespace
 
 TEST_CASE("kernels: the tables this CPU runs, the scalar reference last, and DIVA_KERNELS's names", "[kernels]") {
@@ -316,35 +360,16 @@ TEST_CASE("kernels: the tables this CPU runs, the scalar reference last, and DIV
 #endif
 }
 
-TEST_CASE("kernels: every op on every table equals the scalar reference bit for bit, and the reference",
+// Split by size so that an emulated run (scripts/arm64.sh's CI subset) can take the small
+// shapes, which still reach every op, every tail and every thread split, alone.
+TEST_CASE("kernels: every op on every table equals the scalar reference bit for bit, and the reference (small shapes)",
           "[kernels]") {
-  const std::vector<OpCase> cases = all_cases();
-  for (const OpCase& c : cases) {
-    const std::vector<float> ref_bits = c.run(kernels::scalar());
-    const std::vector<double> want = c.reference();
-    REQUIRE(want.size() == ref_bits.size());
-    for (size_t i = 0; i < want.size(); ++i) {
-      const float got = ref_bits[i];
-      if (std::isnan(want[i])) {
-        INFO(c.name << " (scalar) element " << i);
-        REQUIRE(std::isnan(got));
-        continue;
-      }
-      INFO(c.name << " (scalar) element " << i << ": " << got << " vs reference " << want[i]);
-      REQUIRE(std::abs(double(got) - want[i]) <= c.tol * (1.0 + std::abs(want[i])));
-    }
-    for (const Kernels* k : kernels::available()) {
-      if (k == &kernels::scalar()) continue;
-      const std::vector<float> got = c.run(*k);
-      REQUIRE(got.size() == ref_bits.size());
-      size_t bad = got.size();
-      for (size_t i = 0; i < got.size() && bad == got.size(); ++i)
-        if (!same_bits(got[i], ref_bits[i])) bad = i;
-      INFO(c.name << " on " << k->name << ": first difference from the scalar reference at element " << bad
-                  << (bad < got.size() ? ": " + std::to_string(got[bad]) + " vs " + std::to_string(ref_bits[bad]) : ""));
-      CHECK(bad == got.size());
-    }
-  }
+  check_every_op(false);
+}
+
+TEST_CASE("kernels: every op on every table equals the scalar reference bit for bit, and the reference (large shapes)",
+          "[kernels][large]") {
+  check_every_op(true);
 }
 
 TEST_CASE("kernels: pack_panels lays op(B) out in each table's panels, zero past N", "[kernels]") {

@@ -13,8 +13,13 @@ set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
 set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)
 set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE BOTH)
 set(CMAKE_FIND_ROOT_PATH_MODE_PACKAGE BOTH)
-# Tests (ctest, and Catch's test discovery) run the arm64 binaries under user-mode qemu.
-set(CMAKE_CROSSCOMPILING_EMULATOR qemu-aarch64 -L /usr/aarch64-linux-gnu)
+# Tests (ctest, and Catch's test discovery) run the arm64 binaries under user-mode qemu,
+# with the loader and libc of the multiarch libc6:arm64 (-L /), the ones the arm64
+# libraries (OpenBLAS, HDF5, libgomp) were built with. Not the cross toolchain's
+# /usr/aarch64-linux-gnu: its ld.so (libc6-arm64-cross 2.36-8) with the multiarch libc
+# (2.36-9+deb12u*) never returns from the first pthread_create, so any test with two
+# threads hung there.
+set(CMAKE_CROSSCOMPILING_EMULATOR qemu-aarch64 -L /)
 # pkg-config (FindEXPAT asks it) must describe the target's libraries, not the host's.
 set(ENV{PKG_CONFIG_LIBDIR} /usr/lib/aarch64-linux-gnu/pkgconfig:/usr/share/pkgconfig)
 set(ENV{PKG_CONFIG_PATH} "")

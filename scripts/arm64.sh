@@ -3,10 +3,10 @@
 # multiarch libraries and runs tests under user-mode qemu (the NEON kernel table is the one
 # chosen there). Installs what it needs.
 #
-#   scripts/arm64.sh            # the CI subset: the kernel, gemm, attention, module and
-#                               # runtime tests (about 10 minutes on 2 cores, most of it the build)
-#   scripts/arm64.sh --full     # every test of test_nn, test_model and test_runtime (slow
-#                               # under emulation)
+#   scripts/arm64.sh            # the CI subset: every nn, model and runtime test but the
+#                               # three slowest under emulation (named below)
+#   scripts/arm64.sh --full     # every nn, model and runtime test (ctest labels; about 6
+#                               # minutes of tests on 2 cores, after a 6-minute build)
 #   scripts/arm64.sh --build-only
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -47,10 +47,13 @@ fi
 cmake --build "$out" -j2 --target test_nn test_model test_runtime c_api_test bench_gemm divatrack
 cd "$out"
 export OMP_NUM_THREADS=2
+# The three slowest under qemu (about 180, 180 and 70 s of the ~700 s in all): the small
+# product's thread split against the reference loop (the NEON table's products are compared
+# with the scalar reference by test_kernels in the subset), the runtime against the offline
+# protocol over a whole clip at 1 and 2 threads, and the runtime's resampling.
+slow="^(gemm: the small-product kernel and the threaded split|runtime: push equals evaluate_online|runtime: other input rates are resampled)"
 if [ "$mode" = full ]; then
-  ctest -j2 --output-on-failure --timeout 3000 -R "^(kernels|gemm|attention|encoder|module|mha|conv|norm|dropout|softmax|loss|rotation|tensor|tape|ops|elementwise|hdf5|optim|checkpoint|parity|positional|fk|networks|fmodel|tracker|runtime|c api|c_api|motion)"
+  ctest -j2 --output-on-failure --timeout 3000 -L "nn|model|runtime"
 else
-  # The subset: every op on the NEON table against the scalar reference (test_kernels),
-  # the GEMM routes, attention, the encoder and the runtime's C API flow.
-  ctest -j2 --output-on-failure --timeout 3000 -R "^(kernels:|gemm|gemm_packed|gemm_blocked|attention:|encoder forward_rows|c_api_test)"
+  ctest -j2 --output-on-failure --timeout 3000 -L "nn|model|runtime" -E "$slow"
 fi

@@ -2,10 +2,13 @@
 // action is a library call in src/data.
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 
+#include "data/compare.h"
+#include "data/export.h"
 #include "data/import.h"
 #include "data/quality.h"
 #include "data/synth.h"
@@ -36,10 +39,26 @@ int main(int argc, char** argv) {
   c->add_option("input", conv_in, "input .mvnx or .bvh")->required();
   c->add_option("output", conv_out, "output clip .h5")->required();
   c->add_flag("--allow-partial", imp.allow_partial, "accept UpperBody/LowerBody MVN configurations");
-  c->add_option("--fps", imp.target_fps, "decimate to this rate (an integer divisor of the file's)");
+  c->add_option("--fps", imp.target_fps,
+                 "resample to this rate (pelvis linear, orientations slerp, positions by forward kinematics)")
+      ->check(CLI::PositiveNumber);
   c->add_option("--subject", imp.subject_id, "subject id");
   c->add_option("--height", imp.subject_height, "subject height, m");
   c->add_option("--category", imp.category, "motion category of the clip");
+
+  std::string exp_in, exp_out;
+  MvnxExportOptions exp;
+  auto* x = app.add_subcommand("export", "write a clip as an Xsens MVNX (v4, or v3-style segment frames) or BVH file");
+  x->add_option("clip", exp_in, "input clip .h5")->required()->check(CLI::ExistingFile);
+  x->add_option("output", exp_out, "output .mvnx or .bvh")->required();
+  x->add_option("--mvnx-version", exp.version, "MVNX version: 4 (MVN v4 segment frames) or 3 (v3-style arm frames)")
+      ->check(CLI::IsMember({3, 4}));
+
+  std::string cmp_a, cmp_b;
+  auto* cmp = app.add_subcommand("compare", "distribution distances between two datasets (speeds, accelerations, step "
+                                            "frequency, joint angles, contacts)");
+  cmp->add_option("A", cmp_a, "a dataset folder (manifest.tsv, or any folder of .h5 clips) or one clip")->required();
+  cmp->add_option("B", cmp_b, "the same for the other side")->required();
 
   std::string man_dir;
   std::vector<std::string> man_test, man_val;
@@ -62,16 +81,49 @@ int main(int argc, char** argv) {
                   s.seconds_of_motion / std::max(s.wall_seconds, 1e-9));
     } else if (*c) {
       ImportReport rep;
-      const Clip clip = import_file(conv_in, imp, &rep);
+      const Clip clip = convert_file(conv_in, conv_out, imp, &rep);
       for (const auto& n : rep.notes) std::printf("note: %s\n", n.c_str());
-      write_clip(conv_out, clip);
       std::printf("wrote %s: %lld frames at %.2f Hz\n", conv_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
+    } else if (*x) {
+      const Clip clip = read_clip(exp_in);
+      export_file(exp_out, clip, exp);
+      std::printf("wrote %s: %lld frames at %.2f Hz\n", exp_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
+    } else if (*cmp) {
+      namespace fs = std::filesystem;
+      // A clip, a dataset (every split of its manifest) or a folder of clips.
+      auto load = [](const std::string& p) {
+        std::vector<std::string> files;
+        if (!fs::is_directory(p)) {
+          files.push_back(p);
+        } else if (fs::exists(fs::path(p) / "manifest.tsv")) {
+          for (const auto& e : read_manifest((fs::path(p) / "manifest.tsv").string())) files.push_back((fs::path(p) / e.file).string());
+        } else {
+          for (const auto& e : fs::directory_iterator(p))
+            if (e.path().extension() == ".h5") files.push_back(e.path().string());
+          std::sort(files.begin(), files.end());
+        }
+        if (files.empty()) throw diva::Error(p + ": no clips");
+        std::vector<Clip> clips;
+        for (const auto& f : files) clips.push_back(read_clip(f));
+        return clips;
+      };
+      const std::vector<Clip> a = load(cmp_a), b = load(cmp_b);
+      std::vector<const Clip*> pa, pb;
+      for (const auto& c : a) pa.push_back(&c);
+      for (const auto& c : b) pb.push_back(&c);
+      const DatasetStats sa = dataset_stats(pa), sb = dataset_stats(pb);
+      std::cout << format_comparison(compare_datasets(sa, sb), cmp_a, cmp_b, sa, sb);
     } else if (*m) {
       const auto entries = build_manifest(man_dir, man_test, man_val);
       int n[3] = {0, 0, 0};
-      for (const auto& e : entries) ++n[e.split == "train" ? 0 : e.split == "val" ? 1 : 2];
-      std::printf("wrote %s/manifest.tsv: %zu clips (%d train, %d val, %d test)\n", man_dir.c_str(), entries.size(), n[0],
-                  n[1], n[2]);
+      for (const auto& e : entries) {
+        ++n[e.split == "train" ? 0 : e.split == "val" ? 1 : 2];
+        if (e.partial_body)
+          std::printf("note: %s is a partial-body recording (imported with --allow-partial): its missing half is not "
+                      "ground truth\n", e.file.c_str());
+      }
+      std::printf("wrote %s/manifest.tsv: %zu clips (%d train, %d val, %d test)%s\n", man_dir.c_str(), entries.size(),
+                  n[0], n[1], n[2], n[0] == 0 ? "; no training split: an evaluation-only dataset" : "");
     } else if (*i) {
       namespace fs = std::filesystem;
       auto show_quality = [&](const Clip& clip) {

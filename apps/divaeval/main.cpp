@@ -5,6 +5,9 @@
 
 #include <cstdio>
 
+#include <cmath>
+
+#include "data/resample.h"
 #include "data/windows.h"
 #include "nn/error.h"
 #include "nn/gemm.h"
@@ -34,6 +37,9 @@ int main(int argc, char** argv) {
   app.add_flag("--oracle-contacts", oracle_contacts,
                "condition the L-Model on ground-truth contacts instead of predicted ones (Table 6 upper bound)");
   app.add_flag("--no-feedback", no_feedback, "never feed the predicted lower body back (zero history)");
+  bool resample = false;
+  app.add_flag("--resample", resample,
+               "resample clips at another frame rate to the model's (otherwise they are refused)");
   app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   try {
@@ -43,6 +49,14 @@ int main(int argc, char** argv) {
     if (!data.empty()) dc.dir = data;
     const std::string dir = diva::train::ensure_dataset(dc, [](const std::string& s) { std::fprintf(stderr, "%s\n", s.c_str()); });
     std::vector<diva::data::Clip> clips = diva::data::load_split(dir, split);
+    if (!lm.fps_recorded)
+      std::fprintf(stderr, "note: %s does not record its training frame rate (written before it was stored): taken as "
+                   "60 Hz\n", ckpt.c_str());
+    for (auto& c : clips)
+      if (resample && std::abs(c.fps - lm.fps) > 1e-6 * lm.fps) {
+        std::fprintf(stderr, "note: clip %s resampled %g Hz -> %g Hz (the model's rate)\n", c.name.c_str(), c.fps, lm.fps);
+        c = diva::data::resample_clip(c, lm.fps);
+      }
     std::vector<const diva::data::Clip*> ptrs;
     for (const auto& c : clips) ptrs.push_back(&c);
     diva::train::EvalRequest req;
@@ -54,6 +68,7 @@ int main(int argc, char** argv) {
     req.feedback = !no_feedback;
     req.oracle_contacts = oracle_contacts;
     req.features.accel = lm.config.data.accel;
+    req.model_fps = lm.fps;
     if (oracle_contacts && !req.use_contacts)
       throw diva::Error("--oracle-contacts needs a model that reads contacts; " + ckpt +
                         (no_contacts ? " is evaluated with --no-contacts" : " was trained with cvae.use_contacts = false"));

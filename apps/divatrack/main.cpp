@@ -4,6 +4,7 @@
 // and printing only: the work is diva::Tracker and runtime/motion_io.h.
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -57,7 +58,8 @@ int main(int argc, char** argv) {
   app.add_option("--seed", opt.seed, "seed for --sample-z");
   app.add_option("--threads", opt.threads, "1: serial, 2: the two P-Models in parallel, 0: OpenMP's default")
       ->check(CLI::NonNegativeNumber);
-  app.add_option("--fps", opt.fps, "the model's frame rate; other input rates are resampled to it");
+  app.add_flag("--resample", opt.resample,
+               "resample input at another frame rate onto the model's clock (otherwise such input is refused)");
   app.add_option("--max-gap", opt.max_gap, "seconds: a longer gap in the input restarts the history");
   app.add_flag("--csv-header", header, "print the tracker CSV header and exit");
   CLI11_PARSE(app, argc, argv);
@@ -83,10 +85,11 @@ int main(int argc, char** argv) {
       return diva::Tracker::from_memory(w.data, w.size, opt, std::string("embedded ") + w.name);
     }();
     const diva::TrackerInfo info = tracker.info();
-    std::fprintf(log, "divatrack: model %s (%s config, d=%lld, %lld layers, %lld parameters, %lld training steps)\n",
+    std::fprintf(log,
+                 "divatrack: model %s (%s config, d=%lld, %lld layers, %lld parameters, %lld training steps, %g Hz)\n",
                  info.source.c_str(), info.config_name.c_str(), static_cast<long long>(info.dim),
                  static_cast<long long>(info.layers), static_cast<long long>(info.parameters),
-                 static_cast<long long>(info.step));
+                 static_cast<long long>(info.step), info.fps);
     if (info.untrained())
       std::fprintf(log,
                    "divatrack: WARNING: this model is UNTRAINED (random weights): the poses are not meaningful. Build "
@@ -96,6 +99,9 @@ int main(int argc, char** argv) {
     std::unique_ptr<diva::data::Clip> clip;
     if (!stream && ends_with(input, ".h5")) {
       clip = std::make_unique<diva::data::Clip>(diva::data::read_clip(input));
+      if (std::abs(clip->fps - info.fps) > 1e-6 * info.fps && !opt.resample)
+        throw diva::Error(input + " is at " + std::to_string(clip->fps) + " Hz, the model runs at " +
+                          std::to_string(info.fps) + " Hz: pass --resample, or convert it with divadata convert --fps");
       frames = diva::runtime::frames_from_clip(*clip);
       std::fprintf(log, "divatrack: clip %s, %lld frames at %g Hz\n", input.c_str(), static_cast<long long>(clip->frames),
                    clip->fps);
@@ -129,15 +135,18 @@ int main(int argc, char** argv) {
     if (csv) *csv << diva::runtime::pose_csv_header() << "\n";
 
     diva::runtime::PoseSequence seq;
-    seq.fps = opt.fps;
+    seq.fps = info.fps;
     double s[diva::kTrackerJoints][3];
     tracker.skeleton(s);
     for (int j = 0; j < diva::kTrackerJoints; ++j)
       for (int k = 0; k < 3; ++k) seq.skeleton(j, k) = s[j][k];
-    int64_t n_frames = 0, flagged = 0;
+    int64_t n_frames = 0, flagged = 0, refused = 0;
     auto run = [&](const diva::TrackerFrame& f) {
       const diva::TrackerPose& p = tracker.push(f);
       ++n_frames;
+      if ((p.status & diva::kRateMismatch) && refused++ == 0)
+        std::fprintf(stderr, "divatrack: the input's frame rate is not the model's %g Hz: frames are refused (pass "
+                     "--resample to resample them)\n", info.fps);
       if (p.status & ~uint32_t(diva::kWarmingUp)) ++flagged;
       if (csv) {
         *csv << diva::runtime::format_pose_csv(p) << "\n";
@@ -171,8 +180,9 @@ int main(int argc, char** argv) {
       }
     }
     if (csv) csv->flush();
-    std::fprintf(log, "divatrack: %lld frames in, %zu model frames out, %lld flagged (held, repeated or restarted)\n",
-                 static_cast<long long>(n_frames), seq.poses.size(), static_cast<long long>(flagged));
+    std::fprintf(log, "divatrack: %lld frames in, %zu model frames out, %lld flagged (held, repeated or restarted)%s\n",
+                 static_cast<long long>(n_frames), seq.poses.size(), static_cast<long long>(flagged),
+                 refused ? (", " + std::to_string(refused) + " refused for their frame rate").c_str() : "");
     if (!bvh_out.empty() && !seq.poses.empty()) {
       diva::runtime::write_bvh(bvh_out, seq);
       std::fprintf(log, "divatrack: wrote %s (%zu frames)\n", bvh_out.c_str(), seq.poses.size());

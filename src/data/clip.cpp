@@ -165,6 +165,7 @@ void write_clip(const std::string& path, const Clip& c) {
     f.set_attr("/", "subject_height_m", c.subject_height);
     f.set_attr("/", "acc_derived", int64_t(c.acc_derived));
     f.set_attr("/", "contacts_derived", int64_t(c.contacts_derived));
+    f.set_attr("/", "partial_body", int64_t(c.partial_body));
     f.set_attr("/", "units", std::string("m, m/s^2, quaternion w,x,y,z body->world, Y up"));
 
     std::vector<std::string> names(model::segment_names().begin(), model::segment_names().end());
@@ -215,6 +216,7 @@ Clip read_clip(const std::string& path) {
   c.subject_height = f.attr_double("/", "subject_height_m");
   c.acc_derived = f.has_attr("/", "acc_derived") && f.attr_int("/", "acc_derived") != 0;
   c.contacts_derived = f.has_attr("/", "contacts_derived") && f.attr_int("/", "contacts_derived") != 0;
+  c.partial_body = f.has_attr("/", "partial_body") && f.attr_int("/", "partial_body") != 0;
   DIVA_CHECK(c.frames >= 1 && c.frames < (int64_t(1) << 31), where, ": attribute /frames = ", c.frames,
              ", expected a positive frame count");
   const int64_t T = c.frames;

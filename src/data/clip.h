@@ -57,6 +57,9 @@ struct Clip {
   // Channels not measured but derived (and by what), so no one mistakes them for sensor data.
   bool acc_derived = false;
   bool contacts_derived = false;
+  // Imported from a partial MVN configuration (UpperBody / LowerBody) with --allow-partial:
+  // the missing half of the body is MVN's guess, not ground truth.
+  bool partial_body = false;
 
   // Allocates every per-frame array for T frames and the given sensors (zero-filled).
   void resize(int64_t T, const std::vector<std::string>& sensor_names);

@@ -195,21 +195,10 @@ Clip import_bvh(const std::string& path, const ImportOptions& opt, ImportReport*
     }
   }
   ImportReport rep;
-  derive_free_acc(c);
-  derive_contacts(c);
-  rep.notes.push_back("BVH has no IMU data: accelerations derived by finite differences (no impact transients)");
-  rep.notes.push_back("BVH has no contact labels: contacts derived from foot height and speed");
-  validate_clip(c, "import_bvh " + path);
+  rep.notes.push_back("BVH has no IMU data or contact labels: both are derived");
+  finish_import(c, false, false, opt, rep, "import_bvh " + path);
   if (report) *report = rep;
   return c;
-}
-
-Clip import_file(const std::string& path, const ImportOptions& opt, ImportReport* report) {
-  std::string ext = path.substr(path.find_last_of('.') == std::string::npos ? path.size() : path.find_last_of('.'));
-  for (char& ch : ext) ch = char(std::tolower(static_cast<unsigned char>(ch)));
-  if (ext == ".mvnx") return import_mvnx(path, opt, report);
-  if (ext == ".bvh") return import_bvh(path, opt, report);
-  DIVA_FAIL("import_file: ", path, ": unknown extension '", ext, "', expected .mvnx or .bvh");
 }
 
 }  // namespace diva::data

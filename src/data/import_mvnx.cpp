@@ -65,6 +65,7 @@ struct MvnxParser {
   std::vector<uint8_t> heel_toe;
   bool any_acc = true, any_contacts = true;
   int calibration_frames = 0;
+  std::vector<double> tpose_ori, tpose_pos;  // the `tpose` calibration frame, file order, Xsens axes
   int tracker_sensor[3] = {-1, -1, -1};
 
   void fail(const std::string& msg) {
@@ -191,6 +192,11 @@ struct MvnxParser {
   void end_frame() {
     if (frame_type != "normal") {  // identity, tpose, tpose-isb, npose: calibration frames
       ++calibration_frames;
+      if (frame_type == "tpose") {
+        if (!have_ori || ori.size() != size_t(kNumSegments) * 4 || !have_pos || pos.size() != size_t(kNumSegments) * 3)
+          return fail("the tpose frame needs <orientation> (23 x 4) and <position> (23 x 3)");
+        tpose_ori = ori, tpose_pos = pos;
+      }
       return;
     }
     const std::string at = "frame " + std::to_string(normal_frames);
@@ -238,6 +244,42 @@ struct MvnxParser {
   }
 };
 
+// A rotation with every entry in {-1, 0, 1}: the axis permutation nearest R, column by column.
+Mat3 nearest_axis_frame(const Mat3& R) {
+  Mat3 C = Mat3::Zero();
+  int used = -1;
+  for (int col = 0; col < 2; ++col) {
+    int best = -1;
+    for (int r = 0; r < 3; ++r)
+      if (r != used && (best < 0 || std::abs(R(r, col)) > std::abs(R(best, col)))) best = r;
+    C(best, col) = R(best, col) < 0 ? -1.0 : 1.0;
+    used = best;
+  }
+  C.col(2) = C.col(0).cross(C.col(1));
+  return C;
+}
+
+// The constant body-frame rotation C_j of each segment, R_file = R_v4 C_j, from a T-pose
+// frame: there R_v4 is the subject's heading (the left-right line through the hips and
+// shoulders), so C_j is R_heading^T R_tpose snapped to the nearest axis permutation (the
+// conventions differ by quarter turns; the subject's T-pose by a few degrees).
+std::vector<Mat3> frames_from_tpose(const std::vector<Quat>& q, const std::vector<Vec3>& p, const std::string& path) {
+  using namespace model;
+  Vec3 left = p[LeftUpperLeg] - p[RightUpperLeg] + p[LeftUpperArm] - p[RightUpperArm];
+  left.y() = 0;
+  DIVA_CHECK(left.norm() > 0.05, "import_mvnx: ", path, ": the tpose frame's hips and shoulders are not side by side");
+  const Mat3 H = rot_y(std::atan2(-left.z(), left.x()));  // rot_y(h) (1, 0, 0) = left
+  std::vector<Mat3> C(kNumSegments);
+  for (int j = 0; j < kNumSegments; ++j) {
+    const Mat3 raw = H.transpose() * quat_to_matrix(q[size_t(j)]);
+    C[size_t(j)] = nearest_axis_frame(raw);
+    const double off = rotation_angle_between(raw, C[size_t(j)]) * 180.0 / 3.14159265358979323846;
+    DIVA_CHECK(off < 35.0, "import_mvnx: ", path, ": the tpose frame's ", segment_names()[size_t(j)], " is ", off,
+               " degrees from any quarter-turn frame; is it a T-pose?");
+  }
+  return C;
+}
+
 void XMLCALL on_start(void* u, const char* name, const char** atts) { static_cast<MvnxParser*>(u)->start(name, atts); }
 void XMLCALL on_end(void* u, const char* name) { static_cast<MvnxParser*>(u)->end(name); }
 void XMLCALL on_chars(void* u, const char* s, int len) { static_cast<MvnxParser*>(u)->chars(s, len); }
@@ -274,68 +316,50 @@ Clip import_mvnx(const std::string& path, const ImportOptions& opt, ImportReport
              " normal frames, need at least 2");
 
   ImportReport rep;
-  // Decimation to the target rate: keep every k-th frame; average free acceleration over
-  // each k-frame interval centred on the kept frame, as an IMU's delta-velocity would.
-  int k = 1;
-  if (opt.target_fps > 0 && std::abs(opt.target_fps - p.fps) > 1e-9) {
-    const double r = p.fps / opt.target_fps;
-    k = int(std::lround(r));
-    DIVA_CHECK(k >= 1 && std::abs(r - k) < 1e-6, "import_mvnx: ", path, ": ", p.fps, " Hz cannot be decimated to ",
-               opt.target_fps, " Hz (need an integer ratio)");
-    rep.notes.push_back("decimated " + std::to_string(p.fps) + " Hz -> " + std::to_string(opt.target_fps) + " Hz");
-  }
-  const int64_t Traw = p.normal_frames, T = (Traw + k - 1) / k;
+  rep.mvnx_version = p.version;
+  const int64_t T = p.normal_frames;
   Clip c;
   c.name = path.substr(path.find_last_of('/') + 1);
   c.source = "mvnx";
-  c.fps = p.fps / k;
+  c.fps = p.fps;
   c.subject_id = !opt.subject_id.empty() ? opt.subject_id : (p.subject_label.empty() ? "unknown" : p.subject_label);
   c.subject_height = opt.subject_height;
   c.resize(T, {"Head", "LeftHand", "RightHand"});
   c.category_names = {opt.category};
-  c.heel_toe.assign(size_t(T) * 4, 0);
-  for (int64_t t = 0; t < T; ++t) {
-    const int64_t src = t * k;
-    std::copy_n(&p.positions[size_t(src) * kNumSegments * 3], kNumSegments * 3, &c.positions[size_t(t) * kNumSegments * 3]);
-    std::copy_n(&p.orientations[size_t(src) * kNumSegments * 4], kNumSegments * 4, &c.orientations[size_t(t) * kNumSegments * 4]);
-    const int64_t a = std::max<int64_t>(0, src - k / 2), b = std::min<int64_t>(Traw, src - k / 2 + k);
-    for (int s = 0; s < 3; ++s) {
-      Vec3 sum = Vec3::Zero();
-      for (int64_t u = a; u < b; ++u)
-        sum += Vec3(p.free_acc[size_t(u) * 9 + s * 3], p.free_acc[size_t(u) * 9 + s * 3 + 1], p.free_acc[size_t(u) * 9 + s * 3 + 2]);
-      c.set_acc(t, s, sum / double(b - a));
+  c.positions = std::move(p.positions);
+  c.orientations = std::move(p.orientations);
+  if (p.any_acc) c.free_acc = std::move(p.free_acc);
+  c.heel_toe = std::move(p.heel_toe);
+  const std::string cfg = lower(p.configuration);
+  c.partial_body = cfg.find("upperbody") != std::string::npos || cfg.find("lowerbody") != std::string::npos;
+  if (c.partial_body) rep.notes.push_back("configuration " + p.configuration + " imported with --allow-partial: the clip "
+                                          "records it (partial_body), its missing half is not ground truth");
+  if (p.version == 3) {
+    DIVA_CHECK(!p.tpose_ori.empty(), "import_mvnx: ", path, ": an MVNX v3 file needs its tpose calibration frame to map "
+               "its segment frames onto MVN v4's (none found)");
+    std::vector<Quat> tq(kNumSegments);
+    std::vector<Vec3> tp(kNumSegments);
+    for (int i = 0; i < kNumSegments; ++i) {
+      const int j = p.seg_map[size_t(i)];
+      tq[size_t(j)] = model::xsens_to_yup(Quat(p.tpose_ori[size_t(i) * 4], p.tpose_ori[size_t(i) * 4 + 1],
+                                               p.tpose_ori[size_t(i) * 4 + 2], p.tpose_ori[size_t(i) * 4 + 3]));
+      tp[size_t(j)] = model::xsens_to_yup(Vec3(p.tpose_pos[size_t(i) * 3], p.tpose_pos[size_t(i) * 3 + 1],
+                                               p.tpose_pos[size_t(i) * 3 + 2]));
     }
-    for (int q = 0; q < 4; ++q) c.heel_toe[size_t(t) * 4 + q] = p.heel_toe[size_t(src) * 4 + q];
-  }
-  // Skeleton offsets from the motion itself: G_parent^T (p_j - p_parent) averaged over
-  // frames (constant for MVN's rigid segments).
-  {
-    const auto& par = model::segment_parents();
-    model::Offsets sum = model::Offsets::Zero();
+    const std::vector<Mat3> C = frames_from_tpose(tq, tp, path);
+    int changed = 0;
+    for (int j = 0; j < kNumSegments; ++j) changed += !C[size_t(j)].isIdentity(1e-9);
     for (int64_t t = 0; t < T; ++t)
-      for (int j = 1; j < kNumSegments; ++j)
-        sum.row(j) += (c.rot(t, par[j]).transpose() * (c.pos(t, j) - c.pos(t, par[j]))).transpose();
-    c.offsets = sum / double(T);
+      for (int j = 0; j < kNumSegments; ++j)
+        c.set_quat(t, j, model::matrix_to_quat(Mat3(c.rot(t, j) * C[size_t(j)].transpose())));
+    rep.notes.push_back("MVNX v3: " + std::to_string(changed) + " segment frames re-expressed in MVN v4's, read from "
+                        "the file's tpose frame");
   }
-  if (p.any_contacts) {
-    for (int64_t t = 0; t < T; ++t)
-      for (int f = 0; f < 2; ++f)
-        c.contacts[size_t(t) * 2 + f] = c.heel_toe[size_t(t) * 4 + 2 * f] | c.heel_toe[size_t(t) * 4 + 2 * f + 1];
-  } else {
-    derive_contacts(c);
-    rep.notes.push_back("no footContacts in the file: contacts derived from foot height and speed");
-  }
-  if (!p.any_acc) {
-    derive_free_acc(c);
-    rep.notes.push_back("no sensorFreeAcceleration for Head, LeftHand and RightHand: accelerations derived by "
-                        "finite differences (they lack impact transients)");
-  }
+  finish_import(c, p.any_acc, p.any_contacts, opt, rep, "import_mvnx " + path);
   if (p.calibration_frames > 0)
     rep.notes.push_back(std::to_string(p.calibration_frames) +
                         " MVN calibration frames (identity/tpose/npose) skipped: they are not the six DivaTrack "
                         "calibration poses");
-  if (!p.configuration.empty() && opt.allow_partial) rep.notes.push_back("configuration " + p.configuration);
-  validate_clip(c, "import_mvnx " + path);
   if (report) *report = rep;
   return c;
 }

@@ -95,6 +95,7 @@ ClipSummary summarize_clip(const Clip& c) {
   s.name = c.name, s.subject = c.subject_id, s.source = c.source;
   s.frames = c.frames, s.fps = c.fps, s.seconds = clip_duration(c), s.height_m = c.subject_height;
   s.acc_derived = c.acc_derived, s.contacts_derived = c.contacts_derived, s.calibration = c.has_calibration();
+  s.partial_body = c.partial_body;
   for (int64_t t = 0; t < c.frames; ++t) {
     for (int f = 0; f < 2; ++f) s.contact_ratio[f] += c.contacts[size_t(t) * 2 + f];
     s.category_seconds[c.category_names[size_t(c.category[size_t(t)])]] += 1.0 / c.fps;
@@ -104,10 +105,38 @@ ClipSummary summarize_clip(const Clip& c) {
     const int si = c.sensor_index(std::string(model::tracker_names()[k]));
     if (si < 0) continue;
     double sum = 0;
-    for (int64_t t = 0; t < c.frames; ++t) sum += c.acc(t, si).squaredNorm();
+    for (int64_t t = 0; t < c.frames; ++t) {
+      sum += c.acc(t, si).squaredNorm();
+      s.acc_peak[k] = std::max(s.acc_peak[k], c.acc(t, si).norm());
+    }
     s.acc_rms[k] = std::sqrt(sum / double(std::max<int64_t>(c.frames, 1)));
   }
   return s;
+}
+
+const AccRange& headset_acc_range(int tracker) {
+  static const AccRange head{0.02, 10.0, 157.0}, hand{0.02, 30.0, 157.0};
+  return tracker == 0 ? head : hand;
+}
+
+std::vector<std::string> acc_range_flags(const ClipSummary& s) {
+  std::vector<std::string> out;
+  char b[200];
+  for (int k = 0; k < 3; ++k) {
+    const AccRange& r = headset_acc_range(k);
+    const char* who = model::tracker_names()[size_t(k)].data();
+    if (s.acc_rms[k] > r.rms_max || s.acc_rms[k] < r.rms_min) {
+      std::snprintf(b, sizeof b, "%s acceleration RMS %.2f m/s^2 is outside a headset IMU's range [%.2f, %.1f]%s", who,
+                    s.acc_rms[k], r.rms_min, r.rms_max, s.acc_derived ? " (derived from positions: noisy positions?)" : "");
+      out.push_back(b);
+    }
+    if (s.acc_peak[k] > r.peak_max) {
+      std::snprintf(b, sizeof b, "%s acceleration peaks at %.1f m/s^2, beyond an IMU's +-16 g (%.0f)", who, s.acc_peak[k],
+                    r.peak_max);
+      out.push_back(b);
+    }
+  }
+  return out;
 }
 
 std::string format_summary(const ClipSummary& s) {
@@ -118,7 +147,12 @@ std::string format_summary(const ClipSummary& s) {
   o << "  contact ratio left " << s.contact_ratio[0] << ", right " << s.contact_ratio[1]
     << (s.contacts_derived ? " (derived from foot height and speed)" : "") << "\n";
   o << "  acceleration RMS head " << s.acc_rms[0] << ", left hand " << s.acc_rms[1] << ", right hand "
-    << s.acc_rms[2] << " m/s^2" << (s.acc_derived ? " (derived by finite differences)" : "") << "\n";
+    << s.acc_rms[2] << " m/s^2 (peaks " << s.acc_peak[0] << ", " << s.acc_peak[1] << ", " << s.acc_peak[2] << ")"
+    << (s.acc_derived ? " (derived from positions)" : "") << "\n";
+  for (const std::string& f : acc_range_flags(s)) o << "  FLAG: " << f << "\n";
+  if (s.partial_body)
+    o << "  partial body: imported from an UpperBody/LowerBody MVN configuration with --allow-partial; the missing "
+         "half is not ground truth\n";
   o << "  calibration poses: " << (s.calibration ? "yes" : "no") << "\n  categories:";
   for (const auto& [k, v] : s.category_seconds) o << " " << k << " " << v << " s;";
   o << "\n";
@@ -145,6 +179,12 @@ std::string format_dataset_summary(const std::vector<ClipSummary>& clips, const 
     split_subjects[sp].insert(s.subject);
   }
   o << clips.size() << " clips, " << frames << " frames, " << sec / 60.0 << " min\n";
+  int partial = 0;
+  for (const auto& s : clips) {
+    partial += s.partial_body;
+    for (const std::string& f : acc_range_flags(s)) o << "  FLAG " << s.name << ": " << f << "\n";
+  }
+  if (partial) o << "  " << partial << " partial-body clips (imported with --allow-partial)\n";
   for (const auto& [sp, v] : split_sec)
     o << "  " << sp << ": " << v / 60.0 << " min, " << split_subjects[sp].size() << " subjects\n";
   o << "  contact ratio " << (frames ? contact / frames : 0.0) << "\n";

@@ -33,10 +33,24 @@ struct ClipSummary {
   double seconds = 0, fps = 0, height_m = 0;
   double contact_ratio[2] = {0, 0};  // fraction of frames in contact, left / right
   double acc_rms[3] = {0, 0, 0};     // head, left hand, right hand, m/s^2
+  double acc_peak[3] = {0, 0, 0};    // largest |a| of each tracker, m/s^2
   std::map<std::string, double> category_seconds;
-  bool acc_derived = false, contacts_derived = false, calibration = false;
+  bool acc_derived = false, contacts_derived = false, calibration = false, partial_body = false;
 };
 ClipSummary summarize_clip(const Clip& clip);
+
+// Bounds of what a VR headset's and controllers' IMUs report as free acceleration, per
+// tracker (head, left hand, right hand): the RMS of a clip and its peak. Consumer IMUs
+// saturate at +-16 g (157 m/s^2); a head's RMS beyond 10 m/s^2 (1 g, all the time) or a
+// hand's beyond 30 happens in no sustained human motion (our generator: 0.2 idle to 11.6
+// for repeated jumps at the head, up to 23 for running hands); an RMS under 0.02 m/s^2 is
+// below any IMU's noise: a channel that is zero or missing.
+struct AccRange {
+  double rms_min, rms_max, peak_max;  // m/s^2
+};
+const AccRange& headset_acc_range(int tracker);
+// One line per tracker whose RMS or peak is outside headset_acc_range (empty: all within).
+std::vector<std::string> acc_range_flags(const ClipSummary& s);
 // Human-readable lines for one clip, or a whole set of clips (totals, categories, heights).
 std::string format_summary(const ClipSummary& s);
 std::string format_dataset_summary(const std::vector<ClipSummary>& clips,

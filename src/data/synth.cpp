@@ -950,7 +950,7 @@ Clip generate_clip(const Subject& subj, const std::vector<Category>& plan, uint6
       fine_acc[size_t(i) * 3 + s] =
           (fine_pos[size_t(i + 1) * 3 + s] - 2 * fine_pos[size_t(i) * 3 + s] + fine_pos[size_t(i - 1) * 3 + s]) /
           (dtf * dtf);
-  for (int f = 0; f < 2; ++f)
+  for (int f = 0; f < 2 && opt.impacts; ++f)
     for (size_t e = 0; e < strike_times[f].size(); ++e) {
       const double ts = strike_times[f][e];
       const double A = strike_amp[f][e] * rng.uniform(0.7, 1.3);
@@ -1087,7 +1087,6 @@ std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vec
   DIVA_CHECK(!files.empty(), "build_manifest: ", dir, " has no .h5 clip files");
   std::vector<ManifestEntry> out;
   std::set<std::string> seen;
-  bool any_train = false;
   for (const std::string& f : files) {
     const Clip c = read_clip((fs::path(dir) / f).string());
     DIVA_CHECK(!c.subject_id.empty(), "build_manifest: ", (fs::path(dir) / f).string(),
@@ -1097,7 +1096,7 @@ std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vec
     e.subject = c.subject_id;
     auto in = [&](const std::vector<std::string>& v) { return std::find(v.begin(), v.end(), c.subject_id) != v.end(); };
     e.split = in(test_subjects) ? "test" : in(val_subjects) ? "val" : "train";
-    any_train = any_train || e.split == "train";
+    e.partial_body = c.partial_body;
     e.height_m = c.subject_height;
     e.frames = c.frames;
     e.fps = c.fps;
@@ -1112,7 +1111,6 @@ std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vec
   for (const auto* list : {&test_subjects, &val_subjects})
     for (const std::string& t : *list)
       DIVA_CHECK(seen.count(t), "build_manifest: subject '", t, "' has no clip in ", dir);
-  DIVA_CHECK(any_train, "build_manifest: every clip in ", dir, " is held out; at least one subject must train");
   write_manifest((fs::path(dir) / "manifest.tsv").string(), out);
   return out;
 }

@@ -46,6 +46,8 @@ struct GenClipOptions {
   double seconds = 60.0;     // clip length
   int oversample = 8;        // internal simulation rate = fps * oversample
   double acc_noise = 0.05;   // m/s^2, white sensor noise per axis at the output rate
+  bool impacts = true;       // the foot-strike transients in the accelerometers (false: the
+                             // motion's own acceleration only, for tests of derived channels)
   bool calibration = true;   // include the six calibration poses
 };
 
@@ -77,6 +79,7 @@ struct ManifestEntry {
   int64_t frames = 0;
   double fps = 0;
   std::vector<std::string> categories;
+  bool partial_body = false;  // build_manifest: the clip is partial-body (not written to manifest.tsv)
 };
 
 struct GenSummary {
@@ -105,7 +108,8 @@ std::vector<ManifestEntry> read_manifest(const std::string& path);
 // validates every *.h5 in `dir` (sorted by name), assigns each clip's split from its
 // subject id (test_subjects -> test, val_subjects -> val, all others -> train), writes
 // dir/manifest.tsv and returns its entries. Every clip needs a subject id; every listed
-// subject must occur; a subject cannot be in both lists; at least one clip must train.
+// subject must occur; a subject cannot be in both lists. Every clip may be held out (an
+// evaluation-only dataset); training on it then stops at its empty train split.
 std::vector<ManifestEntry> build_manifest(const std::string& dir, const std::vector<std::string>& test_subjects,
                                           const std::vector<std::string>& val_subjects);
 

@@ -2,6 +2,10 @@
 
 namespace diva::model {
 
+namespace {
+constexpr double kHalfPi = 1.57079632679489661923;
+}  // namespace
+
 const std::array<std::string_view, kNumSegments>& segment_names() {
   static const std::array<std::string_view, kNumSegments> names = {
       "Pelvis",        "L5",           "L3",           "T12",          "T8",
@@ -77,6 +81,13 @@ std::array<double, kNumSegments> bone_lengths(const Offsets& offsets) {
   std::array<double, kNumSegments> l{};
   for (int j = 0; j < kNumSegments; ++j) l[j] = offsets.row(j).norm();
   return l;
+}
+
+Mat3 mvn_v3_frame(int j) {
+  // Right arm: -90 degrees about Xsens x (forward), our z; the left arm mirrors it.
+  if (j >= RightUpperArm && j <= RightHand) return rot_z(-kHalfPi);
+  if (j >= LeftUpperArm && j <= LeftHand) return rot_z(kHalfPi);
+  return Mat3::Identity();
 }
 
 }  // namespace diva::model

@@ -58,4 +58,12 @@ Offsets offsets_from_pose(const Positions& pos, const Rotations& global);
 // Length of each bone |offset_j| (0 for the pelvis).
 std::array<double, kNumSegments> bone_lengths(const Offsets& offsets);
 
+// MVNX v3-style segment frames relative to MVN v4's, in our axes: R_v3 = R_v4 * C_j. The
+// arm segments (upper arm, forearm, hand) are turned 90 degrees about the forward axis,
+// so identity orientations hang the arms down: a v3 `tpose` frame then gives
+// RightUpperArm (0.707, -0.707, 0, 0) in Xsens axes where v4 gives (1, 0, 0, 0). Every
+// other segment: the identity. data::write_mvnx uses it for its v3 variant; the MVNX
+// importer does not: it reads each file's frames from the file's own tpose frame.
+Mat3 mvn_v3_frame(int segment);
+
 }  // namespace diva::model

@@ -42,6 +42,7 @@ diva::TrackerOptions to_options(const diva_options* o) {
   t.seed = o->seed;
   t.threads = o->threads;
   t.fps = o->fps;
+  t.resample = o->resample != 0;
   t.max_gap = o->max_gap;
   t.max_forwards_per_push = o->max_forwards_per_push;
   return t;
@@ -73,6 +74,7 @@ void diva_default_options(diva_options* out) {
   out->seed = d.seed;
   out->threads = d.threads;
   out->fps = d.fps;
+  out->resample = d.resample ? 1 : 0;
   out->max_gap = d.max_gap;
   out->max_forwards_per_push = d.max_forwards_per_push;
 }
@@ -162,6 +164,12 @@ diva_status diva_reset(diva_tracker* t) {
 diva_status diva_model_step(const diva_tracker* t, int64_t* step) {
   if (!t || !step) return fail(DIVA_ERR_INVALID_ARGUMENT, "diva_model_step: null argument");
   *step = t->tracker.info().step;
+  return DIVA_OK;
+}
+
+diva_status diva_model_fps(const diva_tracker* t, double* fps) {
+  if (!t || !fps) return fail(DIVA_ERR_INVALID_ARGUMENT, "diva_model_fps: null argument");
+  *fps = t->tracker.info().fps;
   return DIVA_OK;
 }
 

@@ -41,6 +41,7 @@ typedef enum diva_status {
 #define DIVA_NO_TRACKING 0x40u
 #define DIVA_MODEL_FALLBACK 0x80u
 #define DIVA_IGNORED 0x100u
+#define DIVA_RATE_MISMATCH 0x200u
 
 typedef struct diva_device_sample {
   double position[3];
@@ -75,7 +76,8 @@ typedef struct diva_options {
   int sample_z;           /* 0: z = 0; 1: z ~ N(0, I) seeded */
   uint64_t seed;
   int threads;            /* 1 serial, 2 two P-Models in parallel, 0 leave as is */
-  double fps;             /* model rate */
+  double fps;             /* model rate: 0 = the checkpoint's training rate (another value must equal it) */
+  int resample;           /* 0: input at another rate is refused (DIVA_RATE_MISMATCH); 1: resampled */
   double max_gap;         /* s */
   int max_forwards_per_push;
 } diva_options;
@@ -105,6 +107,8 @@ diva_status diva_reset(diva_tracker* tracker);
 
 /* Training steps behind the loaded weights (0: untrained random weights). */
 diva_status diva_model_step(const diva_tracker* tracker, int64_t* step);
+/* The model's frame rate (its training data's), Hz. */
+diva_status diva_model_fps(const diva_tracker* tracker, double* fps);
 
 /* The message of the last failed call on this thread ("" when none). */
 const char* diva_last_error(void);

@@ -8,12 +8,12 @@
 #include <functional>
 
 #include "data/derive.h"
+#include "data/export.h"
 #include "data/import.h"
 #include "nn/error.h"
 
 namespace diva::runtime {
 
-using model::Mat3;
 using model::Vec3;
 
 namespace {
@@ -46,22 +46,28 @@ std::string num(double v) {
   return b;
 }
 
-constexpr double kDeg = 180.0 / 3.14159265358979323846;
-constexpr double kPi = 3.14159265358979323846;
-
-// L = Rz(a) Rx(b) Ry(c), radians, the solution nearest `prev` (each angle unwrapped too).
-Vec3 euler_zxy(const Mat3& L, const Vec3& prev) {
-  const double b = std::asin(std::clamp(L(2, 1), -1.0, 1.0));
-  const double a = std::atan2(-L(0, 1), L(1, 1));
-  const double c = std::atan2(-L(2, 0), L(2, 2));
-  auto near = [](double x, double ref) { return x + 2 * kPi * std::round((ref - x) / (2 * kPi)); };
-  const Vec3 s1(near(a, prev[0]), near(b, prev[1]), near(c, prev[2]));
-  const Vec3 s2(near(a + kPi, prev[0]), near(kPi - b, prev[1]), near(c + kPi, prev[2]));
-  return (s1 - prev).squaredNorm() <= (s2 - prev).squaredNorm() ? s1 : s2;
-}
-
-Mat3 to_matrix(const JointTransform& j) {
-  return model::quat_to_matrix(model::Quat(j.rotation[0], j.rotation[1], j.rotation[2], j.rotation[3]));
+// The poses as a clip's motion channels (positions, orientations, contacts at 0.5).
+data::Clip motion_clip(const PoseSequence& seq, const std::string& name) {
+  data::Clip c;
+  c.name = name;
+  c.source = "divatrack";
+  c.fps = seq.fps;
+  c.subject_id = "tracked";
+  c.offsets = seq.skeleton;
+  const int64_t T = int64_t(seq.poses.size());
+  c.resize(T, {data::required_sensors().begin(), data::required_sensors().end()});
+  c.category_names = {"predicted"};
+  for (int64_t t = 0; t < T; ++t) {
+    const TrackerPose& p = seq.poses[size_t(t)];
+    for (int j = 0; j < model::kNumSegments; ++j) {
+      const JointTransform& jt = p.joint[j];
+      c.set_pos(t, j, Vec3(jt.position[0], jt.position[1], jt.position[2]));
+      c.set_quat(t, j, model::Quat(jt.rotation[0], jt.rotation[1], jt.rotation[2], jt.rotation[3]).normalized());
+    }
+    c.contacts[size_t(t) * 2] = p.contact[0] > 0.5 ? 1 : 0;
+    c.contacts[size_t(t) * 2 + 1] = p.contact[1] > 0.5 ? 1 : 0;
+  }
+  return c;
 }
 
 }  // namespace
@@ -159,80 +165,12 @@ std::vector<TrackerFrame> frames_from_clip(const data::Clip& clip) {
 void write_bvh(const std::string& path, const PoseSequence& seq) {
   DIVA_CHECK(!seq.poses.empty(), "write_bvh: ", path, ": no poses");
   DIVA_CHECK(seq.fps > 0, "write_bvh: ", path, ": frame rate ", seq.fps);
-  std::ofstream f(path);
-  DIVA_CHECK(f.good(), "write_bvh: cannot write ", path);
-  const auto& names = data::bvh_joint_names();
-  const auto& parents = model::segment_parents();
-  const model::Offsets& off = seq.skeleton;
-  std::vector<int> order;  // depth-first: the order of the MOTION columns
-  char buf[160];
-  std::function<void(int, int)> joint = [&](int j, int depth) {
-    const std::string ind(size_t(depth) * 2, ' ');
-    order.push_back(j);
-    f << ind << (j == 0 ? "ROOT " : "JOINT ") << names[size_t(j)] << "\n" << ind << "{\n";
-    const Vec3 o = j == 0 ? Vec3(Vec3::Zero()) : Vec3(off.row(j).transpose() * 100.0);
-    std::snprintf(buf, sizeof buf, "%s  OFFSET %.6f %.6f %.6f\n", ind.c_str(), o.x(), o.y(), o.z());
-    f << buf;
-    f << ind << "  CHANNELS " << (j == 0 ? "6 Xposition Yposition Zposition " : "3 ") << "Zrotation Xrotation Yrotation\n";
-    bool leaf = true;
-    for (int k = 0; k < model::kNumSegments; ++k)
-      if (parents[size_t(k)] == j) joint(k, depth + 1), leaf = false;
-    if (leaf) {
-      // End sites carry no data; they give viewers a bone to draw for the last segment:
-      // on along the segment's own offset direction (up for the head), 8 cm.
-      Vec3 e = j == model::Head ? Vec3(0, 1, 0) : Vec3(off.row(j).transpose());
-      e = e.norm() > 1e-9 ? Vec3(e.normalized() * 8.0) : Vec3(0, 8.0, 0);
-      std::snprintf(buf, sizeof buf, "%s  End Site\n%s  {\n%s    OFFSET %.6f %.6f %.6f\n%s  }\n", ind.c_str(),
-                    ind.c_str(), ind.c_str(), e.x(), e.y(), e.z(), ind.c_str());
-      f << buf;
-    }
-    f << ind << "}\n";
-  };
-  f << "HIERARCHY\n";
-  joint(0, 0);
-  std::snprintf(buf, sizeof buf, "MOTION\nFrames: %zu\nFrame Time: %.9f\n", seq.poses.size(), 1.0 / seq.fps);
-  f << buf;
-  std::vector<Vec3> prev(size_t(model::kNumSegments), Vec3::Zero());
-  for (const TrackerPose& p : seq.poses) {
-    model::Rotations G;
-    for (int j = 0; j < model::kNumSegments; ++j) G[size_t(j)] = to_matrix(p.joint[j]);
-    const model::Rotations L = model::global_to_local(G);
-    std::snprintf(buf, sizeof buf, "%.5f %.5f %.5f", p.joint[0].position[0] * 100.0, p.joint[0].position[1] * 100.0,
-                  p.joint[0].position[2] * 100.0);
-    f << buf;
-    for (int j : order) {
-      const Vec3 e = euler_zxy(L[size_t(j)], prev[size_t(j)]);
-      prev[size_t(j)] = e;
-      std::snprintf(buf, sizeof buf, " %.5f %.5f %.5f", e[0] * kDeg, e[1] * kDeg, e[2] * kDeg);
-      f << buf;
-    }
-    f << "\n";
-  }
-  f.flush();
-  DIVA_CHECK(f.good(), "write_bvh: error writing ", path, " (disk full?)");
+  data::write_bvh(path, motion_clip(seq, "bvh"));
 }
 
 data::Clip clip_from_poses(const PoseSequence& seq, const std::string& name) {
   DIVA_CHECK(!seq.poses.empty(), "clip_from_poses: no poses");
-  data::Clip c;
-  c.name = name;
-  c.source = "divatrack";
-  c.fps = seq.fps;
-  c.subject_id = "tracked";
-  c.offsets = seq.skeleton;
-  const int64_t T = int64_t(seq.poses.size());
-  c.resize(T, {data::required_sensors().begin(), data::required_sensors().end()});
-  c.category_names = {"predicted"};
-  for (int64_t t = 0; t < T; ++t) {
-    const TrackerPose& p = seq.poses[size_t(t)];
-    for (int j = 0; j < model::kNumSegments; ++j) {
-      const JointTransform& jt = p.joint[j];
-      c.set_pos(t, j, Vec3(jt.position[0], jt.position[1], jt.position[2]));
-      c.set_quat(t, j, model::Quat(jt.rotation[0], jt.rotation[1], jt.rotation[2], jt.rotation[3]).normalized());
-    }
-    c.contacts[size_t(t) * 2] = p.contact[0] > 0.5 ? 1 : 0;
-    c.contacts[size_t(t) * 2 + 1] = p.contact[1] > 0.5 ? 1 : 0;
-  }
+  data::Clip c = motion_clip(seq, name);
   data::derive_free_acc(c);
   c.contacts_derived = true;
   return c;

@@ -11,18 +11,14 @@
 // Pose CSV: time, status, ticks, then for each of the 23 segments
 // <Name>_px _py _pz _qw _qx _qy _qz, then contact_left, contact_right.
 //
-// BVH (Xsens MVN naming Hips, Chest ... LeftToe as data::bvh_joint_names(); centimetres;
-// Y up; our world axes): offsets are the skeleton's bone offsets; the root has
-// Xposition Yposition Zposition Zrotation Xrotation Yrotation, every other joint
-// Zrotation Xrotation Yrotation: the parent-relative rotation L = Rz(a) Rx(b) Ry(c), in
-// degrees. Each frame's angles are the Euler solution nearest the previous frame's, so
-// the curves stay continuous under Blender's and MotionBuilder's interpolation.
-// data::import_bvh reads the file back.
+// BVH: data::write_bvh (data/export.h) of the predicted motion, read back by
+// data::import_bvh.
 #include <iosfwd>
 #include <string>
 #include <vector>
 
 #include "data/clip.h"
+#include "data/export.h"
 #include "runtime/tracker.h"
 
 namespace diva::runtime {

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "data/features.h"
+#include "data/resample.h"
 #include "data/synth.h"
 #include "model/reconstruct.h"
 #include "nn/checkpoint.h"
@@ -40,6 +41,8 @@ namespace {
 constexpr double kMaxPosition = 1000.0;  // m: beyond this a sample is a glitch, not a person
 constexpr double kMaxAcceleration = 1000.0;  // m/s^2 (~100 g)
 constexpr double kSnap = 0.01;  // of a period: a tick this close to a sample takes the sample
+constexpr int kRateWindow = 8;          // intervals whose median is the input's period
+constexpr double kRateTolerance = 0.05;  // of the model's period
 
 bool finite3(const double* v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
 double norm3(const double* v) { return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]); }
@@ -57,16 +60,6 @@ bool usable(const DeviceSample& d) {
 
 // The dataset's average subject (§3.9: 173.77 cm; the generator's unit proportions).
 model::Offsets default_skeleton() { return data::make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
-
-Quat slerp(Quat a, Quat b, double t) {
-  a.normalize();
-  b.normalize();
-  double d = a.dot(b);
-  if (d < 0) b = -b, d = -d;  // the shorter way round
-  if (d > 0.9995) return (a + t * (b - a)).normalized();
-  const double th = std::acos(std::min(d, 1.0));
-  return (std::sin((1 - t) * th) * a + std::sin(t * th) * b) / std::sin(th);
-}
 
 // The rows of a T-frame window that the last frame of `dec` reads: [first, last), the
 // last k/2 + 1 frames for a kernel k padded by k/2.
@@ -152,7 +145,8 @@ void run_pair(bool two_threads, F0&& first, F1&& second) {
 }
 
 void check_options(const TrackerOptions& o) {
-  DIVA_CHECK(std::isfinite(o.fps) && o.fps > 0, "Tracker: fps ", o.fps, " must be positive");
+  DIVA_CHECK(std::isfinite(o.fps) && o.fps >= 0, "Tracker: fps ", o.fps,
+             " must be the model's rate (or 0: the checkpoint's training rate)");
   DIVA_CHECK(std::isfinite(o.max_gap) && o.max_gap > 0, "Tracker: max_gap ", o.max_gap, " s must be positive");
   DIVA_CHECK(o.threads >= 0, "Tracker: threads ", o.threads, " must be >= 0");
   DIVA_CHECK(o.max_forwards_per_push >= 1, "Tracker: max_forwards_per_push ", o.max_forwards_per_push,
@@ -213,6 +207,9 @@ struct Tracker::Impl {
                " frames; the runtime provides ", kWindow);
     DIVA_CHECK(!lm.model->is_baseline(), source, ": model.arch is avatarposer; the runtime runs DivaTrack models "
                "(evaluate the baseline with divaeval)");
+    DIVA_CHECK(opt.fps == 0 || std::abs(opt.fps - lm.fps) < 1e-6 * lm.fps, source, ": the model was trained at ", lm.fps,
+               " Hz; TrackerOptions::fps = ", opt.fps, " (leave it 0; input at other rates needs resample = true)");
+    opt.fps = lm.fps;
     use_contacts = lm.config.cvae.use_contacts;
     features.accel = lm.config.data.accel;
     table = data::FrameTable(kRawWindow, opt.fps);
@@ -237,7 +234,26 @@ struct Tracker::Impl {
     neutral = model::positions_from_global(Vec3::Zero(), I, skeleton);
   }
 
+  // The input's rate (resample off): intervals between consecutive pushes.
+  double prev_push = std::nan("");
+  std::array<double, kRateWindow> gaps{};
+  int n_gaps = 0;
+
+  bool rate_ok(double t) {
+    if (opt.resample) return true;
+    if (std::isfinite(prev_push) && t > prev_push) gaps[size_t(n_gaps++ % kRateWindow)] = t - prev_push;
+    prev_push = t;
+    const int n = std::min(n_gaps, kRateWindow);
+    if (n < 4) return true;
+    std::array<double, kRateWindow> g = gaps;
+    std::nth_element(g.begin(), g.begin() + n / 2, g.begin() + n);
+    const double period = 1.0 / opt.fps;
+    return std::abs(g[size_t(n / 2)] - period) <= kRateTolerance * period;
+  }
+
   void reset() {
+    prev_push = std::nan("");
+    n_gaps = 0;
     started = false;
     real_frames = 0;
     seen = {};
@@ -312,7 +328,7 @@ struct Tracker::Impl {
     for (size_t k = 0; k < 3; ++k) {
       s.pos[k] = (1 - w) * a.pos[k] + w * b.pos[k];
       s.acc[k] = (1 - w) * a.acc[k] + w * b.acc[k];
-      s.rot[k] = model::quat_to_matrix(slerp(model::matrix_to_quat(a.rot[k]), model::matrix_to_quat(b.rot[k]), w));
+      s.rot[k] = model::quat_to_matrix(data::slerp(model::matrix_to_quat(a.rot[k]), model::matrix_to_quat(b.rot[k]), w));
     }
     return s;
   }
@@ -455,6 +471,7 @@ struct Tracker::Impl {
   const TrackerPose& push(const TrackerFrame& f) {
     uint32_t status = 0;
     if (!std::isfinite(f.time)) return repeat(kIgnored);
+    if (!rate_ok(f.time)) return repeat(kRateMismatch);
     const data::TrackerSample s = accept(f, status);
     if (!seen[0]) {
       neutral_pose(nullptr, f.time);
@@ -601,6 +618,7 @@ TrackerInfo Tracker::info() const {
   i.dim = impl_->lm.model->options.dim;
   i.layers = impl_->lm.model->options.layers;
   i.heads = impl_->lm.model->options.heads;
+  i.fps = impl_->opt.fps;
   return i;
 }
 

@@ -21,14 +21,19 @@
 //   last good pose with zero acceleration (kHeld* flags). A hand never seen yet hangs at
 //   the side of the head in the skeleton's neutral pose; without any head sample yet
 //   there is nothing to place a body under: the neutral pose at the origin (kNoTracking).
-// - Time: the network runs on a fixed clock at the model's rate (TrackerOptions::fps).
-//   Input at another rate, or with jitter or dropped frames, is resampled onto it (linear
-//   positions and accelerations, slerp rotations between the two samples around each
-//   tick); a tick within 1 % of a period of a sample takes the sample as it is, so input
-//   at the model's rate goes through untouched. A gap longer than max_gap, or a timestamp
-//   that goes backwards, restarts the history from that frame (kRestarted); a
-//   non-finite timestamp makes the frame ignored (kIgnored). A push that reaches no new
-//   tick returns the previous pose (kRepeated).
+// - Time: the network runs on a fixed clock at the model's rate, the frame rate of its
+//   training data, which the checkpoint records (TrackerOptions::fps = 0 takes it; any
+//   other value must equal it). Input with jitter or dropped frames is put onto that
+//   clock (linear positions and accelerations, slerp rotations between the two samples
+//   around each tick); a tick within 1 % of a period of a sample takes the sample as it
+//   is, so input at the model's rate goes through untouched. Input at another rate is
+//   refused unless TrackerOptions::resample is set: once the median of the last 8
+//   intervals between pushes is more than 5 % off the model's period, each push returns
+//   the previous pose flagged kRateMismatch (and kRepeated) without running the network,
+//   until the rate matches again; with resample set, any rate is resampled the same way.
+//   A gap longer than max_gap, or a timestamp that goes backwards, restarts the history
+//   from that frame (kRestarted); a non-finite timestamp makes the frame ignored
+//   (kIgnored). A push that reaches no new tick returns the previous pose (kRepeated).
 // - Every returned number is finite: if the network's output is unusable the previous
 //   pose is held and the feedback restarts (kModelFallback).
 #include <cstddef>
@@ -68,6 +73,7 @@ enum TrackerStatus : uint32_t {
   kNoTracking = 1u << 6,     // no head sample yet: neutral pose at the origin
   kModelFallback = 1u << 7,  // the network's output was unusable: previous pose held
   kIgnored = 1u << 8,        // non-finite timestamp: the frame was ignored
+  kRateMismatch = 1u << 9,   // input at another rate than the model's, resample off: refused
 };
 
 struct TrackerPose {
@@ -93,7 +99,12 @@ struct TrackerOptions {
   // With threads >= 2: the P-Models concurrently (true), or one after the other with
   // threaded products (false; bench_latency compares the two).
   bool parallel_streams = true;
-  double fps = 60.0;          // the model's rate: that of its training data (§3.9: 60 Hz)
+  // The model's rate: 0 takes the checkpoint's training rate (§3.9: 60 Hz); another value
+  // must equal it (a model runs at the rate it was trained at).
+  double fps = 0;
+  // Input at another rate than the model's: refused (false, kRateMismatch) or resampled
+  // onto the model's clock (true).
+  bool resample = false;
   double max_gap = 0.25;      // s: a longer gap, or time going backwards, restarts
   // Ticks one push may run the network for. A push that spans more ticks (input slower
   // than the model, or a gap) runs it for the last ones only; the earlier ticks still
@@ -108,6 +119,7 @@ struct TrackerInfo {
   int64_t step = 0;           // training steps behind the weights; 0: untrained
   int64_t parameters = 0;
   int64_t dim = 0, layers = 0, heads = 0;
+  double fps = 0;             // the model's rate (its training data's)
   bool untrained() const { return step == 0; }
 };
 

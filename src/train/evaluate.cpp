@@ -63,7 +63,16 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   std::map<std::string, int> cat_index;
   std::vector<Track> tracks;
   double fps = 0;
+  std::string short_clips;
   for (size_t c = 0; c < clips.size(); ++c) {
+    DIVA_CHECK(opt.model_fps <= 0 || std::abs(clips[c]->fps - opt.model_fps) < 1e-6 * opt.model_fps, "clip '",
+               clips[c]->name, "' is at ", clips[c]->fps, " Hz, the model was trained at ", opt.model_fps,
+               " Hz: resample it (divaeval --resample, or divadata convert --fps ", opt.model_fps, ")");
+    if (clips[c]->frames < data::kRawWindow) {
+      res.skipped.push_back(clips[c]->name);
+      short_clips += (short_clips.empty() ? "" : ", ") + clips[c]->name + " (" + std::to_string(clips[c]->frames) +
+                     " frames)";
+    }
     Track tr;
     tr.clip = clips[c];
     tr.table = std::make_unique<data::FrameTable>(*clips[c]);
@@ -90,6 +99,8 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   }
   int64_t longest = 0;
   for (const Track& t : tracks) longest = std::max(longest, t.windows);
+  DIVA_CHECK(clips.empty() || longest > 0 || opt.max_frames == 0, "evaluate_online: no clip is long enough for one window of ",
+             data::kRawWindow, " frames, nothing to evaluate: ", short_clips);
 
   nn::NoGrad no_grad;
   model.eval();

@@ -23,6 +23,9 @@ struct OnlineOptions {
   bool feedback = true;     // false: the previous lower body is always zero (no history)
   bool oracle_contacts = false;  // condition the L-Model on ground-truth contacts (Table 6)
   data::FeatureOptions features;  // must match the training features (the config's data.accel)
+  // The model's frame rate (its checkpoint's training rate): a clip at another rate is an
+  // error naming both (resample it first: data::resample_clip). 0: not checked.
+  double model_fps = 0;
   // Skeleton per clip for the reconstruction; empty: each clip's own (ground truth).
   std::vector<model::Offsets> skeletons;
   // A mean pose (207, in R_proj) for the trivial baseline; empty: no baseline.
@@ -35,10 +38,13 @@ struct OnlineOptions {
 
 struct OnlineResult {
   std::vector<std::string> category_names;  // indices used by the accumulators
+  std::vector<std::string> skipped;         // clips shorter than one window (30 frames): nothing predicted
   MetricAccumulator blend{60}, proj{60}, traj{60}, baseline{60};  // proj, traj: empty for the baseline arch
   int64_t frames = 0;
 };
 
+// Throws when no clip is long enough for one window (nothing would be measured), naming
+// the clips and their lengths; shorter clips among longer ones are listed in `skipped`.
 OnlineResult evaluate_online(model::FModel& model, const std::vector<const data::Clip*>& clips,
                              const OnlineOptions& opt);
 

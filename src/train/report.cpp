@@ -30,6 +30,8 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   r.sample_z = req.sample_z;
   r.model_label = model.is_baseline() ? "AvatarPoser-style" : "DivaTrack";
   r.oracle_contacts = req.oracle_contacts;
+  for (const data::Clip* c : clips)
+    if (c->partial_body) r.partial_clips.push_back(c->name);
   OnlineOptions oo;
   oo.max_frames = req.max_frames;
   oo.sample_z = req.sample_z;
@@ -38,19 +40,12 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   oo.feedback = req.feedback;
   oo.oracle_contacts = req.oracle_contacts;
   oo.features = req.features;
+  oo.model_fps = req.model_fps;
   oo.mean_pose = req.mean_pose;
-  if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
-  OnlineResult res = evaluate_online(model, clips, oo);
-  r.frames = res.frames;
-  r.category_names = res.category_names;
-  r.blend = res.blend.result();
-  r.proj = res.proj.result();
-  r.traj = res.traj.result();
-  r.baseline = res.baseline.result();
-  r.by_category = res.blend.by_category();
-  r.by_segment = res.blend.by_segment();
+  // The predicted skeletons first: a clip without calibration poses stops here, before
+  // minutes of evaluation.
+  OnlineOptions oc = oo;
   if (req.calib) {
-    OnlineOptions oc = oo;
     oc.mean_pose.clear();
     double err = 0;
     int n = 0;
@@ -60,6 +55,19 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
         err += std::abs(oc.skeletons.back().row(j).norm() - c->offsets.row(j).norm()) * 100.0;
     }
     r.calib_bone_error_cm = err / std::max(n, 1);
+  }
+  if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
+  OnlineResult res = evaluate_online(model, clips, oo);
+  r.frames = res.frames;
+  r.skipped = res.skipped;
+  r.category_names = res.category_names;
+  r.blend = res.blend.result();
+  r.proj = res.proj.result();
+  r.traj = res.traj.result();
+  r.baseline = res.baseline.result();
+  r.by_category = res.blend.by_category();
+  r.by_segment = res.blend.by_segment();
+  if (req.calib) {
     if (req.progress) oc.on_clip_done = [&](int d, int k) { req.progress("calibrated skeleton", d, k); };
     r.calibrated = evaluate_online(model, clips, oc).blend.result();
     r.has_calibrated = true;
@@ -101,7 +109,19 @@ std::string format_report(const EvalReport& r) {
   std::ostringstream o;
   o << r.model_label << " evaluation: " << r.clips << " clips, " << r.frames << " frames (" << r.split
     << "), online protocol, " << (r.sample_z ? "z ~ N(0, I) seeded" : "z = 0")
-    << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "") << "\n\n";
+    << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "") << "\n";
+  auto list = [](const std::vector<std::string>& v) {
+    std::string s;
+    for (const std::string& x : v) s += (s.empty() ? "" : ", ") + x;
+    return s;
+  };
+  if (!r.skipped.empty())
+    o << "note: " << r.skipped.size() << " clips shorter than one window (30 frames) are not evaluated: "
+      << list(r.skipped) << "\n";
+  if (!r.partial_clips.empty())
+    o << "note: " << r.partial_clips.size() << " partial-body clips (imported with --allow-partial; their missing "
+      << "half is MVN's estimate, not ground truth): " << list(r.partial_clips) << "\n";
+  o << "\n";
   const std::vector<std::string> t2 = {"MPPE", "MPRE", "MJPE", "MJRE", "ContAcc", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
   o << "Table 2 layout (cm, deg, %):\n" << header(t2);
   o << row(r.model_label, r.blend, t2);
@@ -174,6 +194,11 @@ void write_report_json(const std::string& path, const EvalReport& r) {
     << ",\n  \"baseline_mean_pose\": " << json_metrics(r.baseline);
   if (r.has_calibrated)
     f << ",\n  \"calibrated\": " << json_metrics(r.calibrated) << ",\n  \"calib_bone_error_cm\": " << r.calib_bone_error_cm;
+  for (const auto& [key, names] : {std::pair{"skipped_short_clips", &r.skipped}, {"partial_body_clips", &r.partial_clips}}) {
+    f << ",\n  \"" << key << "\": [";
+    for (size_t i = 0; i < names->size(); ++i) f << (i ? ", " : "") << json_str((*names)[i]);
+    f << "]";
+  }
   f << ",\n  \"by_category\": {";
   bool first = true;
   for (const auto& [c, m] : r.by_category) {

@@ -28,6 +28,8 @@ struct EvalReport {
   bool has_calibrated = false;
   Metrics calibrated;
   double calib_bone_error_cm = 0;  // mean |bone length error| of the predicted skeletons
+  std::vector<std::string> skipped;        // clips shorter than one window: nothing predicted
+  std::vector<std::string> partial_clips;  // partial-body clips (imported with --allow-partial)
   std::map<int, Metrics> by_category;               // blended, ground-truth skeleton
   std::vector<std::pair<double, double>> by_segment;  // (cm, deg) per segment
 };
@@ -40,11 +42,14 @@ struct EvalRequest {
   bool feedback = true;
   bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
   data::FeatureOptions features;  // the checkpoint's (config data.accel)
+  double model_fps = 0;           // the checkpoint's training rate: clips at another rate are refused
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;
 };
 
+// With a calibration model, every clip's skeleton is predicted (and its calibration poses
+// checked) before anything is evaluated, so a clip without them fails at once.
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req);
 
 // The skeleton the calibration model predicts from a clip's six calibration poses.

@@ -22,6 +22,7 @@
 #include "nn/ops/shape.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
+#include "train/model_io.h"
 
 namespace diva::train {
 
@@ -196,6 +197,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     nn::save_checkpoint(path, net, &adam, info, [&](h5::File& f) {
       f.write("train/mean_pose", mean_pose.data(), {data::kFullDim});
       f.set_attr("train", "best_mjpe", best_mjpe);
+      write_training_meta(f, ds.fps());
     });
   };
 

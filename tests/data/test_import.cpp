@@ -1,5 +1,6 @@
-// MVNX (v3, v4) and BVH import: round trips through small writers, missing channels,
-// malformed files, partial configurations (issue 3 §3).
+// MVNX (v3, v4) and BVH import: round trips through our writers (data/export.h), the v3
+// segment frames, rigid skeletons, resampling, missing channels, malformed files, partial
+// configurations (issues 3 and 13).
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -9,6 +10,7 @@
 #include <functional>
 #include <sstream>
 
+#include "data/export.h"
 #include "data/import.h"
 #include "data/synth.h"
 #include "nn/error.h"
@@ -35,88 +37,29 @@ const Clip& source_clip() {
   return c;
 }
 
-struct MvnxWriteOptions {
-  int version = 4;
-  bool acc = true, contacts = true;
-  std::string configuration = "FullBody";
-  int drop_segment = -1;  // write only 22 segments
-};
-
-// A small MVNX writer: the fields the importer reads, in Xsens's Z-up frame.
-std::string write_mvnx(const Clip& c, const std::string& name, const MvnxWriteOptions& o) {
+// The clip as an MVNX file (data::write_mvnx), then `edit` applied to its text: the
+// variants of real exports the importer must take or refuse.
+std::string mvnx_file(const Clip& c, const std::string& name, int version = 4,
+                      const std::function<void(std::string&)>& edit = nullptr) {
   const std::string path = tmp_path(name);
-  std::ofstream f(path);
-  char buf[64];
-  auto num = [&](double v) {
-    std::snprintf(buf, sizeof buf, "%.9g", v);
-    return std::string(buf);
-  };
-  f << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
-  f << "<mvnx version=\"" << o.version << "\" xmlns=\"http://www.xsens.com/mvn/mvnx\">\n";
-  f << "<mvn version=\"2022.0.0\" build=\"test\"/>\n<comment>round trip</comment>\n";
-  f << "<subject label=\"" << c.subject_id << "\" frameRate=\"" << c.fps << "\" segmentCount=\"23\"";
-  if (o.version >= 4) f << " configuration=\"" << o.configuration << "\"";
-  f << ">\n<segments>\n";
-  for (int j = 0; j < kNumSegments; ++j)
-    if (j != o.drop_segment)
-      f << "<segment label=\"" << segment_names()[j] << "\" id=\"" << j + 1 << "\"><points/></segment>\n";
-  f << "</segments>\n";
-  // Sensors in a different order than the trackers, plus one that is not a tracker.
-  const std::vector<std::string> sensors = {"Pelvis", "RightHand", "Head", "LeftHand"};
-  f << "<sensors>\n";
-  for (const auto& s : sensors) f << "<sensor label=\"" << s << "\"/>\n";
-  f << "</sensors>\n";
-  if (o.contacts) {
-    // Definition order differs from ours on purpose: the importer must follow it.
-    f << "<footContactDefinition>\n";
-    const int order[4] = {2, 3, 0, 1};
-    for (int i = 0; i < 4; ++i)
-      f << "<contactDefinition index=\"" << i << "\" label=\"" << heel_toe_names()[size_t(order[i])] << "\"/>\n";
-    f << "</footContactDefinition>\n";
+  MvnxExportOptions o;
+  o.version = version;
+  write_mvnx(path, c, o);
+  if (edit) {
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    std::string text = ss.str();
+    edit(text);
+    std::ofstream(path) << text;
   }
-  f << "<frames segmentCount=\"23\" sensorCount=\"" << sensors.size() << "\">\n";
-  auto pose = [&](int64_t t) {
-    f << "<orientation>";
-    for (int j = 0; j < kNumSegments; ++j) {
-      if (j == o.drop_segment) continue;
-      const Quat q = yup_to_xsens(c.quat(t, j));
-      for (int d = 0; d < 4; ++d) f << num(q[d]) << ' ';
-    }
-    f << "</orientation>\n<position>";
-    for (int j = 0; j < kNumSegments; ++j) {
-      if (j == o.drop_segment) continue;
-      const Vec3 p = yup_to_xsens(c.pos(t, j));
-      for (int d = 0; d < 3; ++d) f << num(p[d]) << ' ';
-    }
-    f << "</position>\n";
-  };
-  f << "<frame time=\"0\" index=\"\" tc=\"\" ms=\"\" type=\"identity\">\n";
-  pose(0);
-  f << "</frame>\n<frame time=\"0\" index=\"\" tc=\"\" ms=\"\" type=\"tpose\">\n";
-  pose(0);
-  f << "</frame>\n";
-  for (int64_t t = 0; t < c.frames; ++t) {
-    f << "<frame time=\"" << t * 1000 / 60 << "\" index=\"" << t << "\" tc=\"\" ms=\"\" type=\"normal\">\n";
-    pose(t);
-    if (o.acc) {
-      f << "<sensorFreeAcceleration>";
-      for (const auto& s : sensors) {
-        const int si = c.sensor_index(s);
-        const Vec3 a = si >= 0 ? yup_to_xsens(c.acc(t, si)) : Vec3(0.1, 0.2, 0.3);
-        for (int d = 0; d < 3; ++d) f << num(a[d]) << ' ';
-      }
-      f << "</sensorFreeAcceleration>\n";
-    }
-    if (o.contacts) {
-      f << "<footContacts>";
-      const int order[4] = {2, 3, 0, 1};
-      for (int i = 0; i < 4; ++i) f << int(c.heel_toe[size_t(t) * 4 + size_t(order[i])]) << ' ';
-      f << "</footContacts>\n";
-    }
-    f << "</frame>\n";
-  }
-  f << "</frames>\n</subject>\n</mvnx>\n";
   return path;
+}
+
+void replace_first(std::string& s, const std::string& from, const std::string& to) {
+  const size_t at = s.find(from);
+  REQUIRE(at != std::string::npos);
+  s.replace(at, from.size(), to);
 }
 
 double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
@@ -126,113 +69,191 @@ double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
   return m;
 }
 
-// A small BVH writer in the Xsens naming: ZXY Euler angles in degrees, cm.
-std::string write_bvh(const Clip& c, const std::string& name) {
+// Largest angle between the clips' orientations, radians (q and -q are the same rotation).
+double max_angle(const Clip& a, const Clip& b) {
+  REQUIRE(a.frames == b.frames);
+  double m = 0;
+  for (int64_t t = 0; t < a.frames; ++t)
+    for (int j = 0; j < kNumSegments; ++j) m = std::max(m, rotation_angle_between(a.rot(t, j), b.rot(t, j)));
+  return m;
+}
+
+std::string bvh_file(const Clip& c, const std::string& name) {
   const std::string path = tmp_path(name);
-  std::ofstream f(path);
-  f.precision(10);
-  const auto& names = bvh_joint_names();
-  std::vector<int> order;  // depth-first, the order of the MOTION columns
-  std::function<void(int, int)> joint = [&](int j, int depth) {
-    const std::string ind(size_t(depth) * 2, ' ');
-    order.push_back(j);
-    f << ind << (j == 0 ? "ROOT " : "JOINT ") << names[size_t(j)] << "\n" << ind << "{\n";
-    const Vec3 o = j == 0 ? Vec3::Zero() : Vec3(c.offsets.row(j).transpose() * 100.0);
-    f << ind << "  OFFSET " << o.x() << ' ' << o.y() << ' ' << o.z() << "\n";
-    f << ind << "  CHANNELS " << (j == 0 ? "6 Xposition Yposition Zposition " : "3 ") << "Zrotation Xrotation Yrotation\n";
-    bool leaf = true;
-    for (int k = 0; k < kNumSegments; ++k)
-      if (segment_parents()[k] == j) joint(k, depth + 1), leaf = false;
-    if (leaf) f << ind << "  End Site\n" << ind << "  {\n" << ind << "    OFFSET 0 0 5\n" << ind << "  }\n";
-    f << ind << "}\n";
-  };
-  f << "HIERARCHY\n";
-  joint(0, 0);
-  f << "MOTION\nFrames: " << c.frames << "\nFrame Time: " << 1.0 / c.fps << "\n";
-  for (int64_t t = 0; t < c.frames; ++t) {
-    Rotations G;
-    for (int j = 0; j < kNumSegments; ++j) G[j] = c.rot(t, j);
-    const Rotations L = global_to_local(G);
-    const Vec3 root = c.pos(t, 0) * 100.0;
-    f << root.x() << ' ' << root.y() << ' ' << root.z();
-    for (int j : order) {
-      const Vec3 e = L[j].eulerAngles(2, 0, 1) * (180.0 / 3.14159265358979323846);
-      f << ' ' << e[0] << ' ' << e[1] << ' ' << e[2];
-    }
-    f << "\n";
-  }
+  write_bvh(path, c);
   return path;
+}
+
+bool noted(const ImportReport& r, const std::string& what) {
+  for (const auto& n : r.notes)
+    if (n.find(what) != std::string::npos) return true;
+  return false;
 }
 
 }  // namespace
 
-TEST_CASE("mvnx: v4 round trip matches the source to 1e-5", "[import]") {
+TEST_CASE("mvnx: generated clip -> MVNX v4 -> import equals the clip, forward kinematics within 1 mm", "[import]") {
   const Clip& c = source_clip();
   ImportReport rep;
-  const Clip r = import_mvnx(write_mvnx(c, "v4.mvnx", {}), {}, &rep);
+  const Clip r = import_mvnx(mvnx_file(c, "v4.mvnx"), {}, &rep);
+  CHECK(rep.mvnx_version == 4);
   CHECK(r.source == "mvnx");
   CHECK(r.frames == c.frames);
   CHECK(r.fps == c.fps);
   CHECK(r.subject_id == c.subject_id);
   CHECK(max_diff(r.positions, c.positions) < 1e-5);
-  CHECK(max_diff(r.orientations, c.orientations) < 1e-5);
+  CHECK(max_angle(r, c) < 1e-5);
   CHECK(max_diff(r.free_acc, c.free_acc) < 1e-5);
   CHECK(r.heel_toe == c.heel_toe);
   CHECK(r.contacts == c.contacts);
   CHECK(!r.acc_derived);
   CHECK(!r.contacts_derived);
+  CHECK(!r.partial_body);
   CHECK((r.offsets - c.offsets).cwiseAbs().maxCoeff() < 1e-5);
-  CHECK(!rep.notes.empty());  // the skipped MVN calibration frames are reported
+  // The importer's own check: FK from the orientations and bone offsets reproduces every
+  // recorded position, and it says how closely.
+  INFO("worst FK residual " << rep.rigid.max_residual * 1000 << " mm, bone length spread "
+                            << rep.rigid.max_length_spread * 1000 << " mm");
+  CHECK(rep.rigid.max_residual < 1e-3);
+  CHECK(rep.rigid.max_length_spread < 1e-4);
+  CHECK(noted(rep, "forward kinematics"));
+  CHECK(noted(rep, "calibration frames"));  // the skipped MVN calibration frames are reported
 }
 
-TEST_CASE("mvnx: v3 without contacts derives and flags them", "[import]") {
+TEST_CASE("mvnx: a v3-style file (v3 arm frames) imports to the orientations of its v4 twin", "[import]") {
   const Clip& c = source_clip();
-  MvnxWriteOptions o;
-  o.version = 3, o.contacts = false;
+  const std::string v3 = mvnx_file(c, "v3.mvnx", 3);
+  {  // the file carries the v3 frames: RightUpperArm in its tpose frame is (0.707, -0.707, 0, 0)
+    std::ifstream in(v3);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    const std::string text = ss.str();
+    const size_t at = text.find("<orientation>", text.find("type=\"tpose\""));
+    std::istringstream q(text.substr(at + 13));
+    std::vector<double> v(4 * kNumSegments);
+    for (double& x : v) q >> x;
+    CHECK(v[RightUpperArm * 4] == Approx(0.7071068).margin(1e-6));
+    CHECK(v[RightUpperArm * 4 + 1] == Approx(-0.7071068).margin(1e-6));
+    CHECK(std::abs(v[RightUpperArm * 4 + 2]) + std::abs(v[RightUpperArm * 4 + 3]) < 1e-6);
+    CHECK(v[Pelvis * 4] == Approx(1.0));
+  }
+  ImportReport r3, r4;
+  const Clip a = import_mvnx(v3, {}, &r3), b = import_mvnx(mvnx_file(c, "v3twin.mvnx", 4), {}, &r4);
+  CHECK(r3.mvnx_version == 3);
+  CHECK(noted(r3, "6 segment frames re-expressed"));
+  CHECK(max_angle(a, b) < 1e-6);
+  CHECK(max_angle(a, c) < 1e-5);
+  CHECK(max_diff(a.positions, b.positions) < 1e-6);
+  CHECK((a.offsets - b.offsets).cwiseAbs().maxCoeff() < 1e-6);
+  CHECK(r3.rigid.max_residual < 1e-3);
+  // Without its tpose frame a v3 file cannot be mapped: refused, not guessed.
+  CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "v3-notpose.mvnx", 3, [](std::string& s) {
+                      replace_first(s, "type=\"tpose\"", "type=\"npose\"");
+                    })),
+                    Catch::Contains("tpose"));
+}
+
+TEST_CASE("mvnx: a non-rigid recording gets one skeleton, re-solved positions and its largest deviation", "[import]") {
+  Clip c = source_clip();
+  // Stretch the right forearm by up to 3 cm over part of the clip, as fusion engines do.
+  for (int64_t t = 40; t < 120; ++t) {
+    const double s = 0.03 * std::sin(3.14159265358979 * double(t - 40) / 80.0);
+    const Vec3 d = (c.pos(t, RightHand) - c.pos(t, RightForeArm)).normalized() * s;
+    c.set_pos(t, RightHand, c.pos(t, RightHand) + d);
+  }
   ImportReport rep;
-  const Clip r = import_mvnx(write_mvnx(c, "v3.mvnx", o), {}, &rep);
+  const Clip r = import_mvnx(mvnx_file(c, "stretch.mvnx"), {}, &rep);
+  INFO("residual " << rep.rigid.max_residual << " m, spread " << rep.rigid.max_length_spread << " m");
+  CHECK(rep.rigid.max_length_spread == Approx(0.03).margin(2e-4));
+  CHECK(rep.rigid.spread_segment == RightHand);
+  CHECK(rep.rigid.max_residual == Approx(0.03).margin(2e-4));
+  CHECK(rep.rigid.residual_segment == RightHand);
+  CHECK(fk_residual(r) < 1e-6);  // rigid now
+  CHECK((r.offsets - source_clip().offsets).cwiseAbs().maxCoeff() < 1e-5);  // the median ignores the stretch
+  CHECK(max_diff(r.positions, source_clip().positions) < 1e-5);
+}
+
+TEST_CASE("mvnx: without contacts they are derived and flagged", "[import]") {
+  Clip c = source_clip();
+  c.contacts_derived = true;  // the writer leaves out what was not measured
+  ImportReport rep;
+  const Clip r = import_mvnx(mvnx_file(c, "nocontacts.mvnx"), {}, &rep);
   CHECK(max_diff(r.positions, c.positions) < 1e-5);
-  CHECK(max_diff(r.orientations, c.orientations) < 1e-5);
   CHECK(max_diff(r.free_acc, c.free_acc) < 1e-5);
   CHECK(r.contacts_derived);
-  bool noted = false;
-  for (const auto& n : rep.notes) noted = noted || n.find("contacts derived") != std::string::npos;
-  CHECK(noted);
+  CHECK(noted(rep, "contacts derived"));
   // Derived contacts agree with the generator's labels on most frames.
   int64_t agree = 0;
   for (size_t i = 0; i < c.contacts.size(); ++i) agree += r.contacts[i] == c.contacts[i];
   CHECK(double(agree) / double(c.contacts.size()) > 0.8);
 }
 
-TEST_CASE("mvnx: missing free acceleration is derived from positions", "[import]") {
+TEST_CASE("mvnx: contacts follow the file's footContactDefinition order", "[import]") {
   const Clip& c = source_clip();
-  MvnxWriteOptions o;
-  o.acc = false;
+  // Definition indices 0..3 relabelled RightFoot_Heel, RightFoot_Toe, LeftFoot_Heel,
+  // LeftFoot_Toe, and every frame's values permuted to match.
+  const Clip r = import_mvnx(mvnx_file(c, "order.mvnx", 4, [](std::string& s) {
+    for (int i = 0; i < 4; ++i)
+      replace_first(s, "index=\"" + std::to_string(i) + "\" label=\"" + heel_toe_names()[size_t(i)] + "\"",
+                    "index=\"" + std::to_string(i) + "\" label=\"X" + heel_toe_names()[size_t((i + 2) % 4)] + "\"");
+    for (int i = 0; i < 4; ++i) replace_first(s, "label=\"X", "label=\"");
+    for (size_t at = s.find("<footContacts>"); at != std::string::npos; at = s.find("<footContacts>", at + 1)) {
+      std::istringstream in(s.substr(at + 14, 16));
+      int v[4];
+      for (int& x : v) in >> x;
+      const std::string perm = std::to_string(v[2]) + " " + std::to_string(v[3]) + " " + std::to_string(v[0]) + " " +
+                               std::to_string(v[1]);
+      s.replace(at + 14, 7, perm);
+    }
+  }));
+  CHECK(r.heel_toe == c.heel_toe);
+  CHECK(r.contacts == c.contacts);
+}
+
+TEST_CASE("mvnx: missing free acceleration is derived from positions", "[import]") {
+  Clip c = source_clip();
+  c.acc_derived = true;  // the writer leaves out what was not measured
   ImportReport rep;
-  const Clip r = import_mvnx(write_mvnx(c, "noacc.mvnx", o), {}, &rep);
+  const Clip r = import_mvnx(mvnx_file(c, "noacc.mvnx"), {}, &rep);
   CHECK(r.acc_derived);
-  // Central second differences of the head position.
+  CHECK(noted(rep, "Savitzky-Golay"));
+  // Exactly data::derive_free_acc on the imported positions: the generator's clean
+  // positions carry no jitter, so the filter keeps its narrowest window (the plain
+  // central second difference).
   const int s = r.sensor_index("Head");
   const int64_t t = 50;
   const Vec3 d2 = (c.pos(t + 1, Head) - 2 * c.pos(t, Head) + c.pos(t - 1, Head)) * c.fps * c.fps;
   CHECK((r.acc(t, s) - d2).norm() < 1e-3);
 }
 
-TEST_CASE("mvnx: decimation to a lower rate", "[import]") {
+TEST_CASE("mvnx and bvh: --fps resamples to any rate", "[import]") {
   const Clip& c = source_clip();
   ImportOptions io;
-  io.target_fps = 30;
-  const Clip r = import_mvnx(write_mvnx(c, "deci.mvnx", {}), io);
+  io.target_fps = 30;  // every other frame
+  ImportReport rep;
+  const Clip r = import_mvnx(mvnx_file(c, "deci.mvnx"), io, &rep);
   CHECK(r.fps == 30);
   CHECK(r.frames == (c.frames + 1) / 2);
   CHECK((r.pos(10, Head) - c.pos(20, Head)).norm() < 1e-6);
-  io.target_fps = 25;
-  CHECK_THROWS_WITH(import_mvnx(write_mvnx(c, "deci2.mvnx", {}), io), Catch::Contains("integer"));
+  CHECK(noted(rep, "resampled 60.000 Hz -> 30.000 Hz"));
+  // The measured acceleration is the mean over each output interval (frames 19 and 20).
+  const int s = r.sensor_index("Head");
+  CHECK((r.acc(10, s) - 0.5 * (c.acc(19, c.sensor_index("Head")) + c.acc(20, c.sensor_index("Head")))).norm() < 1e-5);
+  io.target_fps = 25;  // not a divisor: interpolated
+  const Clip q = import_mvnx(mvnx_file(c, "deci2.mvnx"), io);
+  CHECK(q.fps == 25);
+  CHECK(q.frames == int64_t(std::floor(double(c.frames - 1) * 25.0 / 60.0)) + 1);
+  CHECK((q.pos(5, Pelvis) - c.pos(12, Pelvis)).norm() < 1e-6);  // 5 / 25 s = 12 / 60 s
+  io.target_fps = 120;
+  const Clip b = import_bvh(bvh_file(c, "up.bvh"), io);  // BVH too (issue 13: --fps was ignored)
+  CHECK(b.fps == Approx(120));
+  CHECK(b.frames == 2 * c.frames - 1);
+  CHECK((b.pos(40, RightHand) - c.pos(20, RightHand)).norm() < 1e-4);
 }
 
 TEST_CASE("mvnx: malformed and incomplete files are clear errors", "[import]") {
   const Clip& c = source_clip();
-  const std::string good = write_mvnx(c, "good.mvnx", {});
+  const std::string good = mvnx_file(c, "good.mvnx");
   {  // cut in the middle of an element
     const std::string t = tmp_path("cut.mvnx");
     fs::copy_file(good, t, fs::copy_options::overwrite_existing);
@@ -255,43 +276,67 @@ TEST_CASE("mvnx: malformed and incomplete files are clear errors", "[import]") {
     std::ofstream(t) << s;
     CHECK_THROWS_WITH(import_mvnx(t), Catch::Contains("not a number"));
   }
-  MvnxWriteOptions o;
-  o.drop_segment = RightToe;
-  CHECK_THROWS_WITH(import_mvnx(write_mvnx(c, "22seg.mvnx", o)), Catch::Contains("23"));
-  MvnxWriteOptions v;
-  v.version = 2;
-  CHECK_THROWS_WITH(import_mvnx(write_mvnx(c, "v2.mvnx", v)), Catch::Contains("version"));
+  CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "22seg.mvnx", 4, [](std::string& s) {
+                      const size_t a = s.find("<segment label=\"RightToe\"");
+                      s.erase(a, s.find("</segment>", a) + 10 - a);
+                    })),
+                    Catch::Contains("23"));
+  CHECK_THROWS_WITH(import_mvnx(mvnx_file(c, "v2.mvnx", 4, [](std::string& s) {
+                      replace_first(s, "<mvnx version=\"4\"", "<mvnx version=\"2\"");
+                    })),
+                    Catch::Contains("version"));
   CHECK_THROWS_AS(import_mvnx(tmp_path("missing.mvnx")), diva::Error);
 }
 
-TEST_CASE("mvnx: partial configurations need --allow-partial", "[import]") {
-  MvnxWriteOptions o;
-  o.configuration = "UpperBody";
-  const std::string p = write_mvnx(source_clip(), "upper.mvnx", o);
+TEST_CASE("mvnx: partial configurations need --allow-partial, and the clip records it", "[import]") {
+  const std::string p = mvnx_file(source_clip(), "upper.mvnx", 4, [](std::string& s) {
+    replace_first(s, "configuration=\"FullBody\"", "configuration=\"UpperBody\"");
+  });
   CHECK_THROWS_WITH(import_mvnx(p), Catch::Contains("allow-partial"));
   ImportOptions io;
   io.allow_partial = true;
-  CHECK_NOTHROW(import_mvnx(p, io));
+  ImportReport rep;
+  const Clip c = import_mvnx(p, io, &rep);
+  CHECK(c.partial_body);
+  CHECK(noted(rep, "UpperBody"));
+  const std::string h5 = tmp_path("upper.h5");
+  write_clip(h5, c);
+  CHECK(read_clip(h5).partial_body);  // it travels with the file
+  CHECK(!import_mvnx(mvnx_file(source_clip(), "full.mvnx")).partial_body);
+}
+
+TEST_CASE("convert: an output that is the input is refused, the recording kept", "[import]") {
+  const std::string p = mvnx_file(source_clip(), "keep.mvnx");
+  const auto size = fs::file_size(p);
+  CHECK_THROWS_WITH(convert_file(p, p), Catch::Contains("is the input"));
+  CHECK_THROWS_WITH(convert_file(p, (fs::path(p).parent_path() / "." / "keep.mvnx").string()),
+                    Catch::Contains("is the input"));
+  CHECK(fs::file_size(p) == size);
+  CHECK(import_mvnx(p).frames == source_clip().frames);  // still the MVNX it was
+  const std::string out = tmp_path("keep.h5");
+  CHECK(convert_file(p, out).frames == source_clip().frames);
+  CHECK(read_clip(out).frames == source_clip().frames);
 }
 
 TEST_CASE("bvh: round trip matches the source to 1e-5", "[import]") {
   const Clip& c = source_clip();
   ImportReport rep;
-  const Clip r = import_bvh(write_bvh(c, "clip.bvh"), {}, &rep);
+  const Clip r = import_bvh(bvh_file(c, "clip.bvh"), {}, &rep);
   CHECK(r.source == "bvh");
   CHECK(r.frames == c.frames);
   CHECK(r.fps == Approx(c.fps));
   CHECK(max_diff(r.positions, c.positions) < 1e-5);
-  CHECK(max_diff(r.orientations, c.orientations) < 1e-5);
+  CHECK(max_angle(r, c) < 1e-5);
   CHECK((r.offsets - c.offsets).cwiseAbs().maxCoeff() < 1e-7);
   CHECK(r.acc_derived);
   CHECK(r.contacts_derived);
-  CHECK(rep.notes.size() == 2);
+  CHECK(rep.rigid.max_residual < 1e-6);
+  CHECK(noted(rep, "no IMU data"));
 }
 
 TEST_CASE("bvh: wrong names, hierarchy and numbers are errors", "[import]") {
   const Clip& c = source_clip();
-  const std::string good = write_bvh(c, "good.bvh");
+  const std::string good = bvh_file(c, "good.bvh");
   std::ifstream in(good);
   std::stringstream ss;
   ss << in.rdbuf();
@@ -309,7 +354,7 @@ TEST_CASE("bvh: wrong names, hierarchy and numbers are errors", "[import]") {
   CHECK_THROWS_WITH(import_bvh(variant("Frames: ", "Frames: x", "frames.bvh")), Catch::Contains("not a number"));
   {
     const std::string p = tmp_path("short.bvh");
-    std::ofstream(p) << text.substr(0, text.size() - 200);
+    std::ofstream(p) << text.substr(0, text.rfind(' ', text.size() - 200));  // ends between two numbers
     CHECK_THROWS_WITH(import_bvh(p), Catch::Contains("end of file"));
   }
   CHECK_THROWS_AS(import_file(tmp_path("clip.fbx")), diva::Error);

@@ -7,6 +7,7 @@
 
 #include "data/quality.h"
 #include "data/synth.h"
+#include "data/windows.h"
 
 using namespace diva::data;
 
@@ -147,7 +148,22 @@ TEST_CASE("manifest: a folder of recordings becomes a dataset split by subject",
   // Errors name the problem.
   CHECK_THROWS_WITH(build_manifest(dir.string(), {"dave"}, {}), Catch::Contains("subject 'dave' has no clip"));
   CHECK_THROWS_WITH(build_manifest(dir.string(), {"bob"}, {"bob"}), Catch::Contains("both test and validation"));
-  CHECK_THROWS_WITH(build_manifest(dir.string(), {"alice", "bob"}, {"carol"}), Catch::Contains("at least one subject"));
+  CHECK(!entries[0].partial_body);
+  // Every subject held out: an evaluation-only dataset (issue 13), and training on it
+  // stops at its empty train split with a message.
+  const auto eval_only = build_manifest(dir.string(), {"alice", "bob", "carol"}, {});
+  for (const auto& e : eval_only) CHECK(e.split == "test");
+  CHECK(load_split(dir.string(), "test").size() == 4);
+  CHECK_THROWS_WITH(load_split(dir.string(), "train"), Catch::Contains("no clip in split 'train'"));
+  // A partial-body recording is marked in what build_manifest returns (divadata prints it).
+  {
+    Clip c = read_clip((dir / "take_1.h5").string());
+    c.partial_body = true;
+    write_clip((dir / "take_1.h5").string(), c);
+    const auto marked = build_manifest(dir.string(), {"bob"}, {});
+    CHECK(marked[1].partial_body);
+    CHECK(!marked[0].partial_body);
+  }
   const fs::path empty = dir / "empty";
   fs::create_directories(empty);
   CHECK_THROWS_WITH(build_manifest(empty.string(), {}, {}), Catch::Contains("no .h5 clip files"));

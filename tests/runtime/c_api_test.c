@@ -90,7 +90,7 @@ int diva_c_api_test_run(const char* checkpoint, const char* calib) {
   failures = 0;
 
   diva_default_options(&opt);
-  EXPECT(opt.threads == 1 && opt.fps == 60.0 && opt.sample_z == 0);
+  EXPECT(opt.threads == 1 && opt.fps == 0.0 && opt.resample == 0 && opt.sample_z == 0);
 
   /* Errors carry a code and a message. */
   EXPECT(diva_create_from_file("/nonexistent/model.h5", &opt, &tr) == DIVA_ERR_LOAD);
@@ -99,15 +99,22 @@ int diva_c_api_test_run(const char* checkpoint, const char* calib) {
   EXPECT(diva_create_from_file(NULL, &opt, &tr) == DIVA_ERR_INVALID_ARGUMENT);
   EXPECT(diva_create_from_memory("junk", 4, NULL, &tr) == DIVA_ERR_LOAD);
   EXPECT(strstr(diva_last_error(), "not an HDF5") != NULL);
-  opt.fps = 0;
+  opt.fps = -1;
   EXPECT(diva_create_from_file(checkpoint, &opt, &tr) != DIVA_OK);
   EXPECT(strstr(diva_last_error(), "fps") != NULL);
+  opt.fps = 30; /* the model was trained at 60 Hz */
+  EXPECT(diva_create_from_file(checkpoint, &opt, &tr) != DIVA_OK);
+  EXPECT(strstr(diva_last_error(), "trained at 60 Hz") != NULL);
   diva_default_options(&opt);
 
   EXPECT(diva_create_from_file(checkpoint, &opt, &tr) == DIVA_OK);
   if (!tr) return failures + 1;
   EXPECT(strcmp(diva_last_error(), "") == 0);
   EXPECT(diva_model_step(tr, &step) == DIVA_OK && step == 0);
+  {
+    double fps = 0;
+    EXPECT(diva_model_fps(tr, &fps) == DIVA_OK && fps == 60.0);
+  }
   EXPECT(strcmp(diva_joint_name(0), "Pelvis") == 0);
   EXPECT(strcmp(diva_joint_name(6), "Head") == 0);
 

@@ -253,13 +253,15 @@ TEST_CASE("runtime: a time jump restarts the history exactly like a fresh tracke
   CHECK((a.push(frames[4]).status & kRestarted) == 0);
 }
 
-TEST_CASE("runtime: other input rates are resampled onto the model's clock", "[runtime]") {
+TEST_CASE("runtime: other input rates are resampled onto the model's clock when asked", "[runtime]") {
   const std::vector<TrackerFrame> frames = runtime::frames_from_clip(runtime_clip());
   Tracker base = make();
   const std::vector<TrackerPose> ref = run(base, frames);
+  TrackerOptions resampling;
+  resampling.resample = true;
 
   SECTION("120 Hz: every other push reaches a tick, and the ticks see the 60 Hz samples exactly") {
-    Tracker tr = make();
+    Tracker tr = make(resampling);
     for (size_t t = 0; t + 1 < frames.size(); ++t) {
       const TrackerPose p = tr.push(frames[t]);
       REQUIRE(same_pose(p, ref[t]));
@@ -275,7 +277,7 @@ TEST_CASE("runtime: other input rates are resampled onto the model's clock", "[r
     }
   }
   SECTION("30 Hz: two ticks a push, the skipped one interpolated") {
-    Tracker tr = make();
+    Tracker tr = make(resampling);
     for (size_t t = 0; t < frames.size(); t += 2) {
       const TrackerPose p = tr.push(frames[t]);
       REQUIRE(p.ticks == (t == 0 ? 1 : 2));
@@ -295,7 +297,7 @@ TEST_CASE("runtime: other input rates are resampled onto the model's clock", "[r
     CHECK(q.ticks == 1);
   }
   SECTION("input at 50 Hz with jitter gives finite poses at the model's ticks") {
-    Tracker tr = make();
+    Tracker tr = make(resampling);
     nn::Rng rng(3);
     int ticks = 0;
     for (size_t t = 0; t < 150; ++t) {
@@ -308,6 +310,29 @@ TEST_CASE("runtime: other input rates are resampled onto the model's clock", "[r
     }
     // 150 frames at 50 Hz span 2.98 s: 60 Hz ticks from 0 to 2.98 s.
     CHECK(std::abs(ticks - 179) <= 1);
+  }
+  SECTION("without resample, 30 Hz input is refused once its rate is known; 60 Hz with jitter and drops is not") {
+    Tracker tr = make();
+    uint32_t flags = 0;
+    int refused = 0;
+    for (size_t t = 0; t < frames.size(); t += 2) {
+      const TrackerPose p = tr.push(frames[t]);
+      flags |= p.status;
+      if (p.status & kRateMismatch) {
+        ++refused;
+        REQUIRE(p.ticks == 0);
+        REQUIRE((p.status & kRepeated) != 0);
+      }
+    }
+    CHECK(refused >= int(frames.size() / 2) - 5);  // all but the first pushes, before 4 intervals are known
+    Tracker ok = make();
+    nn::Rng rng(5);
+    for (size_t t = 0; t < frames.size(); ++t) {
+      if (t % 17 == 5) continue;  // a dropped frame now and then
+      TrackerFrame f = frames[t];
+      f.time += 0.002 * (rng.uniform() - 0.5);  // +-1 ms of timestamp jitter
+      REQUIRE((ok.push(f).status & kRateMismatch) == 0);
+    }
   }
 }
 
@@ -427,8 +452,12 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
     std::filesystem::remove(path);
   }
   TrackerOptions o;
-  o.fps = 0;
+  o.fps = -1;
   CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("fps"));
+  o.fps = 30;  // the checkpoint records its training rate, 60 Hz
+  CHECK_THROWS_WITH(Tracker::from_file(untrained_checkpoint(), o), Catch::Contains("trained at 60 Hz"));
+  o.fps = 60;
+  CHECK(Tracker::from_file(untrained_checkpoint(), o).info().fps == 60.0);
   Tracker tr = make();
   double off[kTrackerJoints][3] = {};
   off[3][1] = std::nan("");

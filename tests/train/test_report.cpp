@@ -6,6 +6,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "data/resample.h"
 #include "data/synth.h"
 #include "nn/checkpoint.h"
 #include "train/model_io.h"
@@ -43,6 +44,8 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
   nn::save_checkpoint(ck, net, nullptr, info);
   LoadedFModel lm = load_fmodel(ck);
   CHECK(lm.step == 7);
+  CHECK(!lm.fps_recorded);  // written before the training rate was stored: taken as 60 Hz
+  CHECK(lm.fps == 60.0);
   CHECK(lm.model->num_parameters() == net.num_parameters());
   CHECK(lm.model->blend->embed_x->weight.to_vector() == net.blend->embed_x->weight.to_vector());
   model::CalibModel cm(cfg.calib.hidden, rng);
@@ -87,6 +90,56 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
   const std::string cs = slurp((dir / "r.csv").string());
   CHECK(cs.rfind("set,name,frames,MPPE", 0) == 0);
   CHECK(cs.find("overall,calibrated,80") != std::string::npos);
+}
+
+// Issue 13: what divaeval must refuse, each before any evaluation runs (the progress
+// callback never fires), with a message that says what is wrong.
+TEST_CASE("report: short clips, another frame rate and missing calibration poses are clear errors up front", "[report]") {
+  const fs::path dir = fs::temp_directory_path() / "diva_report_refusals";
+  fs::create_directories(dir);
+  const TrainConfig cfg = tiny_config();
+  nn::Rng rng(4);
+  model::FModel net(cfg.net, rng);
+  model::CalibModel cm(cfg.calib.hidden, rng);
+  nn::Rng srng(2);
+  data::GenClipOptions go;
+  go.seconds = 3;
+  const data::Clip good = data::generate_clip(data::sample_subject("a", srng), {data::Category::Walk}, 1, go, "good");
+  go.seconds = 0.4;  // 24 frames: shorter than one window of 30
+  const data::Clip tiny = data::generate_clip(data::sample_subject("b", srng), {data::Category::Walk}, 2, go, "tiny");
+  int calls = 0;
+  EvalRequest req;
+  req.progress = [&](const std::string&, int, int) { ++calls; };
+  // Every clip shorter than a window: nothing would be measured, so it is an error (it
+  // used to print "0 frames" and every metric 0.00).
+  CHECK_THROWS_WITH(evaluate_clips(net, {&tiny}, req), Catch::Contains("tiny (24 frames)"));
+  CHECK_THROWS_WITH(evaluate_clips(net, {&tiny}, req), Catch::Contains("no clip is long enough"));
+  // Among longer clips a short one is skipped and reported.
+  req.max_frames = 5;
+  const EvalReport r = evaluate_clips(net, {&good, &tiny}, req);
+  CHECK(r.frames == 5);
+  CHECK(r.skipped == std::vector<std::string>{"tiny"});
+  CHECK(format_report(r).find("not evaluated: tiny") != std::string::npos);
+  calls = 0;
+  // A clip at another rate than the model's.
+  data::Clip slow = data::resample_clip(good, 30);
+  req.model_fps = 60;
+  CHECK_THROWS_WITH(evaluate_clips(net, {&good, &slow}, req), Catch::Contains("is at 30 Hz, the model was trained at 60 Hz"));
+  CHECK(calls == 0);
+  // --calib on clips without calibration poses fails before the first evaluation.
+  data::Clip nocal = good;
+  nocal.calib_positions.clear(), nocal.calib_orientations.clear();
+  nocal.name = "nocal";
+  req.calib = &cm;
+  CHECK_THROWS_WITH(evaluate_clips(net, {&good, &nocal}, req), Catch::Contains("'nocal' has no calibration poses"));
+  CHECK(calls == 0);
+  // Partial-body clips are named in the report.
+  data::Clip partial = good;
+  partial.partial_body = true;
+  partial.name = "upper_only";
+  req.calib = nullptr;
+  CHECK(format_report(evaluate_clips(net, {&partial}, req)).find("partial-body clips") != std::string::npos);
+  fs::remove_all(dir);
 }
 
 // The model in models/ (scripts/train_shipped.sh): it loads, it is trained, its report is

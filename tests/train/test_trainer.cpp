@@ -11,6 +11,7 @@
 
 #include "model/networks.h"
 #include "nn/checkpoint.h"
+#include "train/model_io.h"
 #include "train/trainer.h"
 #include "support/helpers.h"
 
@@ -60,6 +61,11 @@ TEST_CASE("trainer: a ci.toml run on generated data lowers every loss term", "[t
   CHECK(std::isfinite(s.val.mjpe));
   CHECK(fs::exists(cfg.train.out_dir + "/last.h5"));
   CHECK(fs::exists(cfg.train.out_dir + "/best.h5"));
+  {  // the checkpoint records the rate of its training data
+    const LoadedFModel lm = load_fmodel(cfg.train.out_dir + "/last.h5");
+    CHECK(lm.fps_recorded);
+    CHECK(lm.fps == 60.0);
+  }
   // The CSV log has a header and one row per step.
   std::ifstream csv(cfg.train.out_dir + "/train_log.csv");
   std::string line;

@@ -38,6 +38,10 @@ int main(int argc, char** argv) {
                "condition the L-Model on ground-truth contacts instead of predicted ones (Table 6 upper bound)");
   app.add_flag("--no-feedback", no_feedback, "never feed the predicted lower body back (zero history)");
   bool resample = false;
+  std::string perturb;
+  app.add_option("--perturb", perturb,
+                 "perturb the tracker input, e.g. pos_noise=0.002,imu_bias=0.2 (keys as the config's [augment]; one draw "
+                 "per clip)");
   app.add_flag("--resample", resample,
                "resample clips at another frame rate to the model's (otherwise they are refused)");
   app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
@@ -69,6 +73,9 @@ int main(int argc, char** argv) {
     req.oracle_contacts = oracle_contacts;
     req.features.accel = lm.config.data.accel;
     req.model_fps = lm.fps;
+    req.perturb = diva::data::parse_perturbation(perturb);
+    req.perturb_seed = seed;
+    if (req.perturb.any()) std::fprintf(stderr, "note: tracker input perturbed: %s\n", req.perturb.describe().c_str());
     if (oracle_contacts && !req.use_contacts)
       throw diva::Error("--oracle-contacts needs a model that reads contacts; " + ckpt +
                         (no_contacts ? " is evaluated with --no-contacts" : " was trained with cvae.use_contacts = false"));

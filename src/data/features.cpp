@@ -63,11 +63,10 @@ void FrameTable::set_trackers(int64_t t, const TrackerSample& cur, const Tracker
   float* f = &data_[size_t(t) * kStride];
   const double fps = fps_;
   for (int k = 0; k < 3; ++k) {
-    const int seg = kTrackerSegments[k];
     const Vec3& p = cur.pos[size_t(k)];
     const Mat3& R = cur.rot[size_t(k)];
-    for (int d = 0; d < 3; ++d) f[kPos + seg * 3 + d] = float(p[d]);
-    model::matrix_to_6d(R, f + kRot + seg * 6);
+    for (int d = 0; d < 3; ++d) f[kTrkPos + k * 3 + d] = float(p[d]);
+    model::matrix_to_6d(R, f + kTrkRot + k * 6);
     const Vec3 v = prev ? Vec3((p - prev->pos[size_t(k)]) * fps) : Vec3::Zero();
     const Mat3 dR = prev ? Mat3(prev->rot[size_t(k)].transpose() * R) : Mat3::Identity();
     for (int d = 0; d < 3; ++d) f[kTrkVel + k * 3 + d] = float(v[d]);
@@ -88,6 +87,27 @@ void FrameTable::set_trackers(int64_t t, const TrackerSample& cur, const Tracker
   f[kHeadYaw + 1] = float(std::cos(yaw));
 }
 
+TrackerSample FrameTable::trackers(int64_t t) const {
+  DIVA_CHECK(t >= 0 && t < frames_, "FrameTable::trackers: frame ", t, " outside ", frames_);
+  const float* f = frame(t);
+  TrackerSample s;
+  for (int k = 0; k < 3; ++k) {
+    s.pos[size_t(k)] = Vec3(f[kTrkPos + k * 3], f[kTrkPos + k * 3 + 1], f[kTrkPos + k * 3 + 2]);
+    model::Vec6 d;
+    for (int i = 0; i < 6; ++i) d[i] = f[kTrkRot + k * 6 + i];
+    s.rot[size_t(k)] = model::sixd_to_matrix(d);
+    s.acc[size_t(k)] = Vec3(f[kTrkAcc + k * 3], f[kTrkAcc + k * 3 + 1], f[kTrkAcc + k * 3 + 2]);
+  }
+  return s;
+}
+
+FrameTable::FrameTable(const FrameTable& src, int64_t begin, int64_t n) : frames_(n), fps_(src.fps_) {
+  DIVA_CHECK(n >= 1 && begin >= 0 && begin + n <= src.frames_, "FrameTable: frames [", begin, ", ", begin + n,
+             ") of a table of ", src.frames_);
+  data_.assign(src.data_.begin() + begin * kStride, src.data_.begin() + (begin + n) * kStride);
+  category_.assign(src.category_.begin() + begin, src.category_.begin() + begin + n);
+}
+
 void FrameTable::shift(int64_t n) {
   DIVA_CHECK(n >= 0 && n <= frames_, "FrameTable::shift: ", n, " of ", frames_, " frames");
   if (n == 0 || n == frames_) return;
@@ -101,7 +121,7 @@ WindowFrames reference_frames(const FrameTable& ft, int64_t start, const Feature
   const float* mid = ft.frame(start + 1 + kMidFrame);
   const float* first = ft.frame(start + 1);
   const float* last = ft.frame(start + kWindow);
-  const int h = FrameTable::kPos + model::Head * 3;
+  const int h = FrameTable::kTrkPos;  // the head tracker, tracker 0
   WindowFrames w;
   w.proj.origin = Vec3(mid[h], 0.0, mid[h + 2]);
   w.proj.yaw = std::atan2(double(mid[FrameTable::kHeadYaw]), double(mid[FrameTable::kHeadYaw + 1]));
@@ -156,11 +176,10 @@ void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, f
     const float* f_prev = ft.frame(start + t);
     float* o = x + t * kFeatureDim;
     for (int k = 0; k < 3; ++k) {
-      const int seg = kTrackerSegments[k];
       float* q = o + k * kTrackerDim;
-      rot_point(c, s, ox, oz, f + FrameTable::kPos + seg * 3, q);
-      rot_dir(c, s, f + FrameTable::kRot + seg * 6, q + 3);
-      rot_dir(c, s, f + FrameTable::kRot + seg * 6 + 3, q + 6);
+      rot_point(c, s, ox, oz, f + FrameTable::kTrkPos + k * 3, q);
+      rot_dir(c, s, f + FrameTable::kTrkRot + k * 6, q + 3);
+      rot_dir(c, s, f + FrameTable::kTrkRot + k * 6 + 3, q + 6);
       rot_dir(c, s, f + FrameTable::kTrkVel + k * 3, q + 9);
       for (int d = 0; d < 6; ++d) q[12 + d] = f[FrameTable::kTrkDRot + k * 6 + d];
       switch (opt.accel) {
@@ -176,7 +195,7 @@ void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, f
       }
     }
     float* hp = o + 3 * kTrackerDim;
-    const float head_ground[3] = {f[FrameTable::kPos + model::Head * 3], 0.0f, f[FrameTable::kPos + model::Head * 3 + 2]};
+    const float head_ground[3] = {f[FrameTable::kTrkPos], 0.0f, f[FrameTable::kTrkPos + 2]};
     rot_point(c, s, ox, oz, head_ground, hp);
     // Yaw of the projected head relative to the frame: alpha = psi - yaw.
     const double sp = f[FrameTable::kHeadYaw], cp = f[FrameTable::kHeadYaw + 1];

@@ -78,10 +78,13 @@ struct TrackerSample {
 };
 
 // Per-frame world-space quantities that windows read, computed once per clip in double
-// and kept as float (256 values a frame). Windows then only rotate and translate.
+// and kept as float (288 values a frame). Windows then only rotate and translate. The
+// trackers' input (what a headset reports: kTrk*) is kept apart from the body's ground
+// truth (kPos, kRot), which targets read: a perturbed or offset tracker
+// (data/augment.h) changes the input, never the targets.
 class FrameTable {
  public:
-  static constexpr int kStride = 256;
+  static constexpr int kStride = 288;
   explicit FrameTable(const Clip& clip);
   // `frames` blank frames (categories -1) at `fps`, to be filled by set_trackers: the
   // runtime's sliding window of tracker-only input (src/runtime), where only the tracker
@@ -92,12 +95,17 @@ class FrameTable {
   const float* frame(int64_t t) const { return &data_[size_t(t) * kStride]; }
   int32_t category(int64_t t) const { return category_[size_t(t)]; }
 
-  // Writes frame t's tracker slots (the tracker segments' positions and rotations, their
+  // Writes frame t's tracker slots (the trackers' positions and rotations, their
   // velocities, relative rotations and accelerations, the projected head's velocity and
   // yaw change, the head yaw) from this frame's sample and the previous frame's (null at
   // the start of a sequence: zero velocities). The one implementation of these
   // quantities: the clip constructor calls it for every frame too.
   void set_trackers(int64_t t, const TrackerSample& cur, const TrackerSample* prev);
+  // Frame t's tracker sample as set_trackers stored it (rotations back from 6D).
+  TrackerSample trackers(int64_t t) const;
+  // A table of frames [begin, begin + n) of `src`, every slot copied (a window's own copy
+  // to perturb).
+  FrameTable(const FrameTable& src, int64_t begin, int64_t n);
   // Moves frames [n, frames) to [0, frames - n), leaving the last n as they were (the
   // caller overwrites them); a sliding window advances by n frames without allocating.
   void shift(int64_t n);
@@ -112,6 +120,8 @@ class FrameTable {
   static constexpr int kHpDRot = 246;      // (6) projected head yaw change
   static constexpr int kHeadYaw = 252;     // (2) sin, cos of the head yaw
   static constexpr int kContacts = 254;    // (2)
+  static constexpr int kTrkPos = 256;      // (3, 3) tracker positions, world (the input)
+  static constexpr int kTrkRot = 265;      // (3, 6) tracker rotations, 6D, world (the input)
 
  private:
   int64_t frames_ = 0;

@@ -42,7 +42,7 @@ void ensure(nn::Tensor& t, const nn::Shape& shape) {
 }
 }  // namespace
 
-void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm) const {
+void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm, uint64_t augment_seed) const {
   DIVA_CHECK(n >= 1, "WindowDataset::fill: empty batch");
   ensure(b.x_proj, {n, kWindow, kFeatureDim});
   ensure(b.x_traj, {n, kWindow, kFeatureDim});
@@ -66,20 +66,31 @@ void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStat
   float* lt = b.y_prev_lower_traj.data<float>();
   float* ct = b.contacts.data<float>();
   float* dd = b.traj_to_proj.data<float>();
+  const bool augment = augment_seed != 0 && opt_.augment.any();
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < n; ++i) {
     const WindowRef& w = windows_[size_t(idx[i])];
-    const FrameTable& ft = *tables_[size_t(w.clip)];
-    const WindowFrames rf = reference_frames(ft, w.start, opt_.features);
-    window_features(ft, w.start, rf.proj, xp + i * kWindow * kFeatureDim, opt_.features);
-    window_features(ft, w.start, rf.traj, xt + i * kWindow * kFeatureDim, opt_.features);
-    window_targets(ft, w.start, rf.proj, yp + i * kWindow * kFullDim, lp + i * kWindow * kLowerDim);
-    window_targets(ft, w.start, rf.traj, yt + i * kWindow * kFullDim, lt + i * kWindow * kLowerDim);
-    window_contacts(ft, w.start, ct + i * kWindow * kContactDim);
+    const FrameTable& clean = *tables_[size_t(w.clip)];
+    // Augmented: the window's own copy with perturbed tracker slots (its targets are the
+    // clean copies of the body's slots).
+    std::unique_ptr<FrameTable> own;
+    if (augment) {
+      own = std::make_unique<FrameTable>(clean, w.start, kRawWindow);
+      nn::Rng rng(augment_seed ^ (0x9E3779B97F4A7C15ull * uint64_t(i + 1)));
+      perturb_trackers(clean, w.start, kRawWindow, opt_.augment, rng, *own, 0);
+    }
+    const FrameTable& ft = own ? *own : clean;
+    const int64_t start = own ? 0 : w.start;
+    const WindowFrames rf = reference_frames(ft, start, opt_.features);
+    window_features(ft, start, rf.proj, xp + i * kWindow * kFeatureDim, opt_.features);
+    window_features(ft, start, rf.traj, xt + i * kWindow * kFeatureDim, opt_.features);
+    window_targets(ft, start, rf.proj, yp + i * kWindow * kFullDim, lp + i * kWindow * kLowerDim);
+    window_targets(ft, start, rf.traj, yt + i * kWindow * kFullDim, lt + i * kWindow * kLowerDim);
+    window_contacts(ft, start, ct + i * kWindow * kContactDim);
     const Mat3 D = traj_to_proj(rf);
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) dd[i * 9 + r * 3 + c] = float(D(r, c));
-    b.category[size_t(i)] = category_map_[size_t(w.clip)][size_t(ft.category(w.start + kWindow))];
+    b.category[size_t(i)] = category_map_[size_t(w.clip)][size_t(ft.category(start + kWindow))];
     b.clip[size_t(i)] = w.clip;
     b.start[size_t(i)] = w.start;
   }
@@ -191,8 +202,13 @@ void BatchSampler::next(Batch& b, const NormStats* norm) {
   const int64_t left = ds_.size() - pos_;
   if (left <= 0 || (drop_last_ && left < batch_)) new_epoch();
   const int64_t n = std::min(batch_, ds_.size() - pos_);
-  ds_.fill(order_.data() + pos_, n, b, norm);
+  // A per-batch augmentation seed from the sampler's seed and the batch count, so a
+  // resumed run (skip) perturbs exactly as an uninterrupted one.
+  uint64_t aug = 0;
+  if (ds_.options().augment.any()) aug = std::max<uint64_t>(1, (seed_ * 0xD1B54A32D192ED03ull) ^ uint64_t(batches_ + 1));
+  ds_.fill(order_.data() + pos_, n, b, norm, aug);
   pos_ += n;
+  ++batches_;
 }
 
 void BatchSampler::skip(int64_t n) {
@@ -201,6 +217,7 @@ void BatchSampler::skip(int64_t n) {
     const int64_t left = ds_.size() - pos_;
     if (left <= 0 || (drop_last_ && left < batch_)) new_epoch();
     pos_ += std::min(batch_, ds_.size() - pos_);
+    ++batches_;
   }
 }
 

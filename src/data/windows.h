@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "data/augment.h"
 #include "data/clip.h"
 #include "data/features.h"
 #include "nn/hdf5.h"
@@ -44,6 +45,9 @@ struct NormStats {
 struct WindowOptions {
   int stride = 1;  // raw frames between consecutive window starts
   FeatureOptions features;
+  // Training augmentation (data/augment.h): each window's tracker input perturbed with a
+  // fresh draw, when fill() is given an augment seed. Targets are never perturbed.
+  TrackerPerturbation augment;
 };
 
 struct WindowRef {
@@ -67,7 +71,9 @@ class WindowDataset {
 
   // Fills `b` with the windows idx[0..n) (OpenMP over windows). Tensors are re-used when
   // `b` already has the right batch size. Applies `norm` to the inputs when non-empty.
-  void fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm = nullptr) const;
+  // A nonzero `augment_seed` perturbs the inputs by options().augment, window i of the
+  // batch with Rng(augment_seed, i): the same for any thread count.
+  void fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm = nullptr, uint64_t augment_seed = 0) const;
   // Mean and std of the inputs over up to max_windows windows drawn with `seed`.
   NormStats compute_stats(int64_t max_windows = 20000, uint64_t seed = 0) const;
 
@@ -92,6 +98,7 @@ class BatchSampler {
   // Advances past n batches without filling them (resuming a run at step n).
   void skip(int64_t n);
   int64_t epoch() const { return epoch_; }
+  int64_t batches() const { return batches_; }  // next() calls so far (and skipped)
   int64_t batches_per_epoch() const;
 
  private:
@@ -100,7 +107,7 @@ class BatchSampler {
   int64_t batch_;
   uint64_t seed_;
   bool shuffle_, drop_last_;
-  int64_t epoch_ = -1, pos_ = 0;
+  int64_t epoch_ = -1, pos_ = 0, batches_ = 0;
   std::vector<int64_t> order_;
 };
 

@@ -1,5 +1,6 @@
 #include "train/config.h"
 
+#include <cmath>
 #include <sstream>
 
 #include "nn/error.h"
@@ -115,6 +116,8 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   d.norm_windows = t.get_int("data.norm_windows", d.norm_windows);
   d.accel = parse_named<data::AccelSource>(t, "data.accel", data::accel_source_name(d.accel), data::parse_accel_source);
 
+  for (const auto& [k, f] : data::perturbation_fields(c.augment)) *f = t.get_double("augment." + k, *f);
+
   c.eval.val_clips = int(t.get_int("eval.val_clips", c.eval.val_clips));
   c.eval.val_max_frames = t.get_int("eval.val_max_frames", c.eval.val_max_frames);
 
@@ -169,6 +172,11 @@ void TrainConfig::validate() const {
   require(data.gen_clip_seconds >= 2, "data.gen_clip_seconds", "must be at least 2 s");
   require(data.stride > 0, "data.stride", "must be positive");
   require(data.norm_windows > 0, "data.norm_windows", "must be positive");
+  {
+    data::TrackerPerturbation a = augment;
+    for (const auto& [k, f] : data::perturbation_fields(a)) require(std::isfinite(*f) && *f >= 0, "augment." + k, "must be >= 0");
+    require(a.latency_frames == std::floor(a.latency_frames), "augment.latency_frames", "must be a whole number of frames");
+  }
   require(eval.val_clips >= 0, "eval.val_clips", "must be >= 0");
   require(eval.val_max_frames > 0, "eval.val_max_frames", "must be positive");
   require(calib.hidden > 0 && calib.steps > 0 && calib.batch > 0 && calib.lr > 0, "calib",
@@ -205,7 +213,12 @@ std::string TrainConfig::to_toml() const {
     << "\ngen_val_subjects = " << data.gen_val_subjects << "\ngen_hours = " << data.gen_hours
     << "\ngen_clip_seconds = " << data.gen_clip_seconds << "\nstride = " << data.stride
     << "\nnorm_windows = " << data.norm_windows << "\naccel = " << str(data::accel_source_name(data.accel))
-    << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
+    << "\n\n[augment]";
+  {
+    data::TrackerPerturbation a = augment;
+    for (const auto& [k, f] : data::perturbation_fields(a)) s << "\n" << k << " = " << *f;
+  }
+  s << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
     << "\n\n[calib]\nhidden = " << calib.hidden << "\nsteps = " << calib.steps << "\nbatch = " << calib.batch
     << "\nlr = " << calib.lr << "\n";
   return s.str();

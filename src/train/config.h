@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <string>
 
+#include "data/augment.h"
 #include "data/features.h"
 #include "model/loss.h"
 #include "model/networks.h"
@@ -76,6 +77,9 @@ struct CalibConfig {
 
 struct TrainConfig {
   std::string name = "paper";
+  // [augment]: what a real headset does to the tracker input (data/augment.h), a fresh
+  // draw per training window; every key 0 (off) by default.
+  data::TrackerPerturbation augment;
   model::NetOptions net;
   model::LossWeights loss;
   CvaeConfig cvae;

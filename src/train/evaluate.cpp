@@ -76,6 +76,10 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
     Track tr;
     tr.clip = clips[c];
     tr.table = std::make_unique<data::FrameTable>(*clips[c]);
+    if (opt.perturb.any()) {
+      nn::Rng prng(opt.perturb_seed + 0x9E3779B97F4A7C15ull * uint64_t(c));
+      data::perturb_trackers(*tr.table, 0, tr.table->frames(), opt.perturb, prng, *tr.table, 0);
+    }
     tr.windows = std::max<int64_t>(0, clips[c]->frames - data::kRawWindow + 1);
     if (opt.max_frames >= 0) tr.windows = std::min(tr.windows, opt.max_frames);
     tr.skeleton = opt.skeletons.empty() ? clips[c]->offsets : opt.skeletons[c];

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "data/augment.h"
 #include "data/clip.h"
 #include "data/features.h"
 #include "model/networks.h"
@@ -26,6 +27,10 @@ struct OnlineOptions {
   // The model's frame rate (its checkpoint's training rate): a clip at another rate is an
   // error naming both (resample it first: data::resample_clip). 0: not checked.
   double model_fps = 0;
+  // The tracker input of every clip perturbed (data/augment.h) with one draw of the
+  // constants per clip, from Rng(perturb_seed + clip index); the targets stay clean.
+  data::TrackerPerturbation perturb;
+  uint64_t perturb_seed = 1;
   // Skeleton per clip for the reconstruction; empty: each clip's own (ground truth).
   std::vector<model::Offsets> skeletons;
   // A mean pose (207, in R_proj) for the trivial baseline; empty: no baseline.

@@ -41,6 +41,8 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   oo.oracle_contacts = req.oracle_contacts;
   oo.features = req.features;
   oo.model_fps = req.model_fps;
+  oo.perturb = req.perturb;
+  oo.perturb_seed = req.perturb_seed;
   oo.mean_pose = req.mean_pose;
   // The predicted skeletons first: a clip without calibration poses stops here, before
   // minutes of evaluation.

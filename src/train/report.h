@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "data/augment.h"
 #include "data/clip.h"
 #include "data/features.h"
 #include "model/networks.h"
@@ -43,6 +44,8 @@ struct EvalRequest {
   bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
   data::FeatureOptions features;  // the checkpoint's (config data.accel)
   double model_fps = 0;           // the checkpoint's training rate: clips at another rate are refused
+  data::TrackerPerturbation perturb;  // test-time perturbation of the tracker input (OnlineOptions::perturb)
+  uint64_t perturb_seed = 1;
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;

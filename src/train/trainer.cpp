@@ -141,7 +141,9 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;
   wo.features.accel = cfg.data.accel;
+  wo.augment = cfg.augment;
   data::WindowDataset ds(train_clips, wo);
+  if (cfg.augment.any()) log("data: augmenting the tracker input per window: " + cfg.augment.describe());
   DIVA_CHECK(ds.size() >= cfg.train.batch, "training set has ", ds.size(), " windows, fewer than one batch of ",
              cfg.train.batch);
   log("data: " + std::to_string(train_clips.size()) + " training clips, " + std::to_string(ds.size()) +

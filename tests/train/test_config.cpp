@@ -84,6 +84,25 @@ TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[confi
   CHECK(TrainConfig::from_toml(o).train.steps == 12);
 }
 
+TEST_CASE("config: [augment] keys default to off, parse, round-trip and are checked", "[config]") {
+  CHECK(!TrainConfig::from_toml(Toml::parse("", "empty")).augment.any());
+  const TrainConfig a = TrainConfig::from_toml(Toml::parse(
+      "[augment]\npos_noise = 0.002\nrot_noise_deg = 1\nimu_noise = 0.3\nimu_bias = 0.2\ngravity_tilt_deg = 2\n"
+      "latency_frames = 2\nwrist_offset = 0.08\nimu_heading_deg = 10\n",
+      "aug.toml"));
+  CHECK(a.augment.pos_noise == 0.002);
+  CHECK(a.augment.latency_frames == 2);
+  CHECK(a.augment.imu_heading_deg == 10);
+  const TrainConfig b = TrainConfig::from_toml(Toml::parse(a.to_toml(), "dump"));
+  CHECK(b.augment.describe() == a.augment.describe());
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nimu_bias = -1\n", "b.toml")); })
+            .find("augment.imu_bias") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nlatency_frames = 1.5\n", "b.toml")); })
+            .find("whole number") != std::string::npos);
+  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nheading = 1\n", "b.toml")); })
+            .find("unknown key 'augment.heading'") != std::string::npos);
+}
+
 TEST_CASE("config: the shipped configs load", "[config]") {
   for (const char* f : {"paper.toml", "quick.toml", "ci.toml", "shipped.toml", "ablation.toml", "ablations/blend.toml",
                         "ablations/no_contacts.toml", "ablations/accel_none.toml", "ablations/accel_fd.toml",

@@ -133,6 +133,17 @@ TEST_CASE("report: short clips, another frame rate and missing calibration poses
   req.calib = &cm;
   CHECK_THROWS_WITH(evaluate_clips(net, {&good, &nocal}, req), Catch::Contains("'nocal' has no calibration poses"));
   CHECK(calls == 0);
+  // A test-time perturbation of the tracker input changes the result, the same for the same seed.
+  req.calib = nullptr;
+  req.max_frames = 20;
+  const EvalReport clean = evaluate_clips(net, {&good}, req);
+  req.perturb = data::parse_perturbation("pos_noise=0.01,wrist_offset=0.1");
+  const EvalReport p1 = evaluate_clips(net, {&good}, req), p2 = evaluate_clips(net, {&good}, req);
+  CHECK(p1.blend.mjpe != clean.blend.mjpe);
+  CHECK(p1.blend.mjpe == p2.blend.mjpe);
+  req.perturb_seed = 2;
+  CHECK(evaluate_clips(net, {&good}, req).blend.mjpe != p1.blend.mjpe);
+  req.perturb = {};
   // Partial-body clips are named in the report.
   data::Clip partial = good;
   partial.partial_body = true;

@@ -1,6 +1,7 @@
 #include "train/config.h"
 
 #include <algorithm>
+#include <cmath>
 #include <sstream>
 
 #include "nn/error.h"
@@ -130,6 +131,8 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   d.accel = parse_named<data::AccelSource>(t, "data.accel", data::accel_source_name(d.accel), data::parse_accel_source);
   d.traj_fallback = t.get_bool("data.traj_fallback", d.traj_fallback);
 
+  for (const auto& [k, f] : data::perturbation_fields(c.augment)) *f = t.get_double("augment." + k, *f);
+
   c.eval.val_clips = int(t.get_int("eval.val_clips", c.eval.val_clips));
   c.eval.val_max_frames = t.get_int("eval.val_max_frames", c.eval.val_max_frames);
 
@@ -206,6 +209,14 @@ void TrainConfig::validate() const {
   require(data.gen_clip_seconds >= 2, "data.gen_clip_seconds", "must be at least 2 s");
   require(data.stride > 0, "data.stride", "must be positive");
   require(data.norm_windows > 0, "data.norm_windows", "must be positive");
+  {
+    data::TrackerPerturbation a = augment;
+    for (const auto& [k, f] : data::perturbation_fields(a)) {
+      const double hi = data::perturbation_max(k);
+      DIVA_CHECK(std::isfinite(*f) && *f >= 0 && *f <= hi, "config: key 'augment.", k, "' must be in [0, ", hi, "]");
+    }
+    require(a.latency_frames == std::floor(a.latency_frames), "augment.latency_frames", "must be a whole number of frames");
+  }
   require(eval.val_clips >= 0, "eval.val_clips", "must be >= 0");
   require(eval.val_max_frames > 0, "eval.val_max_frames", "must be positive");
   require(calib.hidden > 0 && calib.steps > 0 && calib.batch > 0 && calib.lr > 0, "calib",
@@ -255,7 +266,12 @@ std::string TrainConfig::to_toml() const {
     << "\ngen_clip_seconds = " << data.gen_clip_seconds << "\nstride = " << data.stride
     << "\nnorm_windows = " << data.norm_windows << "\naccel = " << str(data::accel_source_name(data.accel))
     << "\ntraj_fallback = " << b(data.traj_fallback)
-    << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
+    << "\n\n[augment]";
+  {
+    data::TrackerPerturbation a = augment;
+    for (const auto& [k, f] : data::perturbation_fields(a)) s << "\n" << k << " = " << *f;
+  }
+  s << "\n\n[eval]\nval_clips = " << eval.val_clips << "\nval_max_frames = " << eval.val_max_frames
     << "\n\n[calib]\nhidden = " << calib.hidden << "\nsteps = " << calib.steps << "\nbatch = " << calib.batch
     << "\nlr = " << calib.lr << "\n";
   return s.str();

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "data/augment.h"
 #include "data/clip.h"
 #include "data/features.h"
 #include "model/networks.h"
@@ -44,6 +45,8 @@ struct EvalReport {
   bool has_calibrated = false;
   Metrics calibrated;
   double calib_bone_error_cm = 0;  // mean |bone length error| of the predicted skeletons
+  std::vector<std::string> skipped;        // clips shorter than one window: nothing predicted
+  std::vector<std::string> partial_clips;  // partial-body clips (imported with --allow-partial)
   std::map<int, Metrics> by_category;               // blended, ground-truth skeleton
   std::vector<std::pair<double, double>> by_segment;  // (cm, deg) per segment
   ClipTrace trace;                                    // EvalRequest::trace_clip's, when asked
@@ -58,6 +61,9 @@ struct EvalRequest {
   bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
   bool oracle_history = false;    // the ground-truth previous lower body instead of the feedback
   data::FeatureOptions features;  // the checkpoint's (config data.accel)
+  double model_fps = 0;           // the checkpoint's training rate: clips at another rate are refused
+  data::TrackerPerturbation perturb;  // test-time perturbation of the tracker input (OnlineOptions::perturb)
+  uint64_t perturb_seed = 1;
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons
   std::vector<float> mean_pose;              // baseline pose (207), empty: no baseline
   std::function<void(const std::string& stage, int done, int total)> progress;
@@ -68,6 +74,8 @@ struct EvalRequest {
 // "DivaTrack", "DivaTrack (R_proj only)", "AvatarPoser", "AvatarPoser-style (ours)", ...
 std::string model_label(const model::FModel& m);
 
+// With a calibration model, every clip's skeleton is predicted (and its calibration poses
+// checked) before anything is evaluated, so a clip without them fails at once.
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req);
 
 // The skeleton the calibration model predicts from a clip's six calibration poses.

@@ -1,5 +1,7 @@
 #include "train/onnx_file.h"
 
+#include <cstdio>
+
 #include "model/onnx_export.h"
 #include "nn/file_io.h"
 #include "train/model_io.h"
@@ -13,9 +15,12 @@ OnnxFileSummary export_onnx_file(const std::string& checkpoint, const std::strin
   o.info.producer_version = DIVA_VERSION;
   o.info.doc = "DivaTrack F-Model (Yang et al., EG 2024) per-window inference, z = 0: see docs/USER_GUIDE.md";
   const data::FeatureOptions features = lm.config.data.features();
+  char fps[32];
+  std::snprintf(fps, sizeof fps, "%.17g", lm.fps);
   o.info.metadata = {{"diva.config", lm.config.to_toml()},
                      {"diva.config_name", lm.config.name},
                      {"diva.step", std::to_string(lm.step)},
+                     {"diva.fps", fps},
                      {"diva.features.accel", data::accel_source_name(features.accel)},
                      {"diva.features.traj_min_disp_m", std::to_string(features.traj_min_disp)},
                      {"diva.features.traj_fallback", features.traj_fallback ? "true" : "false"},

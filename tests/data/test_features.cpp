@@ -194,7 +194,7 @@ TEST_CASE("features: calibration sample shapes and frame", "[features]") {
 TEST_CASE("windows: batches of every tensor, seeded shuffling, normalisation", "[windows]") {
   std::vector<Clip> clips = {walk_clip(), walk_clip()};
   clips[1].subject_id = "other";
-  WindowDataset ds(clips, WindowOptions{2, {}});
+  WindowDataset ds(clips, WindowOptions{2, {}, {}});
   CHECK(ds.size() == 2 * ((walk_clip().frames - kRawWindow) / 2 + 1));
   BatchSampler s1(ds, 16, 5), s2(ds, 16, 5), s3(ds, 16, 6);
   Batch a, b, c;

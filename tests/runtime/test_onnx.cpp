@@ -163,6 +163,15 @@ TEST_CASE("ONNX export: the baseline is refused, the file is deterministic, bad 
   CHECK_THAT(test::error_of([&] { model::export_onnx(single); }), Catch::Contains("one stream (model.streams = proj)"));
   CHECK_THAT(test::error_of([&] { train::export_onnx_file(untrained_checkpoint(), "/nonexistent/dir/m.onnx"); }),
              Catch::Contains("/nonexistent/dir/m.onnx"));
+  // The metadata carries the model's frame rate (the checkpoint's training rate, issue 13):
+  // an entry "diva.fps" -> "60", as protobuf writes a StringStringEntryProto's value
+  // (field 2, length-delimited: 0x12, length, bytes) right after its key.
+  const fs::path onnx = tmp_dir() / "fps.onnx";
+  train::export_onnx_file(untrained_checkpoint(), onnx.string());
+  std::ifstream in(onnx, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  CHECK(train::load_fmodel(untrained_checkpoint()).fps == 60.0);
+  CHECK(bytes.find(std::string("diva.fps") + '\x12' + '\x02' + "60") != std::string::npos);
 }
 
 TEST_CASE("Tracker::last_window: the windows the export takes, kept only when asked", "[onnx]") {

@@ -35,7 +35,6 @@ foreach(t ${DIVA_FUZZ_TARGETS})
   list(APPEND _fuzzers fuzz_${t})
 endforeach()
 # The seed corpus' writer (a plain program: no libFuzzer main).
-add_executable(make_corpus ${DIVA_ROOT}/fuzz/make_corpus.cpp ${DIVA_ROOT}/tests/support/mvnx_writer.cpp)
-target_include_directories(make_corpus PRIVATE ${DIVA_ROOT}/tests)
+add_executable(make_corpus ${DIVA_ROOT}/fuzz/make_corpus.cpp)
 target_link_libraries(make_corpus PRIVATE ${DIVA_ALL_LIBS})
 add_custom_target(fuzzers DEPENDS ${_fuzzers} make_corpus)

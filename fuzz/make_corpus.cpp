@@ -1,6 +1,6 @@
 // Writes the fuzz seed corpus (fuzz/corpus/<target>/) with the project's own generators
 // and writers: short generated clips (write_clip), tiny checkpoints (save_checkpoint),
-// MVNX (tests/support's writer, the importer tests'), BVH (runtime::write_bvh), tracker
+// MVNX (data::write_mvnx, divadata export's), BVH (runtime::write_bvh), tracker
 // CSV (format_tracker_csv), the configs, and C-API frame streams. scripts/fuzz.sh
 // --make-corpus runs it; the result is committed (a few hundred KB). The v1_* files are
 // the version-1 writers' output (commit 353d964) and are kept as they are.
@@ -13,12 +13,12 @@
 #include <vector>
 
 #include "data/clip.h"
+#include "data/export.h"
 #include "data/synth.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/layers.h"
 #include "runtime/motion_io.h"
-#include "support/mvnx_writer.h"
 #include "train/config.h"
 
 using namespace diva;
@@ -95,10 +95,12 @@ int main(int argc, char** argv) {
 
     // MVNX (v4 with everything, v3 without contacts or accelerations) and BVH, 6 frames.
     const data::Clip c = short_clip(0.1, true, 5);
-    test::write_mvnx(c, out + "/mvnx/v4.mvnx", {});
-    test::MvnxWriteOptions v3;
-    v3.version = 3, v3.acc = false, v3.contacts = false;
-    test::write_mvnx(c, out + "/mvnx/v3_no_acc.mvnx", v3);
+    data::write_mvnx(out + "/mvnx/v4.mvnx", c);
+    data::Clip derived = c;  // the writer leaves out what was derived, not measured
+    derived.acc_derived = derived.contacts_derived = true;
+    data::MvnxExportOptions v3;
+    v3.version = 3;
+    data::write_mvnx(out + "/mvnx/v3_no_acc.mvnx", derived, v3);
     runtime::PoseSequence seq;
     seq.fps = c.fps;
     seq.skeleton = c.offsets;

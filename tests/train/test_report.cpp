@@ -48,6 +48,24 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
   CHECK(lm.fps == 60.0);
   CHECK(lm.model->num_parameters() == net.num_parameters());
   CHECK(lm.model->blend->embed_x->weight.to_vector() == net.blend->embed_x->weight.to_vector());
+  // The training rate, when recorded, is read back; outside a clip's range it is refused
+  // by name (a checkpoint may come from anyone).
+  for (const double fps : {90.0, 0.0, 1e6}) {
+    const std::string p = (dir / "rate.h5").string();
+    nn::save_checkpoint(p, net, nullptr, info, [&](h5::File& f) {
+      f.create_group("train");
+      f.set_attr("train", "fps", fps);
+    });
+    INFO(fps);
+    if (fps == 90.0) {
+      const LoadedFModel r = load_fmodel(p);
+      CHECK(r.fps_recorded);
+      CHECK(r.fps == 90.0);
+    } else {
+      CHECK_THROWS_WITH(load_fmodel(p), Catch::Contains("attribute /train fps = ") &&
+                                            Catch::Contains("expected the training data's frame rate in (0, 10000]"));
+    }
+  }
   model::CalibModel cm(cfg.calib.hidden, rng);
   nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info);
   CHECK_THROWS_AS(load_fmodel((dir / "c.h5").string()), Error);  // a calibration model is not an F-Model

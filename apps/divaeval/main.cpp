@@ -6,6 +6,9 @@
 #include <cstdio>
 #include <filesystem>
 
+#include <cmath>
+
+#include "data/resample.h"
 #include "data/windows.h"
 #include "nn/error.h"
 #include "nn/gemm.h"
@@ -49,6 +52,13 @@ int main(int argc, char** argv) {
   app.add_flag("--oracle-history", oracle_history,
                "condition the L-Model on the ground-truth previous lower body (teacher forcing; the feedback's upper bound)")
       ->excludes("--no-feedback");
+  bool resample = false;
+  std::string perturb;
+  app.add_option("--perturb", perturb,
+                 "perturb the tracker input, e.g. pos_noise=0.002,imu_bias=0.2 (keys as the config's [augment]; one draw "
+                 "per clip)");
+  app.add_flag("--resample", resample,
+               "resample clips at another frame rate to the model's (otherwise they are refused)");
   app.add_option("--threads", threads, "threads")->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   try {
@@ -58,6 +68,14 @@ int main(int argc, char** argv) {
     if (!data.empty()) dc.dir = data;
     const std::string dir = diva::train::ensure_dataset(dc, [](const std::string& s) { std::fprintf(stderr, "%s\n", s.c_str()); });
     std::vector<diva::data::Clip> clips = diva::data::load_split(dir, split);
+    if (!lm.fps_recorded)
+      std::fprintf(stderr, "note: %s does not record its training frame rate (written before it was stored): taken as "
+                   "60 Hz\n", ckpt.c_str());
+    for (auto& c : clips)
+      if (resample && std::abs(c.fps - lm.fps) > 1e-6 * lm.fps) {
+        std::fprintf(stderr, "note: clip %s resampled %g Hz -> %g Hz (the model's rate)\n", c.name.c_str(), c.fps, lm.fps);
+        c = diva::data::resample_clip(c, lm.fps);
+      }
     std::vector<const diva::data::Clip*> ptrs;
     for (const auto& c : clips) ptrs.push_back(&c);
     diva::train::EvalRequest req;
@@ -70,6 +88,10 @@ int main(int argc, char** argv) {
     req.oracle_contacts = oracle_contacts;
     req.oracle_history = oracle_history;
     req.features = lm.config.data.features();
+    req.model_fps = lm.fps;
+    req.perturb = diva::data::parse_perturbation(perturb);
+    req.perturb_seed = seed;
+    if (req.perturb.any()) std::fprintf(stderr, "note: tracker input perturbed: %s\n", req.perturb.describe().c_str());
     if (oracle_contacts && !req.use_contacts)
       throw diva::Error("--oracle-contacts needs a model that reads contacts; " + ckpt +
                         (no_contacts ? " is evaluated with --no-contacts" : " was trained with cvae.use_contacts = false"));

@@ -42,6 +42,7 @@ diva::TrackerOptions to_options(const diva_options* o) {
   t.seed = o->seed;
   t.threads = o->threads;
   t.fps = o->fps;
+  t.resample = o->resample != 0;
   t.max_gap = o->max_gap;
   t.max_forwards_per_push = o->max_forwards_per_push;
   return t;
@@ -73,6 +74,7 @@ void diva_default_options(diva_options* out) {
   out->seed = d.seed;
   out->threads = d.threads;
   out->fps = d.fps;
+  out->resample = d.resample ? 1 : 0;
   out->max_gap = d.max_gap;
   out->max_forwards_per_push = d.max_forwards_per_push;
 }
@@ -165,6 +167,12 @@ diva_status diva_model_step(const diva_tracker* t, int64_t* step) {
   return DIVA_OK;
 }
 
+diva_status diva_model_fps(const diva_tracker* t, double* fps) {
+  if (!t || !fps) return fail(DIVA_ERR_INVALID_ARGUMENT, "diva_model_fps: null argument");
+  *fps = t->tracker.info().fps;
+  return DIVA_OK;
+}
+
 const char* diva_last_error(void) { return t_error.c_str(); }
 
 const char* diva_joint_name(int j) { return diva::Tracker::joint_name(j); }
@@ -175,7 +183,8 @@ static_assert(DIVA_WARMING_UP == diva::kWarmingUp && DIVA_HELD_HEAD == diva::kHe
                   DIVA_HELD_LEFT_HAND == diva::kHeldLeftHand && DIVA_HELD_RIGHT_HAND == diva::kHeldRightHand &&
                   DIVA_RESTARTED == diva::kRestarted && DIVA_REPEATED == diva::kRepeated &&
                   DIVA_NO_TRACKING == diva::kNoTracking && DIVA_MODEL_FALLBACK == diva::kModelFallback &&
-                  DIVA_IGNORED == diva::kIgnored && DIVA_ROTATION_NOT_UNIT == diva::kRotationNotUnit,
+                  DIVA_IGNORED == diva::kIgnored && DIVA_ROTATION_NOT_UNIT == diva::kRotationNotUnit &&
+                  DIVA_RATE_MISMATCH == diva::kRateMismatch,
               "C status bits must equal diva::TrackerStatus");
 static_assert(DIVA_NUM_JOINTS == diva::kTrackerJoints && DIVA_NUM_DEVICES == diva::kTrackerDevices,
               "C sizes must equal the C++ ones");

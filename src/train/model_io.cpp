@@ -1,5 +1,7 @@
 #include "train/model_io.h"
 
+#include <cmath>
+
 #include "nn/checkpoint.h"
 
 namespace diva::train {
@@ -33,8 +35,21 @@ LoadedFModel load_fmodel(const h5::File& f) {
     DIVA_FAIL(f.path(), ": the stored input statistics are unusable: ", e.what());
   }
   if (f.is_dataset("train/mean_pose")) out.mean_pose = f.read<float>("train/mean_pose", {model::kFullDim});
+  if (f.exists("train") && f.has_attr("train", "fps")) {
+    out.fps = f.attr_double("train", "fps");
+    out.fps_recorded = true;
+    DIVA_CHECK(std::isfinite(out.fps) && out.fps > 0 && out.fps <= 10000, f.path(), ": attribute /train fps = ", out.fps,
+               " Hz, expected the training data's frame rate in (0, 10000] (a clip's range)");
+  }
   out.model->eval();
   return out;
+}
+
+void write_training_meta(h5::File& f, double fps) {
+  DIVA_CHECK(std::isfinite(fps) && fps > 0 && fps <= 10000, "write_training_meta: frame rate ", fps,
+             " Hz, expected (0, 10000]");
+  if (!f.exists("train")) f.create_group("train");
+  f.set_attr("train", "fps", fps);
 }
 
 LoadedFModel load_fmodel(const std::string& path) { return load_fmodel(h5::File::open(path)); }

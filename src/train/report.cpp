@@ -81,6 +81,8 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   r.oracle_contacts = req.oracle_contacts;
   r.feedback = req.feedback;
   r.oracle_history = req.oracle_history;
+  for (const data::Clip* c : clips)
+    if (c->partial_body) r.partial_clips.push_back(c->name);
   OnlineOptions oo;
   oo.max_frames = req.max_frames;
   oo.sample_z = req.sample_z;
@@ -90,7 +92,24 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   oo.oracle_contacts = req.oracle_contacts;
   oo.oracle_history = req.oracle_history;
   oo.features = req.features;
+  oo.model_fps = req.model_fps;
+  oo.perturb = req.perturb;
+  oo.perturb_seed = req.perturb_seed;
   oo.mean_pose = req.mean_pose;
+  // The predicted skeletons first: a clip without calibration poses stops here, before
+  // minutes of evaluation.
+  OnlineOptions oc = oo;
+  if (req.calib) {
+    oc.mean_pose.clear();
+    double err = 0;
+    int n = 0;
+    for (const data::Clip* c : clips) {
+      oc.skeletons.push_back(predict_skeleton(*req.calib, *c));
+      for (int j = 1; j < model::kNumSegments; ++j, ++n)
+        err += std::abs(oc.skeletons.back().row(j).norm() - c->offsets.row(j).norm()) * 100.0;
+    }
+    r.calib_bone_error_cm = err / std::max(n, 1);
+  }
   if (req.progress) oo.on_clip_done = [&](int d, int n) { req.progress("ground-truth skeleton", d, n); };
   if (req.trace_clip >= 0) {
     DIVA_CHECK(req.trace_clip < int(clips.size()), "evaluate_clips: trace clip ", req.trace_clip, " of ", clips.size(),
@@ -107,6 +126,7 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   }
   OnlineResult res = evaluate_online(model, clips, oo);
   r.frames = res.frames;
+  r.skipped = res.skipped;
   r.category_names = res.category_names;
   r.blend = res.blend.result();
   r.proj = res.proj.result();
@@ -115,16 +135,6 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   r.by_category = res.blend.by_category();
   r.by_segment = res.blend.by_segment();
   if (req.calib) {
-    OnlineOptions oc = oo;
-    oc.mean_pose.clear();
-    double err = 0;
-    int n = 0;
-    for (const data::Clip* c : clips) {
-      oc.skeletons.push_back(predict_skeleton(*req.calib, *c));
-      for (int j = 1; j < model::kNumSegments; ++j, ++n)
-        err += std::abs(oc.skeletons.back().row(j).norm() - c->offsets.row(j).norm()) * 100.0;
-    }
-    r.calib_bone_error_cm = err / std::max(n, 1);
     if (req.progress) oc.on_clip_done = [&](int d, int k) { req.progress("calibrated skeleton", d, k); };
     r.calibrated = evaluate_online(model, clips, oc).blend.result();
     r.has_calibrated = true;
@@ -169,7 +179,19 @@ std::string format_report(const EvalReport& r) {
     << (r.oracle_contacts ? ", ground-truth contacts condition the L-Model" : "")
     << (r.oracle_history ? ", ground-truth previous lower body (teacher forcing)"
                          : r.feedback ? "" : ", no lower-body feedback (zero history)")
-    << "\n\n";
+    << "\n";
+  auto list = [](const std::vector<std::string>& v) {
+    std::string s;
+    for (const std::string& x : v) s += (s.empty() ? "" : ", ") + x;
+    return s;
+  };
+  if (!r.skipped.empty())
+    o << "note: " << r.skipped.size() << " clips shorter than one window (30 frames) are not evaluated: "
+      << list(r.skipped) << "\n";
+  if (!r.partial_clips.empty())
+    o << "note: " << r.partial_clips.size() << " partial-body clips (imported with --allow-partial; their missing "
+      << "half is MVN's estimate, not ground truth): " << list(r.partial_clips) << "\n";
+  o << "\n";
   const std::vector<std::string> t2 = {"MPPE",  "MPRE",  "MJPE",  "MJRE",  "ContAcc",
                                        "ContPrior", "MUJPE", "MUJRE", "MLJPE", "MLJRE"};
   o << "Table 2 layout (cm, deg, %):\n" << header(t2);
@@ -247,6 +269,11 @@ void write_report_json(const std::string& path, const EvalReport& r) {
     << ",\n  \"baseline_mean_pose\": " << json_metrics(r.baseline);
   if (r.has_calibrated)
     f << ",\n  \"calibrated\": " << json_metrics(r.calibrated) << ",\n  \"calib_bone_error_cm\": " << r.calib_bone_error_cm;
+  for (const auto& [key, names] : {std::pair{"skipped_short_clips", &r.skipped}, {"partial_body_clips", &r.partial_clips}}) {
+    f << ",\n  \"" << key << "\": [";
+    for (size_t i = 0; i < names->size(); ++i) f << (i ? ", " : "") << json_str((*names)[i]);
+    f << "]";
+  }
   f << ",\n  \"by_category\": {";
   bool first = true;
   for (const auto& [c, m] : r.by_category) {

@@ -23,6 +23,7 @@
 #include "nn/ops/shape.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
+#include "train/model_io.h"
 
 namespace diva::train {
 
@@ -219,7 +220,9 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;
   wo.features = cfg.data.features();
+  wo.augment = cfg.augment;
   data::WindowDataset ds(train_clips, wo);
+  if (cfg.augment.any()) log("data: augmenting the tracker input per window: " + cfg.augment.describe());
   DIVA_CHECK(ds.size() >= cfg.train.batch, "training set has ", ds.size(), " windows, fewer than one batch of ",
              cfg.train.batch);
   log("data: " + std::to_string(train_clips.size()) + " training clips, " + std::to_string(ds.size()) +
@@ -285,6 +288,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       f.write("train/mean_pose", mean_pose.data(), {data::kFullDim});
       f.set_attr("train", "best_mjpe", best_mjpe);
       f.set_attr("train", "seconds", train_seconds);
+      write_training_meta(f, ds.fps());
     });
   };
 

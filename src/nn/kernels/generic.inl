@@ -16,6 +16,18 @@ using V = typename S::V;
 constexpr int W = S::W;
 constexpr int G16 = 16 / W;  // registers of 16 logical lanes
 static_assert(kPanel % W == 0 && 16 % W == 0, "panels and 16-lane sums are whole registers");
+// The register blocks' loops (fixed trip counts up to 64) are unrolled completely before
+// scalar replacement sees the accumulator arrays; otherwise the arrays stay on the stack:
+// GCC 12 for AArch64 stored all of acc[R][NV] at every k (read in the disassembly: 8 stp
+// per 16 fmla at 4 x 16), and the FMA peak loop's 24 chains (more than GCC unrolls by
+// itself) ran from memory at a third of the AVX-512 peak.
+#if defined(__clang__)
+#define DIVA_UNROLL _Pragma("unroll")
+#elif defined(__GNUC__)
+#define DIVA_UNROLL _Pragma("GCC unroll 64")
+#else
+#define DIVA_UNROLL
+#endif
 
 inline int64_t imin(int64_t a, int64_t b) { return a < b ? a : b; }
 inline int64_t imax(int64_t a, int64_t b) { return a > b ? a : b; }
@@ -84,10 +96,10 @@ inline void packed_block(int64_t K, const float* A, int64_t lda, const float* P,
                          bool from_c, const float* bias, int64_t cols, float* C, int64_t ldc) {
   constexpr int NV = int(kPanel / W);
   int64_t nv[NV];  // valid lanes of each register of the panel
-  for (int v = 0; v < NV; ++v) nv[v] = imax(0, imin(W, cols - int64_t(v) * W));
+  DIVA_UNROLL for (int v = 0; v < NV; ++v) nv[v] = imax(0, imin(W, cols - int64_t(v) * W));
   V acc[R][NV];
-  for (int r = 0; r < R; ++r)
-    for (int v = 0; v < NV; ++v) {
+  DIVA_UNROLL for (int r = 0; r < R; ++r)
+    DIVA_UNROLL for (int v = 0; v < NV; ++v) {
       if (from_c)
         acc[r][v] = nv[v] == W ? S::load(C + r * ldc + v * W) : S::load_n(C + r * ldc + v * W, nv[v]);
       else if (bias)
@@ -99,14 +111,14 @@ inline void packed_block(int64_t K, const float* A, int64_t lda, const float* P,
     if (k < fetch)
       for (int64_t o = 0; o < kPanel; o += 16) S::prefetch_l2(next + kPanel * k + o);
     V p[NV];
-    for (int v = 0; v < NV; ++v) p[v] = S::load_aligned(P + kPanel * k + v * W);
-    for (int r = 0; r < R; ++r) {
+    DIVA_UNROLL for (int v = 0; v < NV; ++v) p[v] = S::load_aligned(P + kPanel * k + v * W);
+    DIVA_UNROLL for (int r = 0; r < R; ++r) {
       const V a = S::set1(A[r * lda + k]);
-      for (int v = 0; v < NV; ++v) acc[r][v] = S::fma(a, p[v], acc[r][v]);
+      DIVA_UNROLL for (int v = 0; v < NV; ++v) acc[r][v] = S::fma(a, p[v], acc[r][v]);
     }
   }
-  for (int r = 0; r < R; ++r)
-    for (int v = 0; v < NV; ++v) {
+  DIVA_UNROLL for (int r = 0; r < R; ++r)
+    DIVA_UNROLL for (int v = 0; v < NV; ++v) {
       if (nv[v] == W)
         S::store(C + r * ldc + v * W, acc[r][v]);
       else if (nv[v] > 0)
@@ -173,36 +185,36 @@ inline void dot_block(int64_t K, const float* A, int64_t lda, int mr, const floa
                       float alpha, float beta, float* C, int64_t ldc) {
   const float* a[kDotRows];
   const float* w[kDotCols];
-  for (int i = 0; i < kDotRows; ++i) a[i] = A + (i < mr ? i : mr - 1) * lda;
-  for (int j = 0; j < kDotCols; ++j) w[j] = Wm + (j < nr ? j : nr - 1) * ldw;
+  DIVA_UNROLL for (int i = 0; i < kDotRows; ++i) a[i] = A + (i < mr ? i : mr - 1) * lda;
+  DIVA_UNROLL for (int j = 0; j < kDotCols; ++j) w[j] = Wm + (j < nr ? j : nr - 1) * ldw;
   V acc[kDotRows][kDotCols][G16];
-  for (int i = 0; i < kDotRows; ++i)
-    for (int j = 0; j < kDotCols; ++j)
-      for (int g = 0; g < G16; ++g) acc[i][j][g] = S::zero();
+  DIVA_UNROLL for (int i = 0; i < kDotRows; ++i)
+    DIVA_UNROLL for (int j = 0; j < kDotCols; ++j)
+      DIVA_UNROLL for (int g = 0; g < G16; ++g) acc[i][j][g] = S::zero();
   int64_t k = 0;
   for (; k + 16 <= K; k += 16)
-    for (int g = 0; g < G16; ++g) {
+    DIVA_UNROLL for (int g = 0; g < G16; ++g) {
       V wv[kDotCols];
-      for (int j = 0; j < kDotCols; ++j) wv[j] = S::load(w[j] + k + g * W);
-      for (int i = 0; i < kDotRows; ++i) {
+      DIVA_UNROLL for (int j = 0; j < kDotCols; ++j) wv[j] = S::load(w[j] + k + g * W);
+      DIVA_UNROLL for (int i = 0; i < kDotRows; ++i) {
         const V av = S::load(a[i] + k + g * W);
-        for (int j = 0; j < kDotCols; ++j) acc[i][j][g] = S::fma(av, wv[j], acc[i][j][g]);
+        DIVA_UNROLL for (int j = 0; j < kDotCols; ++j) acc[i][j][g] = S::fma(av, wv[j], acc[i][j][g]);
       }
     }
   if (k < K)  // the tail: lanes past K are zero on both sides, adding zero products
-    for (int g = 0; g < G16; ++g) {
+    DIVA_UNROLL for (int g = 0; g < G16; ++g) {
       const int64_t n = imax(0, imin(W, K - k - g * W));
       V wv[kDotCols];
-      for (int j = 0; j < kDotCols; ++j) wv[j] = S::load_n(w[j] + k + g * W, n);
-      for (int i = 0; i < kDotRows; ++i) {
+      DIVA_UNROLL for (int j = 0; j < kDotCols; ++j) wv[j] = S::load_n(w[j] + k + g * W, n);
+      DIVA_UNROLL for (int i = 0; i < kDotRows; ++i) {
         const V av = S::load_n(a[i] + k + g * W, n);
-        for (int j = 0; j < kDotCols; ++j) acc[i][j][g] = S::fma(av, wv[j], acc[i][j][g]);
+        DIVA_UNROLL for (int j = 0; j < kDotCols; ++j) acc[i][j][g] = S::fma(av, wv[j], acc[i][j][g]);
       }
     }
-  for (int i = 0; i < mr; ++i)
-    for (int j = 0; j < nr; ++j) {
+  DIVA_UNROLL for (int i = 0; i < mr; ++i)
+    DIVA_UNROLL for (int j = 0; j < nr; ++j) {
       alignas(64) float lanes[16];
-      for (int g = 0; g < G16; ++g) S::store(lanes + g * W, acc[i][j][g]);
+      DIVA_UNROLL for (int g = 0; g < G16; ++g) S::store(lanes + g * W, acc[i][j][g]);
       const float r = alpha * tree16(lanes);
       float* c = C + i * ldc + j;
       *c = beta == 0.0f ? r : __builtin_fmaf(beta, *c, r);
@@ -510,7 +522,7 @@ double fma_peak(int64_t iters) {
   for (int i = 0; i < kPeakChains; ++i) acc[i] = S::set1(1e-3f * float(i));
   const V a = S::set1(0.9999999f), b = S::set1(1e-7f);
   for (int64_t it = 0; it < iters; ++it)
-    for (int i = 0; i < kPeakChains; ++i) acc[i] = S::fma(acc[i], a, b);
+    DIVA_UNROLL for (int i = 0; i < kPeakChains; ++i) acc[i] = S::fma(acc[i], a, b);
   double sum = 0;
   alignas(64) float lanes[16];
   for (int i = 0; i < kPeakChains; ++i) {

@@ -1,8 +1,12 @@
 // The ARM64 NEON kernels (AdvSIMD is part of every ARMv8-A core, so this file needs no
 // extra flags): generic.inl's kernels at the register blocks that fit 32 registers of 4
-// floats. The packed product's 6 x 16 block is 24 accumulators, 4 panel loads and one
-// broadcast (ld1r) per k (29 registers); the small product's 2 x 2 block of 16-lane sums
-// is 16 accumulators.
+// floats. The packed product's 4 x 16 block is 16 accumulators, 4 panel registers and 4
+// values of A per k (24 registers). Per k, GCC 12 -O3 emits 2 ldp (the panel row), 4 ldr
+// (A), 16 fmla by element and 3 loop instructions: 26 instructions for 128 FLOPs, nothing
+// on the stack (bench/README.md, "NEON"). 6 x 16 would need 34 registers: GCC then kept
+// two accumulators on the stack (a load and a store of each per k). 16 independent FMA
+// chains cover a 4-cycle fmla latency on 4 pipes. The small product's 2 x 2 block of
+// 16-lane sums is 16 accumulators.
 #include "nn/kernels/kernels.h"
 
 #if defined(__aarch64__)
@@ -12,7 +16,7 @@ namespace diva::nn::kernels {
 namespace {
 
 constexpr int64_t kPanel = 16;
-constexpr int kBlockRows = 6;
+constexpr int kBlockRows = 4;
 constexpr int kDotRows = 2, kDotCols = 2;
 
 #include "nn/kernels/simd_neon.inl"

@@ -6,7 +6,7 @@ struct F32 {
   using V = float32x4_t;
   static constexpr int W = 4;
   static constexpr int kRegisters = 32;
-  static constexpr const char* kDescribe = "ARM64 NEON (AdvSIMD), 6 x 16 register blocks";
+  static constexpr const char* kDescribe = "ARM64 NEON (AdvSIMD), 4 x 16 register blocks";
 
   static inline V zero() { return vdupq_n_f32(0.0f); }
   static inline V set1(float x) { return vdupq_n_f32(x); }

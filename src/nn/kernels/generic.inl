@@ -211,8 +211,8 @@ inline void dot_block(int64_t K, const float* A, int64_t lda, int mr, const floa
         DIVA_UNROLL for (int j = 0; j < kDotCols; ++j) acc[i][j][g] = S::fma(av, wv[j], acc[i][j][g]);
       }
     }
-  DIVA_UNROLL for (int i = 0; i < mr; ++i)
-    DIVA_UNROLL for (int j = 0; j < nr; ++j) {
+  for (int i = 0; i < mr; ++i)
+    for (int j = 0; j < nr; ++j) {
       alignas(64) float lanes[16];
       DIVA_UNROLL for (int g = 0; g < G16; ++g) S::store(lanes + g * W, acc[i][j][g]);
       const float r = alpha * tree16(lanes);

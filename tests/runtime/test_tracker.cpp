@@ -349,6 +349,7 @@ TEST_CASE("runtime: other input rates are resampled onto the model's clock when 
       }
     }
     CHECK(refused >= int(frames.size() / 2) - 5);  // all but the first pushes, before 4 intervals are known
+    CHECK((flags & kRateMismatch) != 0);
     Tracker ok = make();
     nn::Rng rng(5);
     for (size_t t = 0; t < frames.size(); ++t) {

@@ -69,16 +69,24 @@ double json_number(const std::string& s, const std::string& key) {
 int main(int argc, char** argv) {
   std::string threads = "1,2", checkpoint;
   int windows = 300, rounds = 5;
-  for (int i = 1; i + 1 < argc; i += 2) {
+  const char* usage = "usage: bench_onnx [--threads 1,2] [--windows N] [--rounds N] [--checkpoint PATH]\n";
+  // Every option takes a value; --help (or -h) prints the usage and runs nothing.
+  for (int i = 1; i < argc; i += 2) {
     const std::string k = argv[i];
-    if (k == "--threads") threads = argv[i + 1];
-    else if (k == "--windows") windows = std::max(10, std::atoi(argv[i + 1]));
-    else if (k == "--rounds") rounds = std::max(1, std::atoi(argv[i + 1]));
-    else if (k == "--checkpoint") checkpoint = argv[i + 1];
-    else {
-      std::fprintf(stderr, "usage: bench_onnx [--threads 1,2] [--windows N] [--rounds N] [--checkpoint PATH]\n");
+    if (k == "--help" || k == "-h") {
+      std::printf("%s", usage);
+      return 0;
+    }
+    const bool known = k == "--threads" || k == "--windows" || k == "--rounds" || k == "--checkpoint";
+    if (!known || i + 1 >= argc) {
+      std::fprintf(stderr, "bench_onnx: %s %s\n%s", k.c_str(), known ? "needs a value" : "is not an option", usage);
       return 2;
     }
+    const char* v = argv[i + 1];
+    if (k == "--threads") threads = v;
+    else if (k == "--windows") windows = std::max(10, std::atoi(v));
+    else if (k == "--rounds") rounds = std::max(1, std::atoi(v));
+    else checkpoint = v;
   }
   const char* env = std::getenv("DIVA_NODE");
   const std::string node = env && *env ? env : "node";

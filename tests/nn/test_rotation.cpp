@@ -66,9 +66,14 @@ TEST_CASE("rotmat_mul, rotmat_apply, rotmat_transpose: values and broadcasting",
     for (int q = 0; q < 4; ++q)
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j) {
-          double s = 0;
-          for (int k = 0; k < 3; ++k) s += a.get(p * 9 + i * 3 + k) * b.get(q * 9 + k * 3 + j);
-          REQUIRE(c.get(((p * 4 + q) * 3 + i) * 3 + j) == Approx(s).epsilon(1e-14));
+          double s = 0, mag = 0;
+          for (int k = 0; k < 3; ++k) {
+            s += a.get(p * 9 + i * 3 + k) * b.get(q * 9 + k * 3 + j);
+            mag += std::abs(a.get(p * 9 + i * 3 + k) * b.get(q * 9 + k * 3 + j));
+          }
+          // A 3-term dot product's rounding is bounded by its terms, not by the (possibly
+          // cancelled) sum: a compiler may fuse a * b + c where the CPU has FMA (ARM64).
+          REQUIRE(std::abs(c.get(((p * 4 + q) * 3 + i) * 3 + j) - s) <= 1e-15 * mag);
         }
   // Per-joint rotations (J, 3, 3) applied to a batch of points (B, J, 3).
   Tensor Rj = ops::rot6d_to_matrix(rand64({5, 6}, 4)), v = rand64({2, 5, 3}, 5);
@@ -77,9 +82,12 @@ TEST_CASE("rotmat_mul, rotmat_apply, rotmat_transpose: values and broadcasting",
   for (int bb = 0; bb < 2; ++bb)
     for (int j = 0; j < 5; ++j)
       for (int i = 0; i < 3; ++i) {
-        double s = 0;
-        for (int k = 0; k < 3; ++k) s += Rj.get(j * 9 + i * 3 + k) * v.get((bb * 5 + j) * 3 + k);
-        REQUIRE(w.get((bb * 5 + j) * 3 + i) == Approx(s).epsilon(1e-14));
+        double s = 0, mag = 0;
+        for (int k = 0; k < 3; ++k) {
+          s += Rj.get(j * 9 + i * 3 + k) * v.get((bb * 5 + j) * 3 + k);
+          mag += std::abs(Rj.get(j * 9 + i * 3 + k) * v.get((bb * 5 + j) * 3 + k));
+        }
+        REQUIRE(std::abs(w.get((bb * 5 + j) * 3 + i) - s) <= 1e-15 * mag);
       }
   // A large batch takes the threaded path and agrees with the per-matrix result.
   Tensor big = ops::rot6d_to_matrix(rand64({256, 29, 6}, 6));

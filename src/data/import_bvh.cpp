@@ -32,6 +32,7 @@ struct BvhJoint {
   Vec3 offset = Vec3::Zero();
   std::vector<std::string> channels;
   int first_channel = 0;
+  bool has_channels = false;  // one CHANNELS line per joint: its values are contiguous in a frame
   bool end_site = false;
 };
 
@@ -115,6 +116,11 @@ Clip import_bvh(const std::string& path, const ImportOptions& opt, ImportReport*
                  count, " channels, expected 0..6");
       const int n = int(count);
       BvhJoint& j = joints[size_t(stack.back())];
+      // Found by fuzz_bvh: a second CHANNELS line moved the joint's first channel past its
+      // earlier ones, and a frame was read beyond its values (heap overflow).
+      DIVA_CHECK(!j.has_channels, "import_bvh: ", path, ": line ", tk.line, ": joint '", j.name,
+                 "' has a second CHANNELS line, expected one");
+      j.has_channels = true;
       j.first_channel = channels;
       for (int i = 0; i < n; ++i) {
         const std::string c = tk.expect_any();

@@ -364,6 +364,10 @@ TEST_CASE("bvh: wrong names, hierarchy and numbers are errors", "[import]") {
   CHECK_THROWS_WITH(import_bvh(variant("CHANNELS 3", "CHANNELS 3016670000", "channels.bvh")),
                     Catch::Contains("3.01667e+09 channels, expected 0..6"));
   CHECK_THROWS_WITH(import_bvh(variant("CHANNELS 3", "CHANNELS 2.5", "channels2.bvh")), Catch::Contains("channels"));
+  // Found by fuzz_bvh (this session's 10^6-execution run): a joint with two CHANNELS lines
+  // read its frame values past the end of the row (ASan: heap-buffer-overflow).
+  CHECK_THROWS_WITH(import_bvh(variant("CHANNELS 3", "CHANNELS 1 Xrotation\n    CHANNELS 3", "channels3.bvh")),
+                    Catch::Contains("a second CHANNELS line, expected one"));
   {
     const std::string p = tmp_path("short.bvh");
     std::ofstream(p) << text.substr(0, text.rfind(' ', text.size() - 200));  // ends between two numbers

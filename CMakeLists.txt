@@ -229,6 +229,15 @@ if(DIVA_BUILD_TESTS)
     PASS_REGULAR_EXPRESSION "ablations: all tables printed" FAIL_REGULAR_EXPRESSION "missing|divaeval failed|divatrain: error|awk: ")
 endif()
 
+# The headset-perturbation study's miniature (scripts/augment_study.sh --mini): both
+# variants train a few steps and are evaluated under every perturbation.
+if(DIVA_BUILD_TESTS)
+  add_test(NAME augment_study_mini
+    COMMAND bash ${DIVA_ROOT}/scripts/augment_study.sh --mini --threads 1 --out ${DIVA_BUILD_ROOT}/augment_study)
+  set_tests_properties(augment_study_mini PROPERTIES ENVIRONMENT "DIVA_BIN=${DIVA_BUILD_ROOT}"
+    PASS_REGULAR_EXPRESSION "augment_study: table printed" FAIL_REGULAR_EXPRESSION "divatrain: error|divaeval: error|awk: ")
+endif()
+
 if(TARGET bench_latency)
   target_compile_definitions(bench_latency PRIVATE DIVA_BENCH_SOURCE_DIR="${DIVA_ROOT}")
   # --help prints the usage and runs nothing (issue 18: it used to run the whole benchmark).

@@ -53,12 +53,20 @@ int main(int argc, char** argv) {
   x->add_option("output", exp_out, "output .mvnx or .bvh")->required();
   x->add_option("--mvnx-version", exp.version, "MVNX version: 4 (MVN v4 segment frames) or 3 (v3-style arm frames)")
       ->check(CLI::IsMember({3, 4}));
+  bool exp_no_acc = false;
+  x->add_flag("--no-acceleration", exp_no_acc,
+              "leave out sensorFreeAcceleration (a positions-and-orientations export; convert derives it)");
 
   std::string cmp_a, cmp_b;
   auto* cmp = app.add_subcommand("compare", "distribution distances between two datasets (speeds, accelerations, step "
                                             "frequency, joint angles, contacts)");
   cmp->add_option("A", cmp_a, "a dataset folder (manifest.tsv, or any folder of .h5 clips) or one clip")->required();
   cmp->add_option("B", cmp_b, "the same for the other side")->required();
+
+  std::string mig_in, mig_out;
+  auto* mig = app.add_subcommand("migrate", "re-express a clip of an older body convention in MVN v4's (docs/FORMAT.md)");
+  mig->add_option("input", mig_in, "clip .h5 of an older body convention")->required()->check(CLI::ExistingFile);
+  mig->add_option("output", mig_out, "output clip .h5 (may be the input)")->required();
 
   std::string man_dir;
   std::vector<std::string> man_test, man_val;
@@ -86,6 +94,7 @@ int main(int argc, char** argv) {
       std::printf("wrote %s: %lld frames at %.2f Hz\n", conv_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
     } else if (*x) {
       const Clip clip = read_clip(exp_in);
+      exp.accelerations = !exp_no_acc;
       export_file(exp_out, clip, exp);
       std::printf("wrote %s: %lld frames at %.2f Hz\n", exp_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
     } else if (*cmp) {
@@ -113,6 +122,12 @@ int main(int argc, char** argv) {
       for (const auto& c : b) pb.push_back(&c);
       const DatasetStats sa = dataset_stats(pa), sb = dataset_stats(pb);
       std::cout << format_comparison(compare_datasets(sa, sb), cmp_a, cmp_b, sa, sb);
+    } else if (*mig) {
+      ReadOptions ro;
+      ro.migrate = true;
+      const Clip clip = read_clip(mig_in, ro);
+      write_clip(mig_out, clip);
+      std::printf("wrote %s in body convention %d (MVN v4 segment frames)\n", mig_out.c_str(), diva::model::kBodyConvention);
     } else if (*m) {
       const auto entries = build_manifest(man_dir, man_test, man_val);
       int n[3] = {0, 0, 0};

@@ -89,6 +89,7 @@ int main(int argc, char** argv) {
     req.oracle_history = oracle_history;
     req.features = lm.config.data.features();
     req.model_fps = lm.fps;
+    req.body_convention = lm.body_convention;
     req.perturb = diva::data::parse_perturbation(perturb);
     req.perturb_seed = seed;
     if (req.perturb.any()) std::fprintf(stderr, "note: tracker input perturbed: %s\n", req.perturb.describe().c_str());

@@ -25,13 +25,13 @@ using namespace diva;
 
 // `fps`: the training data's rate (an untrained model declares the generator's 60 Hz).
 void save_fmodel(const std::string& out, const model::FModel& m, const train::TrainConfig& cfg, int64_t step,
-                 const std::vector<float>& mean_pose, double fps) {
+                 const std::vector<float>& mean_pose, double fps, int body_convention) {
   nn::CheckpointInfo info;
   info.step = step;
   info.config = cfg.to_toml();
   nn::save_checkpoint(out, m, nullptr, info, [&](h5::File& f) {
     if (!mean_pose.empty()) f.write("train/mean_pose", mean_pose.data(), {model::kFullDim});
-    train::write_training_meta(f, fps);
+    train::write_training_meta(f, fps, body_convention);
   });
 }
 
@@ -41,7 +41,7 @@ int random_fmodel(const std::string& config, const std::string& out, const char*
   nn::Rng rng(cfg.train.seed);
   model::FModel m(cfg.net, rng);
   m.eval();
-  save_fmodel(out, m, cfg, 0, {}, 60.0);
+  save_fmodel(out, m, cfg, 0, {}, 60.0, model::kBodyConvention);
   std::printf("diva_embedtool: untrained F-Model (%s config, %lld parameters, seed %llu) -> %s\n", cfg.name.c_str(),
               static_cast<long long>(m.num_parameters()), static_cast<unsigned long long>(cfg.train.seed), out.c_str());
   return 0;
@@ -53,14 +53,14 @@ int random_calib(const std::string& config, const std::string& out) {
   model::CalibModel m(cfg.calib.hidden, rng);
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
-  nn::save_checkpoint(out, m, nullptr, info);
+  nn::save_checkpoint(out, m, nullptr, info, [](h5::File& f) { train::write_calib_meta(f); });
   std::printf("diva_embedtool: untrained calibration model -> %s\n", out.c_str());
   return 0;
 }
 
 int slim(const std::string& in, const std::string& out) {
   const train::LoadedFModel lm = train::load_fmodel(in);
-  save_fmodel(out, *lm.model, lm.config, lm.step, lm.mean_pose, lm.fps);
+  save_fmodel(out, *lm.model, lm.config, lm.step, lm.mean_pose, lm.fps, lm.body_convention);
   std::printf("diva_embedtool: %s (step %lld) -> %s without optimizer state\n", in.c_str(),
               static_cast<long long>(lm.step), out.c_str());
   return 0;

@@ -136,6 +136,12 @@ void validate_clip(const Clip& c, const std::string& where) {
   }
   DIVA_CHECK(c.offsets.row(model::RightUpperLeg).norm() > 1e-3 && c.offsets.row(model::Head).norm() > 1e-3,
              where, ": skeleton offsets are zero, expected the subject's bone offsets");
+  {
+    const model::ConventionCheck cc = model::check_convention(c.offsets);
+    DIVA_CHECK(cc.ok, where, ": the offset of ", model::segment_names()[size_t(cc.segment)], " points ", cc.angle_deg,
+               " degrees from its direction in the MVN v4 T-pose (at most ", cc.tolerance_deg,
+               "): the orientations are not in the body convention of docs/FORMAT.md (identity = T-pose)");
+  }
   DIVA_CHECK(c.subject_height == 0.0 || (c.subject_height > 0.5 && c.subject_height < 2.6), where,
              ": subject height ", c.subject_height, " m, expected metres in (0.5, 2.6) or 0 when unknown");
   double max_abs = 0;
@@ -171,6 +177,7 @@ void write_clip(const std::string& path, const Clip& c) {
     f.set_attr("/", "acc_derived", int64_t(c.acc_derived));
     f.set_attr("/", "contacts_derived", int64_t(c.contacts_derived));
     f.set_attr("/", "partial_body", int64_t(c.partial_body));
+    f.set_attr("/", "body_convention", int64_t(model::kBodyConvention));
     f.set_attr("/", "units", std::string("m, m/s^2, quaternion w,x,y,z body->world, Y up"));
 
     std::vector<std::string> names(model::segment_names().begin(), model::segment_names().end());
@@ -200,7 +207,7 @@ void write_clip(const std::string& path, const Clip& c) {
   });
 }
 
-Clip read_clip(const std::string& path) {
+Clip read_clip(const std::string& path, const ReadOptions& opt) {
   h5::File f = h5::File::open(path);
   const std::string where = "clip " + path;
   DIVA_CHECK(f.has_attr("/", "format") && f.attr_string("/", "format") == kClipFormatName, where,
@@ -260,6 +267,14 @@ Clip read_clip(const std::string& path) {
   if (f.exists("calibration")) {
     c.calib_positions = f.read<double>("calibration/positions", {kNumCalibrationPoses, J, 3});
     c.calib_orientations = f.read<double>("calibration/orientations", {kNumCalibrationPoses, J, 4});
+  }
+  const int64_t convention = f.has_attr("/", "body_convention") ? f.attr_int("/", "body_convention") : 1;
+  DIVA_CHECK(convention <= model::kBodyConvention, where, ": body_convention ", convention, ", this build knows up to ",
+             model::kBodyConvention);
+  if (convention != model::kBodyConvention) {
+    DIVA_CHECK(opt.migrate, where, ": written in body convention ", convention, " (before MVN v4 segment frames, "
+               "docs/FORMAT.md); migrate it with divadata migrate, regenerate it (divadata gen) or re-convert it");
+    migrate_clip(c, int(convention));
   }
   validate_clip(c, where);
   return c;

@@ -101,9 +101,24 @@ struct Clip {
 void validate_clip(const Clip& clip, const std::string& where);
 
 // Writes atomically (temp file + rename); validates first, so no invalid clip reaches disk.
+// Every clip is in the current body convention (model::kBodyConvention, recorded as the
+// root attribute body_convention).
 void write_clip(const std::string& path, const Clip& clip);
+struct ReadOptions {
+  // A clip of an older body convention (no body_convention attribute: 1) is refused with
+  // a message, or re-expressed in the current one (migrate_clip) when this is set.
+  bool migrate = false;
+};
 // Reads and validates; every problem is one diva::Error naming the file and the dataset.
-Clip read_clip(const std::string& path);
+Clip read_clip(const std::string& path, const ReadOptions& opt = {});
+
+// Re-expresses a clip written in body convention `from` in the current one, in place
+// (src/data/convention.cpp), and says what it did. Convention 1 clips come in two kinds:
+// generated ones, whose arm frames hung the arms down at identity (their orientations and
+// arm offsets are turned into MVN v4's), and clips converted from MVN v4 files or T-pose
+// BVH, already in v4's frames (only their stamp changes). Which one a clip is, its
+// offsets tell; a clip that follows neither is refused (re-convert it from its source).
+std::string migrate_clip(Clip& clip, int from);
 
 // Re-expresses a whole clip under a rigid motion about the vertical: p -> R p + t with R
 // a yaw rotation and t horizontal (used for augmentation and invariance tests).

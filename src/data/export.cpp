@@ -68,7 +68,7 @@ void write_mvnx(const std::string& path, const Clip& c, const MvnxExportOptions&
   for (int j = 0; j < J; ++j) C[size_t(j)] = opt.version == 3 ? model::mvn_v3_frame(j) : Mat3(Mat3::Identity());
   std::array<Quat, J> Cq;
   for (int j = 0; j < J; ++j) Cq[size_t(j)] = model::matrix_to_quat(C[size_t(j)]);
-  const bool acc = !c.acc_derived, contacts = !c.contacts_derived;
+  const bool acc = opt.accelerations && !c.acc_derived, contacts = !c.contacts_derived;
   write_text_atomically(path, "write_mvnx", [&](std::ostream& f) {
     f << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
     f << "<mvnx version=\"" << opt.version << "\" xmlns=\"http://www.xsens.com/mvn/mvnx\">\n";

@@ -13,6 +13,9 @@ struct MvnxExportOptions {
   // 3: the same motion in v3-style segment frames (model::mvn_v3_frame): every
   //    orientation and the calibration frames turned by C_j, as a v3 file's would be.
   int version = 4;
+  // false: leave out <sensorFreeAcceleration> even when the clip's accelerations were
+  // measured (an export of positions and orientations only, which the importer derives).
+  bool accelerations = true;
 };
 
 // MVNX (XML, Xsens Z-up frame, x forward, y left): <mvnx version>, <subject frameRate

@@ -1,6 +1,7 @@
 // BVH import (Xsens MVN naming, cm, Y up): a hierarchy of 23 joints that map one to one
 // onto the segments. Rotations follow each joint's CHANNELS order, R = R_c1 R_c2 R_c3.
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cmath>
 #include <fstream>
@@ -69,6 +70,65 @@ struct Tokens {
     return v;
   }
 };
+
+// The rotation taking unit a onto unit b about a x b (any perpendicular axis for opposites).
+Mat3 rotation_between(const Vec3& a, const Vec3& b) {
+  const Vec3 ax = a.cross(b);
+  const double c = std::clamp(a.dot(b), -1.0, 1.0);
+  if (ax.norm() < 1e-9) {
+    if (c > 0) return Mat3::Identity();
+    const Vec3 p = std::abs(a.x()) < 0.9 ? Vec3(a.cross(Vec3::UnitX())) : Vec3(a.cross(Vec3::UnitY()));
+    return model::axis_angle(p.normalized(), 3.14159265358979323846);
+  }
+  return model::axis_angle(ax.normalized(), std::acos(c));
+}
+
+// Per segment, C with C o_child along the convention's direction of its child's bone. In
+// MVN v4's T-pose the spine, the arms and the legs are straight along the axes, so their
+// frames are turned whenever the rest offset is off that axis (by more than 0.5 degrees:
+// an A-pose or arms-down rest, a leaning spine); the foot only when its toe is further off
+// than the convention allows (toes point forward and down by the subject's anatomy). The
+// pelvis and the shoulders keep the file's frames; leaves take their parent's.
+std::array<Mat3, kNumSegments> rest_frames(const model::Offsets& off) {
+  using namespace model;
+  constexpr double kDeg = 3.14159265358979323846 / 180.0;
+  auto child_of = [](int j) -> int {
+    switch (j) {
+      case L5: return L3;
+      case L3: return T12;
+      case T12: return T8;
+      case T8: return Neck;
+      case Neck: return Head;
+      case RightUpperArm: return RightForeArm;
+      case RightForeArm: return RightHand;
+      case LeftUpperArm: return LeftForeArm;
+      case LeftForeArm: return LeftHand;
+      case RightUpperLeg: return RightLowerLeg;
+      case RightLowerLeg: return RightFoot;
+      case RightFoot: return RightToe;
+      case LeftUpperLeg: return LeftLowerLeg;
+      case LeftLowerLeg: return LeftFoot;
+      case LeftFoot: return LeftToe;
+      default: return -1;
+    }
+  };
+  std::array<Mat3, kNumSegments> C;
+  for (int j = 0; j < kNumSegments; ++j) {
+    C[size_t(j)] = Mat3::Identity();
+    if (j == Head || j == RightHand || j == LeftHand || j == RightToe || j == LeftToe) {
+      C[size_t(j)] = C[size_t(segment_parents()[size_t(j)])];
+      continue;
+    }
+    const int k = child_of(j);
+    if (k < 0 || off.row(k).norm() < 1e-6) continue;
+    const BoneDirection b = convention_bone_direction(k);
+    const Vec3 o = off.row(k).transpose().normalized();
+    const double angle = std::acos(std::clamp(o.dot(b.dir), -1.0, 1.0));
+    const bool foot = j == RightFoot || j == LeftFoot;
+    if (angle > (foot ? b.tolerance_deg : 0.5) * kDeg) C[size_t(j)] = rotation_between(o, b.dir);
+  }
+  return C;
+}
 
 Mat3 channel_rotation(const std::string& ch, double deg) {
   const double a = deg * 3.14159265358979323846 / 180.0;
@@ -177,6 +237,16 @@ Clip import_bvh(const std::string& path, const ImportOptions& opt, ImportReport*
   c.category_names = {opt.category};
   for (int s = 0; s < kNumSegments; ++s)
     c.offsets.row(s) = s == 0 ? Vec3(Vec3::Zero()) : Vec3(joints[size_t(joint_of[size_t(s)])].offset / 100.0);
+  // The rest pose (identity rotations) of a BVH is its OFFSETs. Where it is not the MVN v4
+  // T-pose (an arms-down rest, say), each segment frame is turned so that its child's rest
+  // offset points where the convention's does: R_v4 = R_file C^T, offsets C o (the
+  // positions stay what the file says). Segments without a child turn with their parent.
+  const std::array<Mat3, kNumSegments> C = rest_frames(c.offsets);
+  std::string turned;
+  for (int s = 0; s < kNumSegments; ++s)
+    if (!C[size_t(s)].isIdentity(1e-12)) turned += (turned.empty() ? "" : ", ") + std::string(model::segment_names()[size_t(s)]);
+  for (int s = 1; s < kNumSegments; ++s)
+    c.offsets.row(s) = (C[size_t(model::segment_parents()[size_t(s)])] * c.offsets.row(s).transpose()).transpose();
   std::vector<double> row(static_cast<size_t>(channels));
   model::Rotations G;
   for (int64_t t = 0; t < T; ++t) {
@@ -196,6 +266,7 @@ Clip import_bvh(const std::string& path, const ImportOptions& opt, ImportReport*
       G[size_t(s)] = par < 0 ? L : Mat3(G[size_t(par)] * L);
       if (s == 0) root = trans / 100.0;
     }
+    for (int s = 0; s < kNumSegments; ++s) G[size_t(s)] = G[size_t(s)] * C[size_t(s)].transpose();
     const model::Positions P = model::positions_from_global(root, G, c.offsets);
     for (int s = 0; s < kNumSegments; ++s) {
       c.set_pos(t, s, P[size_t(s)]);
@@ -204,6 +275,9 @@ Clip import_bvh(const std::string& path, const ImportOptions& opt, ImportReport*
   }
   ImportReport rep;
   rep.notes.push_back("BVH has no IMU data or contact labels: both are derived");
+  if (!turned.empty())
+    rep.notes.push_back("the BVH rest pose is not the MVN v4 T-pose: the frames of " + turned +
+                        " turned onto the convention's (docs/FORMAT.md) from their rest offsets");
   finish_import(c, false, false, opt, rep, "import_bvh " + path);
   if (report) *report = rep;
   return c;

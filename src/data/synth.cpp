@@ -88,8 +88,8 @@ Subject make_subject(const std::string& id, double H, double leg, double arm, do
     const int sh = side < 0 ? RightShoulder : LeftShoulder;
     o.row(sh) << side * 0.02 * H, sh_y - 0.016 * H, 0.0;
     o.row(sh + 1) << side * (half_shoulder - 0.02 * H), 0.016 * H, 0.0;  // upper arm
-    o.row(sh + 2) << 0, -upper, 0;                                       // fore arm
-    o.row(sh + 3) << 0, -fore, 0;                                        // hand (wrist)
+    o.row(sh + 2) << side * upper, 0, 0;  // fore arm: the arms are horizontal in the T-pose (MVN v4)
+    o.row(sh + 3) << side * fore, 0, 0;   // hand (wrist)
     const int ul = side < 0 ? RightUpperLeg : LeftUpperLeg;
     o.row(ul) << side * half_hip, 0, 0;
     o.row(ul + 1) << 0, -thigh, 0;  // lower leg (knee); exactly vertical, as the leg IK assumes
@@ -598,15 +598,20 @@ class Poser {
     G[Head] = G[Neck] * rot_y(0.6 * p.head_yaw) * rot_x(0.6 * p.head_pitch);
     // Arms: abduction about the forward axis, flexion about the left axis, twist about
     // the bone; positive twist is external rotation on both sides. Swing opposes the legs.
+    // The angles turn the hanging arm (the I-pose, model::i_pose()), so each arm segment's
+    // rotation ends in its I-pose rotation: abduction by pi/2 gives the T-pose, identity.
+    const Rotations& rest = i_pose();
     for (int side = 0; side < 2; ++side) {  // 0 left, 1 right
       const Arm& a = side == 0 ? p.left : p.right;
       const double sgn = side == 0 ? 1.0 : -1.0;
       const double swing = p.arm_swing * std::sin(stride) * (side == 0 ? 1.0 : -1.0);
       const int sh = side == 0 ? LeftShoulder : RightShoulder;
       G[sh] = G[T8] * rot_z(sgn * 0.08 * std::clamp(a.abd - 1.5, 0.0, 1.5));
-      G[sh + 1] = G[sh] * rot_z(sgn * a.abd) * rot_x(-(a.flex + swing)) * rot_y(-sgn * a.twist);
-      G[sh + 2] = G[sh + 1] * rot_x(-std::max(a.elbow + 0.5 * std::max(swing, 0.0), 0.0));
-      G[sh + 3] = G[sh + 2];
+      const Mat3 upper = G[sh] * rot_z(sgn * a.abd) * rot_x(-(a.flex + swing)) * rot_y(-sgn * a.twist);
+      const Mat3 fore = upper * rot_x(-std::max(a.elbow + 0.5 * std::max(swing, 0.0), 0.0));
+      G[sh + 1] = upper * rest[sh + 1];
+      G[sh + 2] = fore * rest[sh + 2];
+      G[sh + 3] = fore * rest[sh + 3];
     }
     // Legs: analytic two-bone IK to the planned ankles, knee towards the foot's forward.
     Positions tmp;
@@ -1124,6 +1129,7 @@ std::string generator_stamp(const GenOptions& opt) {
     << "\nval_subjects = " << opt.val_subjects << "\nhours = " << opt.hours << "\nclip_seconds = " << opt.clip_seconds
     << "\nfps = " << opt.clip.fps << "\nacc_noise = " << opt.clip.acc_noise
     << "\ncalibration = " << (opt.clip.calibration ? "true" : "false") << "\nclip_format = " << kClipFormatVersion
+    << "\nbody_convention = " << kBodyConvention
     << "\n";
   return s.str();
 }

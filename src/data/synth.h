@@ -94,7 +94,8 @@ struct GenSummary {
 GenSummary generate_dataset(const std::string& dir, const GenOptions& opt);
 
 // The options a generated dataset depends on, one "key = value" line each (seed, subjects,
-// test_subjects, val_subjects, hours, clip_seconds, fps, acc_noise, calibration).
+// test_subjects, val_subjects, hours, clip_seconds, fps, acc_noise, calibration,
+// body_convention: a folder made before the MVN v4 convention differs in it).
 std::string generator_stamp(const GenOptions& opt);
 // Lines in which `dir`'s generator.txt differs from generator_stamp(opt), each as
 // "key: the folder has X, asked for Y". Throws when the folder has no generator.txt.

@@ -1,5 +1,8 @@
 #include "model/skeleton.h"
 
+#include <algorithm>
+#include <cmath>
+
 namespace diva::model {
 
 namespace {
@@ -88,6 +91,47 @@ Mat3 mvn_v3_frame(int j) {
   if (j >= RightUpperArm && j <= RightHand) return rot_z(-kHalfPi);
   if (j >= LeftUpperArm && j <= LeftHand) return rot_z(kHalfPi);
   return Mat3::Identity();
+}
+
+const Rotations& i_pose() {
+  static const Rotations r = [] {
+    Rotations g;
+    for (int j = 0; j < kNumSegments; ++j) g[size_t(j)] = mvn_v3_frame(j).transpose();
+    return g;
+  }();
+  return r;
+}
+
+BoneDirection convention_bone_direction(int j) {
+  const Vec3 up = Vec3::UnitY(), down = -Vec3::UnitY(), left = Vec3::UnitX(), fwd = Vec3::UnitZ();
+  switch (j) {
+    case L5: case L3: case T12: case T8: case Neck: case Head: return {up, 40};
+    case RightShoulder: case LeftShoulder: return {Vec3::Zero(), 180};
+    case RightUpperArm: case RightForeArm: case RightHand: return {-left, 40};
+    case LeftUpperArm: case LeftForeArm: case LeftHand: return {left, 40};
+    case RightUpperLeg: return {-left, 50};  // the hip: out from the pelvis, a little down
+    case LeftUpperLeg: return {left, 50};
+    case RightLowerLeg: case RightFoot: case LeftLowerLeg: case LeftFoot: return {down, 30};
+    case RightToe: case LeftToe: return {fwd, 60};  // forward of and below the ankle
+    default: return {Vec3::Zero(), 180};
+  }
+}
+
+ConventionCheck check_convention(const Offsets& o) {
+  ConventionCheck c;
+  double worst = -1;
+  for (int j = 1; j < kNumSegments; ++j) {
+    const BoneDirection b = convention_bone_direction(j);
+    const Vec3 v = o.row(j).transpose();
+    if (b.dir.squaredNorm() == 0 || v.norm() < 1e-6) continue;
+    const double a = std::acos(std::clamp(v.normalized().dot(b.dir), -1.0, 1.0)) * 180.0 / 3.14159265358979323846;
+    if (a / b.tolerance_deg > worst) {
+      worst = a / b.tolerance_deg;
+      c.segment = j, c.angle_deg = a, c.tolerance_deg = b.tolerance_deg;
+    }
+  }
+  c.ok = worst <= 1.0;
+  return c;
 }
 
 }  // namespace diva::model

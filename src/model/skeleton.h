@@ -4,9 +4,15 @@
 // Segment order is fixed: the first 15 (pelvis included) are the upper body, the last 8 the
 // lower body, so a full-body vector [upper | lower] is the segments in order. Offsets are
 // the skeleton: row j is the position of segment j's origin relative to its parent's
-// origin, in the parent's frame, when every local rotation is the identity (Xsens's
-// neutral pose, all segment axes aligned with the world). Row 0 (pelvis) is zero: the
-// pelvis position is given separately. Shapes: J = 23 joints.
+// origin, in the parent's frame, when every local rotation is the identity. Row 0
+// (pelvis) is zero: the pelvis position is given separately. Shapes: J = 23 joints.
+//
+// Body convention (kBodyConvention, docs/FORMAT.md): Xsens MVN v4's, exactly. With every
+// segment orientation the identity the body stands in a T-pose and every segment frame is
+// aligned with the world: the arms horizontal (upper arm, forearm and hand along -X on
+// the right, +X on the left: the body's left is +X), the legs straight down, the toes
+// forward (+Z) of and below the feet, the spine and head straight up. The generator, the
+// importers, the writers, forward kinematics and the runtime all use it.
 #include <array>
 #include <string>
 #include <string_view>
@@ -57,6 +63,34 @@ void forward_kinematics(const Vec3& root, const Rotations& local, const Offsets&
 Offsets offsets_from_pose(const Positions& pos, const Rotations& global);
 // Length of each bone |offset_j| (0 for the pelvis).
 std::array<double, kNumSegments> bone_lengths(const Offsets& offsets);
+
+// The convention's version, recorded in clips and checkpoints. 1: before issue 13, when
+// identity orientations hung the arms down (the arm frames of mvn_v3_frame); 2: MVN v4.
+constexpr int kBodyConvention = 2;
+
+// The standing I-pose in the convention: the global rotation of every segment, the
+// identity except the arms, which hang at the sides, palms in (mvn_v3_frame(j)^T). The
+// runtime's neutral pose.
+const Rotations& i_pose();
+
+// Where each bone (segment j's offset from its parent) points in the convention's T-pose,
+// as a unit vector in the parent's frame, and how far a subject's may deviate (deg). The
+// shoulders' offsets (up and out from T8) are not constrained: dir is zero.
+struct BoneDirection {
+  Vec3 dir;
+  double tolerance_deg;
+};
+BoneDirection convention_bone_direction(int segment);
+// The bone of `offsets` furthest beyond its tolerance (or, when none is, the one closest
+// to it): ok is false when a skeleton does not follow the convention, e.g. arm offsets
+// pointing down (convention 1) or along a frame turned by a quarter turn (MVNX v3 frames
+// read as v4).
+struct ConventionCheck {
+  bool ok = true;
+  int segment = 0;
+  double angle_deg = 0, tolerance_deg = 0;
+};
+ConventionCheck check_convention(const Offsets& offsets);
 
 // MVNX v3-style segment frames relative to MVN v4's, in our axes: R_v3 = R_v4 * C_j. The
 // arm segments (upper arm, forearm, hand) are turned 90 degrees about the forward axis,

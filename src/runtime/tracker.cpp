@@ -181,7 +181,7 @@ struct Tracker::Impl {
   bool use_contacts = true;
   data::FeatureOptions features;  // the checkpoint's acceleration source
   model::Offsets skeleton = default_skeleton();
-  model::Positions neutral;  // the skeleton in its neutral pose, pelvis at the origin
+  model::Positions neutral;  // the skeleton in its neutral pose (model::i_pose), pelvis at the origin
 
   // The window: 30 raw frames, the newest last. Its tracker slots are filled by the data
   // layer's FrameTable::set_trackers, so the features are those of training.
@@ -226,6 +226,7 @@ struct Tracker::Impl {
     DIVA_CHECK(opt.fps == 0 || std::abs(opt.fps - lm.fps) < 1e-6 * lm.fps, source, ": the model was trained at ", lm.fps,
                " Hz; TrackerOptions::fps = ", opt.fps, " (leave it 0; input at other rates needs resample = true)");
     opt.fps = lm.fps;
+    train::check_model_convention(lm, source);
     use_contacts = lm.config.cvae.use_contacts;
     features = lm.config.data.features();
     table = data::FrameTable(kRawWindow, opt.fps);
@@ -245,9 +246,7 @@ struct Tracker::Impl {
                    ") = ", off(j, k), " m is not a bone");
     skeleton = off;
     skeleton.row(0).setZero();
-    model::Rotations I;
-    I.fill(Mat3::Identity());
-    neutral = model::positions_from_global(Vec3::Zero(), I, skeleton);
+    neutral = model::positions_from_global(Vec3::Zero(), model::i_pose(), skeleton);
   }
 
   // The input's rate (resample off): intervals between consecutive pushes.
@@ -314,7 +313,7 @@ struct Tracker::Impl {
         if (!seen[size_t(k)]) {
           const Mat3 R = model::rot_y(model::yaw_of(s.rot[0]));
           s.pos[size_t(k)] = s.pos[0] + R * (neutral[size_t(model::kTrackerSegments[size_t(k)])] - neutral[model::Head]);
-          s.rot[size_t(k)] = R;
+          s.rot[size_t(k)] = R * model::i_pose()[size_t(model::kTrackerSegments[size_t(k)])];
         }
     return s;
   }
@@ -513,8 +512,8 @@ struct Tracker::Impl {
     pose.time = t;
     for (int j = 0; j < model::kNumSegments; ++j) {
       for (int k = 0; k < 3; ++k) pose.joint[j].position[k] = neutral[size_t(j)][k] + root[k];
-      pose.joint[j].rotation[0] = 1;
-      pose.joint[j].rotation[1] = pose.joint[j].rotation[2] = pose.joint[j].rotation[3] = 0;
+      const Quat q = model::matrix_to_quat(model::i_pose()[size_t(j)]);
+      for (int k = 0; k < 4; ++k) pose.joint[j].rotation[k] = q[k];
     }
     pose.contact[0] = pose.contact[1] = 0;
   }

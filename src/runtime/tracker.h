@@ -8,7 +8,11 @@
 //
 // Conventions: world frame right-handed, Y up, metres, ground at y = 0; quaternions
 // (w, x, y, z), body -> world; free accelerations in m/s^2 with gravity removed, in the
-// world frame. Segment order and names are Xsens MVN's (joint_name()).
+// world frame. Segment order and names are Xsens MVN's (joint_name()). Body convention:
+// Xsens MVN v4's (docs/FORMAT.md): every segment orientation the identity is the T-pose,
+// segment frames aligned with the world, so a device's rotation is its segment's MVN v4
+// orientation and skeleton offsets are the T-pose's. A model trained in another
+// convention is refused when loaded.
 //
 // What push() does with imperfect input:
 // - Start-up: the first frame is taken to have been held still for the 29 frames before
@@ -21,8 +25,9 @@
 //   so nothing overflows), or whose quaternion is more than 5 % from unit length (zero,
 //   or scaled: kRotationNotUnit too; within 5 % it is normalised) is replaced by that
 //   tracker's last good pose with zero acceleration (kHeld* flags). A hand never seen yet hangs at
-//   the side of the head in the skeleton's neutral pose; without any head sample yet
-//   there is nothing to place a body under: the neutral pose at the origin (kNoTracking).
+//   the side of the head in the skeleton's neutral pose (the I-pose: arms down, palms in); without any
+//   head sample yet there is nothing to place a body under: the neutral pose at the
+//   origin (kNoTracking).
 // - Time: the network runs on a fixed clock at the model's rate, the frame rate of its
 //   training data, which the checkpoint records (TrackerOptions::fps = 0 takes it; any
 //   other value must equal it). Input with jitter or dropped frames is put onto that
@@ -162,7 +167,8 @@ class Tracker {
   Tracker& operator=(Tracker&&) noexcept;
   ~Tracker();
 
-  // Skeleton: bone offsets (23 x 3, metres, parent frame, row 0 = pelvis = 0), from the
+  // Skeleton: bone offsets (23 x 3, metres, parent frame, row 0 = pelvis = 0; the MVN v4
+  // T-pose: arm offsets along -x on the right and +x on the left), from the
   // calibration model (§3.3; a `divatrain calib` checkpoint, file or image) and the six
   // poses, or given. Until either is called: a subject of the dataset's mean height
   // (173.77 cm, §3.9) with the synthetic generator's average proportions.

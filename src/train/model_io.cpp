@@ -41,15 +41,29 @@ LoadedFModel load_fmodel(const h5::File& f) {
     DIVA_CHECK(std::isfinite(out.fps) && out.fps > 0 && out.fps <= 10000, f.path(), ": attribute /train fps = ", out.fps,
                " Hz, expected the training data's frame rate in (0, 10000] (a clip's range)");
   }
+  if (f.exists("train") && f.has_attr("train", "body_convention"))
+    out.body_convention = int(f.attr_int("train", "body_convention"));
   out.model->eval();
   return out;
 }
 
-void write_training_meta(h5::File& f, double fps) {
+void write_training_meta(h5::File& f, double fps, int body_convention) {
   DIVA_CHECK(std::isfinite(fps) && fps > 0 && fps <= 10000, "write_training_meta: frame rate ", fps,
              " Hz, expected (0, 10000]");
   if (!f.exists("train")) f.create_group("train");
   f.set_attr("train", "fps", fps);
+  f.set_attr("train", "body_convention", int64_t(body_convention));
+}
+
+void write_calib_meta(h5::File& f, int body_convention) {
+  if (!f.exists("train")) f.create_group("train");
+  f.set_attr("train", "body_convention", int64_t(body_convention));
+}
+
+void check_model_convention(const LoadedFModel& m, const std::string& what) {
+  DIVA_CHECK(m.body_convention == model::kBodyConvention, what, ": the model was trained in body convention ",
+             m.body_convention, " (arms-down segment frames, before MVN v4's); today's clips and trackers use convention ",
+             model::kBodyConvention, " (docs/FORMAT.md): retrain it (scripts/train_shipped.sh for the shipped model)");
 }
 
 LoadedFModel load_fmodel(const std::string& path) { return load_fmodel(h5::File::open(path)); }
@@ -62,6 +76,11 @@ LoadedCalib load_calib(const h5::File& f) {
              ": not a calibration-model checkpoint (train one with divatrain calib)");
   LoadedCalib out;
   out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
+  const int64_t convention =
+      f.exists("train") && f.has_attr("train", "body_convention") ? f.attr_int("train", "body_convention") : 1;
+  DIVA_CHECK(convention == model::kBodyConvention, f.path(), ": the calibration model was trained in body convention ",
+             convention, " (arms-down segment frames, before MVN v4's); its skeletons do not fit convention ",
+             model::kBodyConvention, " (docs/FORMAT.md): retrain it with divatrain calib");
   check_model_fits(f, model::min_calib_parameters(out.config.calib.hidden));
   nn::Rng rng(1);
   out.model = std::make_unique<model::CalibModel>(out.config.calib.hidden, rng);

@@ -19,11 +19,17 @@ struct LoadedFModel {
   // before it was stored were all trained on 60 Hz data: 60, with fps_recorded false.
   double fps = 60.0;
   bool fps_recorded = false;
+  // The body convention of its training data (model/skeleton.h; attribute /train
+  // body_convention). Absent: 1, the arms-down frames before issue 13. Only a model of
+  // the current convention fits today's clips and trackers (check_model_convention).
+  int body_convention = 1;
 };
 
-// What a checkpoint records about the data it was trained on (read by load_fmodel):
-// the training frame rate, written as attributes of /train.
-void write_training_meta(h5::File& f, double fps);
+// What a checkpoint records about the data it was trained on (read by load_fmodel): the
+// training frame rate and the current body convention, attributes of /train.
+void write_training_meta(h5::File& f, double fps, int body_convention = model::kBodyConvention);
+// Throws, naming `what`, unless the model was trained in the current body convention.
+void check_model_convention(const LoadedFModel& m, const std::string& what);
 
 // Builds the F-Model described by the checkpoint's config and loads its weights (strict).
 LoadedFModel load_fmodel(const h5::File& f);
@@ -33,6 +39,11 @@ struct LoadedCalib {
   std::unique_ptr<model::CalibModel> model;
   TrainConfig config;
 };
+// The body convention a calibration model's offsets are in, attribute /train
+// body_convention of its checkpoint (divatrain calib, diva_embedtool random-calib).
+// load_calib refuses another than the current one: its skeletons would put the arms of
+// the older convention into today's frames.
+void write_calib_meta(h5::File& f, int body_convention = model::kBodyConvention);
 LoadedCalib load_calib(const h5::File& f);
 LoadedCalib load_calib(const std::string& path);
 

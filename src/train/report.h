@@ -62,6 +62,7 @@ struct EvalRequest {
   bool oracle_history = false;    // the ground-truth previous lower body instead of the feedback
   data::FeatureOptions features;  // the checkpoint's (config data.accel)
   double model_fps = 0;           // the checkpoint's training rate: clips at another rate are refused
+  int body_convention = 0;        // the checkpoint's body convention: refused unless current (0: unchecked)
   data::TrackerPerturbation perturb;  // test-time perturbation of the tracker input (OnlineOptions::perturb)
   uint64_t perturb_seed = 1;
   const model::CalibModel* calib = nullptr;  // also evaluate with predicted skeletons

@@ -610,7 +610,7 @@ CalibSummary train_calibration(const TrainConfig& cfg, const TrainerOptions& opt
   nn::CheckpointInfo info;
   info.step = cfg.calib.steps;
   info.config = cfg.to_toml();
-  nn::save_checkpoint(sum.checkpoint, m, &adam, info);
+  nn::save_checkpoint(sum.checkpoint, m, &adam, info, [](h5::File& f) { write_calib_meta(f); });
   return sum;
 }
 

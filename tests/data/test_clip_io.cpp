@@ -36,10 +36,13 @@ const Clip& small_clip() {
   return c;
 }
 
-// Writes a clip like write_clip, but lets one dataset be replaced (wrong shape, values).
+// Writes a clip like write_clip, but lets one dataset be replaced (wrong shape, values),
+// and writes the body convention given (-1: none, as clips before issue 13).
 void write_tampered(const std::string& path, const Clip& c, const std::string& replace,
-                    const std::vector<float>& values, const diva::h5::Dims& dims) {
+                    const std::vector<float>& values, const diva::h5::Dims& dims,
+                    int64_t convention = diva::model::kBodyConvention) {
   diva::h5::File f = diva::h5::File::create(path);
+  if (convention >= 0) f.set_attr("/", "body_convention", convention);
   const int64_t T = c.frames, J = 23, S = int64_t(c.sensors.size());
   f.set_attr("/", "format", std::string(kClipFormatName));
   f.set_attr("/", "format_version", kClipFormatVersion);
@@ -191,6 +194,44 @@ TEST_CASE("clip io: wrong shapes and invalid values name the dataset", "[clip]")
     H5Fclose(fid);
     CHECK_THROWS_WITH(read_clip(t), Catch::Contains("expected (268435456, 23, 3)"));
   }
+}
+
+// Issue 13: clips record the body convention; older ones are refused with a message, or
+// migrated on request, and the migration of a generated clip is exact.
+TEST_CASE("clip io: clips of the old body convention are refused, or migrated exactly", "[clip]") {
+  using namespace diva::model;
+  const Clip& c = small_clip();
+  // The same motion in convention 1's frames: arms down at identity, R_old = R_v4 C_j,
+  // arm offsets C_parent^T o.
+  Clip old = c;
+  for (int j = 1; j < kNumSegments; ++j)
+    old.offsets.row(j) = (mvn_v3_frame(segment_parents()[size_t(j)]).transpose() * c.offsets.row(j).transpose()).transpose();
+  for (int64_t t = 0; t < c.frames; ++t)
+    for (int j = 0; j < kNumSegments; ++j) old.set_quat(t, j, matrix_to_quat(Mat3(c.rot(t, j) * mvn_v3_frame(j))));
+  CHECK_THROWS_WITH(validate_clip(old, "old"), Catch::Contains("degrees from its direction in the MVN v4 T-pose"));
+  const std::string p = tmp_path("old.h5");
+  write_tampered(p, old, "", {}, {}, -1);
+  CHECK_THROWS_WITH(read_clip(p), Catch::Contains("written in body convention 1"));
+  CHECK_THROWS_WITH(read_clip(p), Catch::Contains("divadata migrate"));
+  ReadOptions ro;
+  ro.migrate = true;
+  const Clip m = read_clip(p, ro);
+  CHECK((m.offsets - c.offsets).cwiseAbs().maxCoeff() < 1e-12);
+  double worst = 0;
+  for (int64_t t = 0; t < c.frames; ++t)
+    for (int j = 0; j < kNumSegments; ++j) worst = std::max(worst, rotation_angle_between(m.rot(t, j), c.rot(t, j)));
+  CHECK(worst < 1e-6);  // float storage
+  // A clip converted from an MVN v4 file before the stamp existed is already in v4's frames.
+  Clip v4 = c;
+  CHECK(migrate_clip(v4, 1).find("only its convention stamp") != std::string::npos);
+  CHECK(v4.orientations == c.orientations);
+  // A clip that follows neither is refused.
+  Clip odd = c;
+  odd.offsets.row(RightForeArm) << 0, 0, 0.25;  // forward: neither down nor out
+  CHECK_THROWS_WITH(migrate_clip(odd, 1), Catch::Contains("re-convert it"));
+  // What write_clip writes is stamped with the current convention.
+  write_clip(tmp_path("new.h5"), c);
+  CHECK(diva::h5::File::open(tmp_path("new.h5")).attr_int("/", "body_convention") == kBodyConvention);
 }
 
 TEST_CASE("clip io: validation of in-memory clips", "[clip]") {

@@ -341,6 +341,36 @@ TEST_CASE("bvh: round trip matches the source to 1e-5", "[import]") {
   CHECK(noted(rep, "no IMU data"));
 }
 
+TEST_CASE("bvh: a rest pose other than the T-pose is mapped onto the convention through its offsets", "[import]") {
+  const Clip& c = source_clip();
+  // The same motion with an arms-down rest pose (the offsets and frames of mvn_v3_frame),
+  // as some BVH exports have.
+  Clip down = c;
+  for (int j = 1; j < kNumSegments; ++j)
+    down.offsets.row(j) = (mvn_v3_frame(segment_parents()[size_t(j)]).transpose() * c.offsets.row(j).transpose()).transpose();
+  for (int64_t t = 0; t < c.frames; ++t)
+    for (int j = 0; j < kNumSegments; ++j) down.set_quat(t, j, matrix_to_quat(Mat3(c.rot(t, j) * mvn_v3_frame(j))));
+  ImportReport rep;
+  const Clip r = import_bvh(bvh_file(down, "armsdown.bvh"), {}, &rep);
+  CHECK(noted(rep, "RightUpperArm, RightForeArm, RightHand"));
+  CHECK(max_angle(r, c) < 1e-5);
+  CHECK(max_diff(r.positions, c.positions) < 1e-5);
+  CHECK((r.offsets - c.offsets).cwiseAbs().maxCoeff() < 1e-7);
+  // A T-pose BVH (ours) is taken as it is.
+  ImportReport plain;
+  import_bvh(bvh_file(c, "tpose.bvh"), {}, &plain);
+  CHECK(!noted(plain, "rest pose"));
+}
+
+TEST_CASE("mvnx: a file whose frames are not MVN v4's is refused, not silently taken", "[import]") {
+  // The v3-style file with its version attribute changed to 4: its arm frames then
+  // contradict its positions' bone directions, which the importer checks.
+  const std::string p = mvnx_file(source_clip(), "v3as4.mvnx", 3, [](std::string& s) {
+    replace_first(s, "<mvnx version=\"3\"", "<mvnx version=\"4\"");
+  });
+  CHECK_THROWS_WITH(import_mvnx(p), Catch::Contains("not in the body convention"));
+}
+
 TEST_CASE("bvh: wrong names, hierarchy and numbers are errors", "[import]") {
   const Clip& c = source_clip();
   const std::string good = bvh_file(c, "good.bvh");

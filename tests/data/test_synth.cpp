@@ -41,6 +41,35 @@ TEST_CASE("synth: generated clip is valid and covers every category", "[synth]")
   CHECK(c.has_calibration());
 }
 
+// Issue 13: the generator's body is in MVN v4's convention, as measured in real MVNX v4
+// identity frames (Xsens Z-up axes, x forward, y left).
+TEST_CASE("synth: identity orientations are the T-pose of MVN v4, the calibration T-pose is near identity", "[synth]") {
+  using namespace diva::model;
+  const Clip& c = shared_clip();
+  CHECK(check_convention(c.offsets).ok);
+  Rotations I;
+  I.fill(Mat3::Identity());
+  const Positions P = positions_from_global(Vec3::Zero(), I, c.offsets);
+  auto xs = [&](int a, int b) { return yup_to_xsens(Vec3(P[size_t(a)] - P[size_t(b)])); };
+  const double fore = c.offsets.row(RightForeArm).norm();
+  CHECK((xs(RightForeArm, RightUpperArm) - Vec3(0, -fore, 0)).norm() < 1e-9);  // along -y (the right)
+  CHECK((xs(LeftForeArm, LeftUpperArm) - Vec3(0, fore, 0)).norm() < 1e-9);
+  CHECK(xs(RightLowerLeg, RightUpperLeg).normalized().z() == Approx(-1.0));  // legs along -z
+  const Vec3 toe = xs(RightToe, RightFoot);
+  CHECK(toe.x() > 0.1);   // forward
+  CHECK(toe.z() < 0.0);   // and below
+  CHECK(xs(Head, Pelvis).normalized().z() == Approx(1.0));
+  // The first calibration pose is the T-pose: every orientation within a few degrees of
+  // the subject's heading (the jitter of the pose; the legs stand with soft knees).
+  REQUIRE(c.has_calibration());
+  const Mat3 heading = rot_y(yaw_of(quat_to_matrix(Quat(&c.calib_orientations[size_t(Pelvis) * 4]))));
+  for (int j = 0; j < kNumSegments; ++j) {
+    const Mat3 R = quat_to_matrix(Quat(&c.calib_orientations[size_t(j) * 4]));
+    INFO(segment_names()[size_t(j)]);
+    CHECK(rotation_angle_between(R, heading) * 180 / 3.14159265 < (j >= RightUpperLeg ? 20.0 : 12.0));
+  }
+}
+
 TEST_CASE("synth: quality checks", "[synth]") {
   const ClipQuality q = clip_quality(shared_clip());
   INFO("max contact speed " << q.max_contact_speed << " m/s, bone error " << q.max_bone_error

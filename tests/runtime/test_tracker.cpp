@@ -55,9 +55,9 @@ std::string blend_checkpoint(model::BlendForm form) {
     for (const auto& [n, t] : m.state()) dst[n] = t;
     for (const auto& [n, t] : lm.model->state())  // the P-Models and the normalisation
       if (n.rfind("blend.", 0) != 0) dst.at(n).copy_from(t);
-    nn::save_checkpoint(p, m, nullptr, info);
+    nn::save_checkpoint(p, m, nullptr, info, [&](h5::File& f) { train::write_training_meta(f, lm.fps); });
   } else {
-    nn::save_checkpoint(p, *lm.model, nullptr, info);
+    nn::save_checkpoint(p, *lm.model, nullptr, info, [&](h5::File& f) { train::write_training_meta(f, lm.fps); });
   }
   return p;
 }
@@ -593,6 +593,20 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
                         H5Aclose(a), H5Sclose(space), H5Tclose(type);
                       })),
                       Catch::Contains("parameters, more than the"));
+    std::filesystem::remove(path);
+  }
+  {
+    // A model of the old body convention (arms-down frames; any checkpoint written before
+    // the convention was recorded) does not fit today's trackers: refused, naming why.
+    train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+    CHECK(lm.body_convention == model::kBodyConvention);
+    nn::CheckpointInfo info;
+    info.config = lm.config.to_toml();
+    const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_convention1.h5").string();
+    nn::save_checkpoint(path, *lm.model, nullptr, info, [&](h5::File& f) { train::write_training_meta(f, 60, 1); });
+    CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("trained in body convention 1"));
+    nn::save_checkpoint(path, *lm.model, nullptr, info);  // no /train attributes at all
+    CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("retrain it"));
     std::filesystem::remove(path);
   }
   TrackerOptions o;

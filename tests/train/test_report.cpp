@@ -68,6 +68,9 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
   }
   model::CalibModel cm(cfg.calib.hidden, rng);
   nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info);
+  // Without its body convention (written before it was recorded): convention 1, refused.
+  CHECK_THROWS_WITH(load_calib((dir / "c.h5").string()), Catch::Contains("trained in body convention 1"));
+  nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info, [](h5::File& f) { write_calib_meta(f); });
   CHECK_THROWS_AS(load_fmodel((dir / "c.h5").string()), Error);  // a calibration model is not an F-Model
   LoadedCalib lc = load_calib((dir / "c.h5").string());
 
@@ -162,6 +165,11 @@ TEST_CASE("report: short clips, another frame rate and missing calibration poses
   req.perturb_seed = 2;
   CHECK(evaluate_clips(net, {&good}, req).blend.mjpe != p1.blend.mjpe);
   req.perturb = {};
+  // A model of the old body convention is refused (divaeval passes the checkpoint's).
+  req.body_convention = 1;
+  CHECK_THROWS_WITH(evaluate_clips(net, {&good}, req), Catch::Contains("trained in body convention 1"));
+  req.body_convention = model::kBodyConvention;
+  CHECK_NOTHROW(evaluate_clips(net, {&good}, req));
   // Partial-body clips are named in the report.
   data::Clip partial = good;
   partial.partial_body = true;

@@ -10,6 +10,7 @@
 #include "data/compare.h"
 #include "data/export.h"
 #include "data/import.h"
+#include "data/gait_quality.h"
 #include "data/quality.h"
 #include "data/synth.h"
 #include "nn/error.h"
@@ -66,11 +67,13 @@ int main(int argc, char** argv) {
   m->add_option("dir", man_dir, "folder of .h5 clips; manifest.tsv is written there")->required();
   m->add_option("--test", man_test, "subject ids held out for test")->delimiter(',');
   m->add_option("--val", man_val, "subject ids held out for validation")->delimiter(',');
-  std::string insp;
+  std::vector<std::string> insp;
   bool quality = false;
-  auto* i = app.add_subcommand("inspect", "summarise a clip (.h5) or a dataset directory (manifest.tsv)");
-  i->add_option("path", insp, "clip file or dataset directory")->required();
-  i->add_flag("--quality", quality, "also print the generator quality checks per clip");
+  auto* i = app.add_subcommand("inspect", "summarise clips (.h5) or dataset directories (manifest.tsv)");
+  i->add_option("path", insp, "clip files or dataset directories")->required();
+  i->add_flag("--quality", quality,
+              "also print the quality checks per clip and the gait-coherence table over all of them; exits 2 when "
+              "a gait check fails");
 
   CLI11_PARSE(app, argc, argv);
   try {
@@ -133,24 +136,42 @@ int main(int argc, char** argv) {
                     q.max_contact_speed, q.max_bone_error, q.min_foot_height, q.acc_lowfreq_rel_error,
                     q.strike_energy_ratio, static_cast<long long>(q.strikes));
       };
-      if (fs::is_directory(insp)) {
-        const auto entries = read_manifest((fs::path(insp) / "manifest.tsv").string());
-        std::vector<ClipSummary> sums;
-        std::vector<std::string> splits;
-        for (const auto& e : entries) {
-          const Clip clip = read_clip((fs::path(insp) / e.file).string());
-          sums.push_back(summarize_clip(clip));
-          splits.push_back(e.split);
+      std::vector<Clip> all;  // kept for the gait table (only with --quality)
+      for (const std::string& path : insp) {
+        if (fs::is_directory(path)) {
+          const auto entries = read_manifest((fs::path(path) / "manifest.tsv").string());
+          std::vector<ClipSummary> sums;
+          std::vector<std::string> splits;
+          for (const auto& e : entries) {
+            Clip clip = read_clip((fs::path(path) / e.file).string());
+            sums.push_back(summarize_clip(clip));
+            splits.push_back(e.split);
+            if (quality) {
+              std::printf("%s\n", e.file.c_str());
+              show_quality(clip);
+              all.push_back(std::move(clip));
+            }
+          }
+          std::cout << format_dataset_summary(sums, splits);
+        } else {
+          Clip clip = read_clip(path);
+          std::cout << format_summary(summarize_clip(clip));
           if (quality) {
-            std::printf("%s\n", e.file.c_str());
             show_quality(clip);
+            all.push_back(std::move(clip));
           }
         }
-        std::cout << format_dataset_summary(sums, splits);
-      } else {
-        const Clip clip = read_clip(insp);
-        std::cout << format_summary(summarize_clip(clip));
-        if (quality) show_quality(clip);
+      }
+      if (quality) {
+        std::vector<const Clip*> ptrs;
+        for (const auto& c : all) ptrs.push_back(&c);
+        const auto checks = gait_quality(ptrs);
+        std::printf("gait coherence over %zu clip(s):\n", all.size());
+        std::cout << format_gait_quality(checks);
+        if (!gait_quality_passes(checks)) {
+          std::fprintf(stderr, "divadata: a gait quality check failed\n");
+          return 2;
+        }
       }
     }
   } catch (const diva::Error& e) {

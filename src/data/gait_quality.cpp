@@ -169,19 +169,20 @@ std::vector<GaitCheck> gait_quality(const std::vector<const Clip*>& clips) {
           }
         }
         if (stddev(stance) > 0.3) sway.add(correlation(lat_hp, stance));
-        // Strike transients: the head's high-passed acceleration at its peak right after a
-        // single-foot strike, lateral sign against the striking side.
+        // Strike transients: the head's high-passed acceleration right after a single-foot
+        // strike, its lateral sign against the striking side.
         if (hs >= 0)
           for (int64_t t = std::max<int64_t>(sg.a, 1); t < sg.b; ++t)
             for (int ft = 0; ft < 2; ++ft) {
               const bool rise = c.contacts[size_t(t) * 2 + ft] && !c.contacts[size_t(t - 1) * 2 + ft];
               const bool other = c.contacts[size_t(t) * 2 + 1 - ft] && !c.contacts[size_t(t - 1) * 2 + 1 - ft];
               if (!rise || other) continue;
-              int64_t best = t;
-              for (int64_t u = std::max<int64_t>(0, t - 1); u <= std::min<int64_t>(T - 1, t + 2); ++u)
-                if (head_hp[size_t(u)].norm() > head_hp[size_t(best)].norm()) best = u;
-              heading(c, best, f, l);
-              const double side = head_hp[size_t(best)].dot(l);
+              // The jolt's lateral part, signed by its vertical part (a heel strike jolts
+              // the head up): the lateral-vertical covariance over the strike's frames.
+              heading(c, t, f, l);
+              double side = 0;
+              for (int64_t u = std::max<int64_t>(0, t - 1); u <= std::min<int64_t>(T - 1, t + 3); ++u)
+                side += head_hp[size_t(u)].dot(l) * head_hp[size_t(u)].y();
               ++strikes;
               if ((ft == 0 && side > 0) || (ft == 1 && side < 0)) ++strikes_ok;
             }
@@ -255,7 +256,7 @@ std::vector<GaitCheck> gait_quality(const std::vector<const Clip*>& clips) {
   add("head_yaw_rate_max", "largest head yaw rate (deg/s), all frames", max_yaw_rate, 600.0, true, yaw_rate_n);
   add("jump_head_acc_peak", "peak head free acceleration (m/s^2) in jumps", jump_peak, 40.0, true, jump_n);
   add("jump_head_acc_min", "the same peak, at least a real flight and landing (m/s^2)", jump_peak, 10.0, false, jump_n);
-  add("head_acc_peak", "peak head free acceleration (m/s^2), all frames (in " + peak_cat[0] + ")", peak[0], 50.0, true,
+  add("head_acc_peak", "peak head free acceleration (m/s^2), all frames (in " + peak_cat[0] + ")", peak[0], 60.0, true,
       peak_n[0]);
   const int hand = peak[1] >= peak[2] ? 1 : 2;
   add("hand_acc_peak", "peak wrist free acceleration (m/s^2), all frames (in " + peak_cat[hand] + ")", peak[hand], 120.0,

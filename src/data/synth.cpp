@@ -129,6 +129,11 @@ struct Params {
   double arm_swing = 0;  // rad, counter-phase with the legs
   double width = 1.0;    // stance width scale
   Arm left, right;
+  double hip_rot = 0.12;  // pelvis yaw amplitude in gait, rad (the forward leg's hip leads)
+  double arm_lag = 0;     // arm swing lag behind the legs, rad of stride
+  double look = 0;        // how much the clip's gaze shifts (looking around) apply, 0..1
+  double gait_dir = 1;    // -1 walking backward: the landing foot is behind, and arms and
+                          // hips stay contralateral to the legs (crossfades pass through 0)
 };
 static_assert(std::is_standard_layout_v<Params> && sizeof(Params) % sizeof(double) == 0);
 constexpr int kParamCount = int(sizeof(Params) / sizeof(double));
@@ -184,6 +189,8 @@ Params walk_params(double v, double freq, double duty, double lift, double bounc
   // reach only binds near double support.
   p.drop = 0.03 + 0.012 * std::abs(v);
   p.arm_swing = swing, p.impact = impact;
+  // Lateral sway over the stance foot: widest in slow walking, smaller when running.
+  p.sway = 0.012 + 0.02 * std::clamp(duty - 0.35, 0.0, 0.3) / 0.3;
   return p;
 }
 
@@ -293,6 +300,7 @@ Activity make_activity(Category cat, nn::Rng& rng) {
         Params p = walk_params(v * (1 + 0.08 * w[0](t)), f, duty, lift, bounce, swing, impact);
         p.yaw_rate = turn * w[1](t) * 1.5;
         p.head_yaw = 0.15 * w[2](t);
+        p.look = cat == Category::Walk ? 1.0 : 0.5;
         if (running) p.left.elbow = p.right.elbow = 1.4, p.spine_pitch = 0.12;
         if (crouch) p.drop = 0.28, p.spine_pitch = 0.5, p.left.flex = p.right.flex = 0.3;
         if (free_arms) free_upper(p, t, w + 2, 0.8);
@@ -304,7 +312,8 @@ Activity make_activity(Category cat, nn::Rng& rng) {
       const double v = rng.uniform(0.5, 1.0);
       a.params = [=](double t) {
         Params p = walk_params(-v, 1.75, 0.64, 0.06, 0.015, 0.2, 3.5);
-        p.yaw_rate = 0.5 * turn * w[0](t), p.head_yaw = 0.3 * w[1](t);
+        p.gait_dir = -1;
+        p.yaw_rate = 0.5 * turn * w[0](t), p.head_yaw = 0.3 * w[1](t), p.look = 0.4;
         if (free_arms) free_upper(p, t, w + 2, 0.6);
         return p;
       };
@@ -314,7 +323,7 @@ Activity make_activity(Category cat, nn::Rng& rng) {
       const double v = rng.uniform(0.4, 0.8), f = rng.uniform(0.12, 0.25);
       a.params = [=](double t) {
         Params p = walk_params(0, 1.7, 0.66, 0.06, 0.01, 0.05, 3.5);
-        p.v_side = v * std::cos(2 * kPi * f * t), p.head_yaw = 0.3 * w[0](t);
+        p.v_side = v * std::cos(2 * kPi * f * t), p.head_yaw = 0.3 * w[0](t), p.look = 0.5;
         p.width = 1.3;
         return p;
       };
@@ -329,7 +338,7 @@ Activity make_activity(Category cat, nn::Rng& rng) {
         Params p = walk_params(v, 1.8 + 0.8 * s, 0.62 - 0.2 * s, 0.07 + 0.04 * s, 0.02 + 0.015 * s,
                                0.35 + 0.15 * s, 4.5 + 3.5 * s);
         p.left.elbow = p.right.elbow = 0.15 + 1.2 * s;
-        p.yaw_rate = turn * w[0](t);
+        p.yaw_rate = turn * w[0](t), p.look = 0.8;
         return p;
       };
       break;
@@ -379,12 +388,29 @@ Activity make_activity(Category cat, nn::Rng& rng) {
         t += e.dur + rng.uniform(0.5, 1.0);
         foot = 3 - foot;
       }
+      const std::vector<FootEvent> ev = a.events;
+      const double arm = rng.uniform(0.5, 0.9), lean = rng.uniform(0.6, 1.2);
       a.params = [=](double tt) {
         Params p;
         p.spine_pitch = kick ? -0.12 : 0.0;
         p.left.abd = p.right.abd = kick ? 0.5 : 0.2;
         p.left.elbow = p.right.elbow = kick ? 1.2 : 0.4;
         p.head_pitch = 0.1 * w[0](tt);
+        // Counter-motion: the arm opposite the moving leg swings forward, the other back;
+        // the trunk leans back and toward the stance foot and turns against the leg.
+        for (const FootEvent& e : ev) {
+          const double u = (tt - e.t0 + 0.1) / (e.dur + 0.2);
+          if (u <= 0 || u >= 1) continue;
+          const double s = std::sin(kPi * u) * std::sin(kPi * u);
+          const double side = e.feet == 1 ? 1.0 : -1.0;  // +1: the left leg moves
+          Arm& contra = side > 0 ? p.right : p.left;
+          Arm& ipsi = side > 0 ? p.left : p.right;
+          contra.flex += arm * s * (kick ? 0.8 : 0.6), contra.elbow += 0.3 * s;
+          ipsi.flex -= arm * s * 0.4;
+          p.spine_pitch -= lean * s * (kick ? 0.15 : 0.08);
+          p.spine_roll += side * lean * 0.1 * s;
+          p.spine_yaw += side * lean * 0.2 * s;
+        }
         return p;
       };
       break;
@@ -437,16 +463,27 @@ Activity make_activity(Category cat, nn::Rng& rng) {
     case Category::Jump: {
       std::vector<double> takeoffs;
       for (double t = 1.2; t + 2.0 < D; t += rng.uniform(2.0, 2.8)) takeoffs.push_back(t);
+      // Flight of a ballistic apex: the pelvis's sin^2 rise of height L over the swing's D
+      // seconds peaks at 2 pi^2 L / D^2, which for L = k g D^2 / 8 is 2.47 k g: k <= 0.85
+      // keeps take-off, apex and landing within about 2 g. The crouch before take-off rises
+      // until the feet leave and the landing crouch starts as they land, so their own
+      // acceleration partly cancels the flight's at both ends.
+      std::vector<double> durs;
       for (double t0 : takeoffs) {
         FootEvent e;
-        e.feet = 3, e.t0 = t0, e.dur = rng.uniform(0.4, 0.55), e.lift = rng.uniform(0.15, 0.3);
-        e.pelvis_lift = e.lift, e.land_fwd = 0, e.impact = 12, e.pitch = 0.3;
+        e.feet = 3, e.t0 = t0, e.dur = rng.uniform(0.45, 0.6);
+        e.lift = rng.uniform(0.6, 0.85) * 9.81 * e.dur * e.dur / 8;
+        e.pelvis_lift = e.lift, e.land_fwd = 0, e.impact = 5, e.pitch = 0.3;
         a.events.push_back(e);
+        durs.push_back(e.dur);
       }
       a.params = [=](double t) {
         Params p;
         double crouch = 0;
-        for (double t0 : takeoffs) crouch += window(t, t0 - 0.45, t0 - 0.05, 0.2) + window(t, t0 + 0.55, t0 + 0.9, 0.2);
+        for (size_t j = 0; j < takeoffs.size(); ++j) {
+          const double t0 = takeoffs[j], t1 = t0 + durs[j];
+          crouch += window(t, t0 - 0.75, t0 - 0.3, 0.3) + window(t, t1, t1 + 0.45, 0.3);
+        }
         p.drop = 0.16 * std::min(crouch, 1.0);
         p.spine_pitch = 0.35 * std::min(crouch, 1.0);
         p.left.flex = p.right.flex = -0.5 * std::min(crouch, 1.0);
@@ -494,7 +531,9 @@ struct Timeline {
     return std::clamp(i, 0, int(acts.size()) - 1);
   }
   Params at(double t) const {
-    t = std::clamp(t, 0.0, end);
+    // Before 0 the first activity continues (a clamp would put a velocity kink, and an
+    // acceleration spike, into the first frame).
+    t = std::min(t, end);
     const int i = index_at(t);
     const double lt = t - start[i];
     Params p = acts[i].params(lt);
@@ -543,9 +582,14 @@ class Poser {
   void pelvis_frame(const Params& p, const Vec3& path, double yaw, double phase, Mat3& R, Vec3& pel,
                     double& hip_yaw) const {
     const Mat3 Ryaw = rot_y(yaw);
-    // Sway and hip rotation follow the gait phase (one stride = two steps).
+    // Sway and hip rotation follow the gait phase (one stride = two steps), which the foot
+    // plan sets: an even integer at each left strike, odd at each right one. The pelvis is
+    // over the left foot in its mid-stance (phase 0.5) and turns so the hip of the forward
+    // leg leads (left hip forward, negative yaw, at a left strike).
     const double stride = kPi * phase;
-    hip_yaw = p.step_freq > kMinStep ? 0.12 * std::sin(stride) * std::min(1.0, p.arm_swing * 3) : 0.0;
+    // The hips turn in with the stepping: a smooth gate on the cadence, no step in the yaw.
+    hip_yaw = -p.hip_rot * p.gait_dir * std::cos(stride) * std::min(1.0, p.arm_swing * 3) *
+              smooth((p.step_freq - kMinStep) / 0.5);
     R = Ryaw * rot_y(hip_yaw) * rot_x(0.45 * p.spine_pitch) * rot_z(0.3 * p.spine_roll);
     pel = path + Ryaw * Vec3(p.sway * std::sin(stride), 0, p.fwd);
   }
@@ -580,7 +624,9 @@ class Poser {
     pelvis_frame(p, path, yaw, phase, G[Pelvis], pel, hip_yaw);
     const double pelvis_pitch = 0.45 * p.spine_pitch;
     // Standing knees are slightly soft (2 cm below full reach), as people stand.
-    const double want_y = stand_y_ - 0.02 - p.drop - p.bounce * std::cos(2 * kPi * phase) + pelvis_lift;
+    // Bob: lowest at double support in walking; in running (duty < 0.5) at mid-stance.
+    const double low = p.duty * smooth((0.55 - p.duty) / 0.1);
+    const double want_y = stand_y_ - 0.02 - p.drop - p.bounce * std::cos(2 * kPi * (phase - low)) + pelvis_lift;
     const double k = 0.02;  // soft-min width: no kink where the reach limit takes over
     const double m = std::min(want_y, limit);
     pel.y() = m - k * std::log(std::exp((m - want_y) / k) + std::exp((m - limit) / k));
@@ -597,15 +643,16 @@ class Poser {
     G[Neck] = G[T8] * rot_y(0.4 * p.head_yaw) * rot_x(0.4 * p.head_pitch);
     G[Head] = G[Neck] * rot_y(0.6 * p.head_yaw) * rot_x(0.6 * p.head_pitch);
     // Arms: abduction about the forward axis, flexion about the left axis, twist about
-    // the bone; positive twist is external rotation on both sides. Swing opposes the legs.
+    // the bone; positive twist is external rotation on both sides. Swing opposes the legs:
+    // the left arm is back at a left strike (even phase), forward at a right one.
     for (int side = 0; side < 2; ++side) {  // 0 left, 1 right
       const Arm& a = side == 0 ? p.left : p.right;
       const double sgn = side == 0 ? 1.0 : -1.0;
-      const double swing = p.arm_swing * std::sin(stride) * (side == 0 ? 1.0 : -1.0);
+      const double swing = -p.arm_swing * p.gait_dir * std::cos(stride - p.arm_lag) * (side == 0 ? 1.0 : -1.0);
       const int sh = side == 0 ? LeftShoulder : RightShoulder;
       G[sh] = G[T8] * rot_z(sgn * 0.08 * std::clamp(a.abd - 1.5, 0.0, 1.5));
       G[sh + 1] = G[sh] * rot_z(sgn * a.abd) * rot_x(-(a.flex + swing)) * rot_y(-sgn * a.twist);
-      G[sh + 2] = G[sh + 1] * rot_x(-std::max(a.elbow + 0.5 * std::max(swing, 0.0), 0.0));
+      G[sh + 2] = G[sh + 1] * rot_x(-std::max(a.elbow + 0.25 * (swing + std::hypot(swing, 0.05)), 0.0));
       G[sh + 3] = G[sh + 2];
     }
     // Legs: analytic two-bone IK to the planned ankles, knee towards the foot's forward.
@@ -664,6 +711,111 @@ double strike_transient(double t, double w, double tau) {
   const double e = std::exp(-t / tau), c = std::cos(w * t), s = std::sin(w * t);
   const double wt = w * tau;
   return e * (c - 2 * s / wt + (1 - c) / (wt * wt));
+}
+
+// The subject's gait style, the same in every clip of the subject: how much the arms
+// swing, the pelvis sways and turns, how far the arms lag, and how often and how far the
+// head looks around while walking. Seeded by the subject id (FNV-1a), not the clip.
+struct GaitStyle {
+  double arm = 1, sway = 1, hip = 1, bob = 1, lag = 0, look_gap = 2.5, look_amp = 1.2;
+};
+GaitStyle gait_style(const Subject& s) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char ch : s.id) h = (h ^ ch) * 1099511628211ull;
+  nn::Rng r(h);
+  GaitStyle g;
+  g.arm = r.uniform(0.7, 1.35), g.sway = r.uniform(0.7, 1.5), g.hip = r.uniform(0.6, 1.4);
+  g.bob = r.uniform(0.8, 1.25), g.lag = r.uniform(0.0, 0.35);
+  g.look_gap = r.uniform(1.5, 4.0), g.look_amp = r.uniform(0.95, 1.5);  // rad: 54-86 degrees
+  return g;
+}
+
+// Locks the gait to the foot plan and adds the subject's style and gaze. The phase (in
+// steps) is an even integer at every left landing and odd at every right one (a landing of
+// both feet keeps the parity; the same foot twice advances two), monotone cubic between
+// landings (C1: no velocity step in arms or pelvis) and held through pauses longer than a
+// step. Gaze: occasional smooth head turns to +-(0.35..1) look_amp and back, at most
+// 3 rad/s, applied where an activity's `look` says (walking 1).
+template <class FineTime>
+void lock_to_feet(const Subject& subj, const std::vector<Swing> swings[2], const FineTime& fine_time, nn::Rng& rng,
+                  std::vector<Params>& par, std::vector<double>& phase) {
+  const int64_t NF = int64_t(par.size());
+  std::vector<std::pair<double, int>> land;  // (time, foot: 0 left, 1 right, 2 both)
+  for (int f = 0; f < 2; ++f)
+    for (const Swing& s : swings[f]) land.push_back({s.t1, f});
+  std::sort(land.begin(), land.end());
+  std::vector<double> kt, kn;  // knots: time, phase
+  for (size_t i = 0; i < land.size(); ++i) {
+    int foot = land[i].second;
+    if (i + 1 < land.size() && land[i + 1].first - land[i].first < 0.03 && land[i + 1].second != foot) foot = 2, ++i;
+    double n = 0;
+    if (!kn.empty()) {
+      const int parity = int(std::llround(kn.back())) & 1;
+      const int want = foot == 2 ? parity : foot;
+      n = kn.back() + (parity == want ? 2 : 1);
+    } else {
+      n = foot == 2 ? 0 : foot;
+    }
+    // A pause longer than a step: hold the phase, then move over the last 0.4 s per step.
+    if (!kt.empty() && land[i].first - kt.back() > 0.9) {
+      const double d = std::min(0.4 * (n - kn.back()), 0.8 * (land[i].first - kt.back()));
+      kt.push_back(land[i].first - d), kn.push_back(kn.back());
+    }
+    kt.push_back(land[i].first), kn.push_back(n);
+  }
+  const size_t K = kt.size();
+  std::vector<double> slope(K, 0.0);  // Fritsch-Butland: harmonic mean of the secants, 0 at a flat one
+  for (size_t k = 0; k < K; ++k) {
+    const double a = k > 0 ? (kn[k] - kn[k - 1]) / (kt[k] - kt[k - 1]) : -1;
+    const double b = k + 1 < K ? (kn[k + 1] - kn[k]) / (kt[k + 1] - kt[k]) : -1;
+    if (a > 0 && b > 0) slope[k] = 2 * a * b / (a + b);
+    else if (a < 0 && b > 0 && kt[k + 1] - kt[k] < 0.9) slope[k] = b;  // ends: continue the gait
+    else if (b < 0 && a > 0 && kt[k] - kt[k - 1] < 0.9) slope[k] = a;
+  }
+  const GaitStyle st = gait_style(subj);
+  // Gaze shifts over the whole clip: (start, duration, from, to).
+  struct Shift { double t0, d, from, to; };
+  std::vector<Shift> gaze;
+  {
+    double t = fine_time(0), cur = 0;
+    const double end = fine_time(NF - 1);
+    while (t < end) {
+      t += rng.uniform(0.4, 2 * st.look_gap);
+      const double to = cur != 0 && rng.bernoulli(0.6)
+                            ? 0.0
+                            : (rng.bernoulli(0.5) ? 1 : -1) * rng.uniform(0.35, 1.0) * st.look_amp;
+      const double d = std::max(0.35, 1.5 * std::abs(to - cur) / 3.0);  // smoothstep peak rate 1.5 |to-from| / d
+      gaze.push_back({t, d, cur, to});
+      t += d, cur = to;
+    }
+  }
+  size_t k = 0, g = 0;
+  for (int64_t i = 0; i < NF; ++i) {
+    const double t = fine_time(i);
+    double ph = 0;
+    if (K == 0) {
+      ph = 0;
+    } else if (t <= kt[0]) {
+      ph = kn[0] + slope[0] * (t - kt[0]);
+    } else if (t >= kt[K - 1]) {
+      ph = kn[K - 1] + slope[K - 1] * (t - kt[K - 1]);
+    } else {
+      while (k + 2 < K && kt[k + 1] <= t) ++k;
+      const double h = kt[k + 1] - kt[k], u = (t - kt[k]) / h, u2 = u * u, u3 = u2 * u;
+      ph = (2 * u3 - 3 * u2 + 1) * kn[k] + (u3 - 2 * u2 + u) * h * slope[k] + (-2 * u3 + 3 * u2) * kn[k + 1] +
+           (u3 - u2) * h * slope[k + 1];
+    }
+    phase[size_t(i)] = ph;
+    while (g + 1 < gaze.size() && gaze[g + 1].t0 <= t) ++g;
+    double look = 0;
+    if (!gaze.empty() && t >= gaze[0].t0) {
+      const Shift& s = gaze[g];
+      look = s.from + (s.to - s.from) * smooth((t - s.t0) / s.d);
+    }
+    Params& p = par[size_t(i)];
+    p.arm_swing *= st.arm, p.sway *= st.sway, p.hip_rot *= st.hip, p.bounce *= st.bob, p.arm_lag = st.lag;
+    p.head_yaw += 0.8 * p.look * look, p.spine_yaw += 0.2 * p.look * look;
+  }
 }
 
 }  // namespace
@@ -814,6 +966,7 @@ Clip generate_clip(const Subject& subj, const std::vector<Category>& plan, uint6
       cur = s.to;
     }
   }
+  lock_to_feet(subj, swings, fine_time, rng, par, phase);
 
   // Pass 3: the pose at the fine rate; keep every K-th for the clip, and the sensor
   // trajectories at the fine rate for the accelerometers.
@@ -956,9 +1109,15 @@ Clip generate_clip(const Subject& subj, const std::vector<Category>& plan, uint6
       const double ts = strike_times[f][e];
       const double A = strike_amp[f][e] * rng.uniform(0.7, 1.3);
       const double w = 2 * kPi * rng.uniform(12.0, 20.0), tau = rng.uniform(0.02, 0.04);
+      // In the body frame at the strike: up, toward the striking (now stance) foot's side
+      // (+X is left) and back (the heel brakes the forward motion). Two feet landing
+      // together cancel sideways and add up.
+      const Mat3 Rs = rot_y(yaw[size_t(idx(ts))]);
+      const double side = f == 0 ? 1.0 : -1.0;
       Vec3 dir[3];
-      dir[0] = Vec3(0.15 * rng.normal(), 1.0, 0.15 * rng.normal()).normalized();
-      for (int s = 1; s < 3; ++s) dir[s] = 0.5 * Vec3(0.3 * rng.normal(), 1.0, 0.3 * rng.normal()).normalized();
+      dir[0] = Rs * Vec3(side * (0.35 + 0.08 * rng.normal()), 1.0, -0.15 + 0.1 * rng.normal()).normalized();
+      for (int s = 1; s < 3; ++s)
+        dir[s] = 0.5 * (Rs * Vec3(side * 0.3 + 0.2 * rng.normal(), 1.0, 0.25 * rng.normal()).normalized());
       const int64_t i0 = idx(ts), i1 = std::min<int64_t>(NF, i0 + int64_t(10 * tau / dtf) + 1);
       for (int64_t i = i0; i < i1; ++i) {
         const double h = A * strike_transient(fine_time(i) - ts, w, tau);

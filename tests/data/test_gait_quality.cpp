@@ -49,6 +49,19 @@ bool in(const Clip& c, int64_t t, const char* cat) { return c.category_names[siz
 
 }  // namespace
 
+TEST_CASE("gait quality: the generator passes every check", "[synth][gait]") {
+  std::vector<const Clip*> p;
+  for (const auto& c : clips()) p.push_back(&c);
+  const auto checks = gait_quality(p);
+  INFO(format_gait_quality(checks));
+  for (const auto& g : checks) {
+    INFO(g.name << " = " << g.value << " over " << g.count);
+    CHECK(g.applies());
+    CHECK(g.pass());
+  }
+  CHECK(gait_quality_passes(checks));
+}
+
 TEST_CASE("gait quality: swapped wrists break the arm/leg anti-phase", "[synth][gait]") {
   std::vector<Clip> cs = clips();
   for (auto& c : cs)
@@ -120,7 +133,7 @@ TEST_CASE("gait quality: accelerations beyond the physical bounds fail", "[synth
     if (in(cs[0], t, "jump")) jt = t;
   REQUIRE(jt >= 0);
   jt += int64_t(cs[0].fps);  // inside the trimmed segment
-  cs[0].set_acc(jt, hs, Vec3(0, 60, 0));
+  cs[0].set_acc(jt, hs, Vec3(0, 70, 0));
   cs[0].set_acc(10, ls, Vec3(0, 0, 200));
   const auto m = run(cs);
   CHECK(!m.at("jump_head_acc_peak").pass());

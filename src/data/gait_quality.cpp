@@ -95,8 +95,10 @@ struct Accum {
   double sum = 0, worst = 0;
   int64_t n = 0;
   bool worst_is_max = true;
-  void add(double v) {
-    worst = n == 0 ? v : (worst_is_max ? std::max(worst, v) : std::min(worst, v));
+  std::string where;  // the worst segment: clip, category, first frame
+  void add(double v, const Clip& c, const Segment& sg) {
+    if (n == 0 || (worst_is_max ? v > worst : v < worst))
+      worst = v, where = c.name + " " + sg.cat + " from frame " + std::to_string(sg.a);
     sum += v, ++n;
   }
   double mean() const { return n ? sum / double(n) : 0.0; }
@@ -155,7 +157,10 @@ std::vector<GaitCheck> gait_quality(const std::vector<const Clip*>& clips) {
         }
         hand = high_pass(hand, sec), foot = high_pass(foot, sec);
         // Steps forward or backward (not side steps or stepping in place): feet 5 cm apart.
-        if (stddev(foot) > 0.05) anti.add(correlation(hand, foot));
+        // Side steps move the pelvis toward the leading foot whichever foot is down, so the
+        // sway check also needs forward or backward steps.
+        const bool stepping = stddev(foot) > 0.05;
+        if (stepping) anti.add(correlation(hand, foot), c, sg);
         // Pelvis sway: lateral pelvis offset (from its 1 s average) vs stance side.
         std::vector<double> lat_hp(ns);
         {
@@ -168,7 +173,7 @@ std::vector<GaitCheck> gait_quality(const std::vector<const Clip*>& clips) {
             lat_hp[size_t(t - sg.a)] = px[size_t(t - sg.a)] * l.x() + pz[size_t(t - sg.a)] * l.z();
           }
         }
-        if (stddev(stance) > 0.3) sway.add(correlation(lat_hp, stance));
+        if (stepping && stddev(stance) > 0.3) sway.add(correlation(lat_hp, stance), c, sg);
         // Strike transients: the head's high-passed acceleration right after a single-foot
         // strike, its lateral sign against the striking side.
         if (hs >= 0)
@@ -232,11 +237,11 @@ std::vector<GaitCheck> gait_quality(const std::vector<const Clip*>& clips) {
   add("arm_leg_antiphase_mean",
       "mean over locomotion segments of corr(L-R wrist, L-R ankle forward offset), 1 s high-pass", anti.mean(),
       -0.5, true, anti.n);
-  add("arm_leg_antiphase_worst", "largest (least contralateral) segment's correlation of the same", anti.worst, -0.2,
+  add("arm_leg_antiphase_worst", "largest (least contralateral) segment's correlation of the same (" + anti.where + ")", anti.worst, -0.2,
       true, anti.n);
-  add("sway_stance_mean", "mean over locomotion segments of corr(pelvis lateral offset, stance side L=+1 R=-1)",
+  add("sway_stance_mean", "mean over forward/backward locomotion segments of corr(pelvis lateral offset, stance side L=+1 R=-1)",
       sway.mean(), 0.4, false, sway.n);
-  add("sway_stance_worst", "smallest segment's correlation of the same", sway.worst, 0.1, false, sway.n);
+  add("sway_stance_worst", "smallest segment's correlation of the same (" + sway.where + ")", sway.worst, 0.1, false, sway.n);
   add("strike_lateral_side",
       "fraction of single-foot locomotion strikes whose head transient points laterally toward the striking foot",
       strikes ? double(strikes_ok) / double(strikes) : 0.0, 0.8, false, strikes);

@@ -203,7 +203,7 @@ void free_upper(Params& p, double t, const Wiggle* w, double amount) {
   p.right.flex += amount * (0.8 + 0.8 * w[3](t));
   p.right.abd += amount * (0.4 + 0.4 * w[4](t));
   p.right.elbow += amount * (0.9 + 0.8 * w[5](t));
-  p.arm_swing *= 1 - 0.7 * amount;
+  p.arm_swing *= 1 - 0.5 * amount;  // a gesturing arm still swings some with the gait
 }
 
 Activity make_activity(Category cat, nn::Rng& rng) {
@@ -293,7 +293,7 @@ Activity make_activity(Category cat, nn::Rng& rng) {
       else if (cat == Category::Run)
         v = rng.uniform(2.8, 3.5), f = 2.8 + 0.08 * v, duty = 0.37, lift = 0.14, bounce = 0.045, swing = 0.6, impact = 11;
       else
-        v = rng.uniform(0.4, 0.8), f = 1.5, duty = 0.66, lift = 0.07, bounce = 0.01, swing = 0.2, impact = 3.5;
+        v = rng.uniform(0.4, 0.8), f = 1.5, duty = 0.66, lift = 0.07, bounce = 0.01, swing = 0.3, impact = 3.5;
       const bool crouch = cat == Category::CrouchWalk;
       const bool running = cat == Category::Jog || cat == Category::Run;
       a.params = [=](double t) {
@@ -303,7 +303,8 @@ Activity make_activity(Category cat, nn::Rng& rng) {
         p.look = cat == Category::Walk ? 1.0 : 0.5;
         if (running) p.left.elbow = p.right.elbow = 1.4, p.spine_pitch = 0.12;
         if (crouch) p.drop = 0.28, p.spine_pitch = 0.5, p.left.flex = p.right.flex = 0.3;
-        if (free_arms) free_upper(p, t, w + 2, 0.8);
+        // Crouched or running, free arm motion is smaller and the gait swing stays.
+        if (free_arms) free_upper(p, t, w + 2, crouch || running ? 0.4 : 0.8);
         return p;
       };
       break;
@@ -311,10 +312,10 @@ Activity make_activity(Category cat, nn::Rng& rng) {
     case Category::WalkBackward: {
       const double v = rng.uniform(0.5, 1.0);
       a.params = [=](double t) {
-        Params p = walk_params(-v, 1.75, 0.64, 0.06, 0.015, 0.2, 3.5);
+        Params p = walk_params(-v, 1.75, 0.64, 0.06, 0.015, 0.28, 3.5);
         p.gait_dir = -1;
         p.yaw_rate = 0.5 * turn * w[0](t), p.head_yaw = 0.3 * w[1](t), p.look = 0.4;
-        if (free_arms) free_upper(p, t, w + 2, 0.6);
+        if (free_arms) free_upper(p, t, w + 2, 0.4);
         return p;
       };
       break;

@@ -189,8 +189,9 @@ Params walk_params(double v, double freq, double duty, double lift, double bounc
   // reach only binds near double support.
   p.drop = 0.03 + 0.012 * std::abs(v);
   p.arm_swing = swing, p.impact = impact;
-  // Lateral sway over the stance foot: widest in slow walking, smaller when running.
-  p.sway = 0.012 + 0.02 * std::clamp(duty - 0.35, 0.0, 0.3) / 0.3;
+  // Lateral sway over the stance foot, 1.2-2.2 cm (times the subject's 0.7-1.5): widest in
+  // slow walking, smaller when running.
+  p.sway = 0.012 + 0.01 * std::clamp(duty - 0.35, 0.0, 0.3) / 0.3;
   return p;
 }
 

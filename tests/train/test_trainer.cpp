@@ -215,12 +215,12 @@ TEST_CASE("trainer: AvatarPoser, the regression baseline and a single stream tra
     TrainConfig cfg = ci_config(dir);
     cfg.net.arch = arch;
     cfg.net.streams = streams;
-    cfg.train.steps = 30;
-    cfg.train.val_every = 30;
+    cfg.train.steps = 60;
+    cfg.train.val_every = 60;
     cfg.eval.val_clips = 1;
     cfg.eval.val_max_frames = 30;
     const TrainSummary s = train_fmodel(cfg, quiet());
-    REQUIRE(s.end_step == 30);
+    REQUIRE(s.end_step == 60);
     for (size_t i = 0; i < s.term_names.size(); ++i) {
       INFO(s.term_names[i] << ": " << s.first_terms[i] << " -> " << s.last_terms[i]);
       if (s.term_names[i] != "consist") CHECK(s.last_terms[i] < s.first_terms[i]);

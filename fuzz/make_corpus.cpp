@@ -20,6 +20,7 @@
 #include "nn/layers.h"
 #include "runtime/motion_io.h"
 #include "train/config.h"
+#include "train/model_io.h"
 
 using namespace diva;
 namespace fs = std::filesystem;
@@ -74,7 +75,10 @@ int main(int argc, char** argv) {
       info.config = cfg.to_toml();
       const std::vector<float> mean_pose(model::kFullDim, 0.1f);
       nn::save_checkpoint(out + "/checkpoint/" + (arch == model::Arch::DivaTrack ? "fmodel.h5" : "avatarposer.h5"), m,
-                          nullptr, info, [&](h5::File& f) { f.write("train/mean_pose", mean_pose.data(), {model::kFullDim}); });
+                          nullptr, info, [&](h5::File& f) {
+                            f.write("train/mean_pose", mean_pose.data(), {model::kFullDim});
+                            train::write_training_meta(f, 60);
+                          });
     }
     {
       const train::TrainConfig cfg = tiny_config(model::Arch::DivaTrack);
@@ -82,7 +86,7 @@ int main(int argc, char** argv) {
       model::CalibModel c(cfg.calib.hidden, rng);
       nn::CheckpointInfo info;
       info.config = cfg.to_toml();
-      nn::save_checkpoint(out + "/checkpoint/calib.h5", c, nullptr, info);
+      nn::save_checkpoint(out + "/checkpoint/calib.h5", c, nullptr, info, [](h5::File& f) { train::write_calib_meta(f); });
       nn::LinearOptions lo;
       lo.in = 3, lo.out = 2;
       nn::Linear lin(lo, rng);

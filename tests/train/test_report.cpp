@@ -181,7 +181,7 @@ TEST_CASE("report: short clips, another frame rate and missing calibration poses
 
 // The model in models/ (scripts/train_shipped.sh): it loads, it is trained, its report is
 // beside it, and on a subject it has never seen it beats the mean pose by at least 2x in
-// MJPE (its held-out report says 2.9x).
+// MJPE (its held-out report says 2.2x).
 TEST_CASE("shipped model: trained, reported, and well ahead of the mean pose on a new subject", "[report][shipped]") {
   const std::string path = std::string(DIVA_SOURCE_DIR) + "/models/divatrack.h5";
   REQUIRE(fs::exists(path));

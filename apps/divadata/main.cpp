@@ -10,6 +10,7 @@
 #include "data/compare.h"
 #include "data/export.h"
 #include "data/import.h"
+#include "data/gait_quality.h"
 #include "data/quality.h"
 #include "data/synth.h"
 #include "nn/error.h"
@@ -53,6 +54,9 @@ int main(int argc, char** argv) {
   x->add_option("output", exp_out, "output .mvnx or .bvh")->required();
   x->add_option("--mvnx-version", exp.version, "MVNX version: 4 (MVN v4 segment frames) or 3 (v3-style arm frames)")
       ->check(CLI::IsMember({3, 4}));
+  bool exp_no_acc = false;
+  x->add_flag("--no-acceleration", exp_no_acc,
+              "leave out sensorFreeAcceleration (a positions-and-orientations export; convert derives it)");
 
   std::string cmp_a, cmp_b;
   auto* cmp = app.add_subcommand("compare", "distribution distances between two datasets (speeds, accelerations, step "
@@ -60,17 +64,24 @@ int main(int argc, char** argv) {
   cmp->add_option("A", cmp_a, "a dataset folder (manifest.tsv, or any folder of .h5 clips) or one clip")->required();
   cmp->add_option("B", cmp_b, "the same for the other side")->required();
 
+  std::string mig_in, mig_out;
+  auto* mig = app.add_subcommand("migrate", "re-express a clip of an older body convention in MVN v4's (docs/FORMAT.md)");
+  mig->add_option("input", mig_in, "clip .h5 of an older body convention")->required()->check(CLI::ExistingFile);
+  mig->add_option("output", mig_out, "output clip .h5 (may be the input)")->required();
+
   std::string man_dir;
   std::vector<std::string> man_test, man_val;
   auto* m = app.add_subcommand("manifest", "index a folder of clips (e.g. converted recordings) as a dataset");
   m->add_option("dir", man_dir, "folder of .h5 clips; manifest.tsv is written there")->required();
   m->add_option("--test", man_test, "subject ids held out for test")->delimiter(',');
   m->add_option("--val", man_val, "subject ids held out for validation")->delimiter(',');
-  std::string insp;
+  std::vector<std::string> insp;
   bool quality = false;
-  auto* i = app.add_subcommand("inspect", "summarise a clip (.h5) or a dataset directory (manifest.tsv)");
-  i->add_option("path", insp, "clip file or dataset directory")->required();
-  i->add_flag("--quality", quality, "also print the generator quality checks per clip");
+  auto* i = app.add_subcommand("inspect", "summarise clips (.h5) or dataset directories (manifest.tsv)");
+  i->add_option("path", insp, "clip files or dataset directories")->required();
+  i->add_flag("--quality", quality,
+              "also print the quality checks per clip and the gait-coherence table over all of them; exits 2 when "
+              "a gait check fails");
 
   CLI11_PARSE(app, argc, argv);
   try {
@@ -86,6 +97,7 @@ int main(int argc, char** argv) {
       std::printf("wrote %s: %lld frames at %.2f Hz\n", conv_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
     } else if (*x) {
       const Clip clip = read_clip(exp_in);
+      exp.accelerations = !exp_no_acc;
       export_file(exp_out, clip, exp);
       std::printf("wrote %s: %lld frames at %.2f Hz\n", exp_out.c_str(), static_cast<long long>(clip.frames), clip.fps);
     } else if (*cmp) {
@@ -113,6 +125,12 @@ int main(int argc, char** argv) {
       for (const auto& c : b) pb.push_back(&c);
       const DatasetStats sa = dataset_stats(pa), sb = dataset_stats(pb);
       std::cout << format_comparison(compare_datasets(sa, sb), cmp_a, cmp_b, sa, sb);
+    } else if (*mig) {
+      ReadOptions ro;
+      ro.migrate = true;
+      const Clip clip = read_clip(mig_in, ro);
+      write_clip(mig_out, clip);
+      std::printf("wrote %s in body convention %d (MVN v4 segment frames)\n", mig_out.c_str(), diva::model::kBodyConvention);
     } else if (*m) {
       const auto entries = build_manifest(man_dir, man_test, man_val);
       int n[3] = {0, 0, 0};
@@ -133,24 +151,42 @@ int main(int argc, char** argv) {
                     q.max_contact_speed, q.max_bone_error, q.min_foot_height, q.acc_lowfreq_rel_error,
                     q.strike_energy_ratio, static_cast<long long>(q.strikes));
       };
-      if (fs::is_directory(insp)) {
-        const auto entries = read_manifest((fs::path(insp) / "manifest.tsv").string());
-        std::vector<ClipSummary> sums;
-        std::vector<std::string> splits;
-        for (const auto& e : entries) {
-          const Clip clip = read_clip((fs::path(insp) / e.file).string());
-          sums.push_back(summarize_clip(clip));
-          splits.push_back(e.split);
+      std::vector<Clip> all;  // kept for the gait table (only with --quality)
+      for (const std::string& path : insp) {
+        if (fs::is_directory(path)) {
+          const auto entries = read_manifest((fs::path(path) / "manifest.tsv").string());
+          std::vector<ClipSummary> sums;
+          std::vector<std::string> splits;
+          for (const auto& e : entries) {
+            Clip clip = read_clip((fs::path(path) / e.file).string());
+            sums.push_back(summarize_clip(clip));
+            splits.push_back(e.split);
+            if (quality) {
+              std::printf("%s\n", e.file.c_str());
+              show_quality(clip);
+              all.push_back(std::move(clip));
+            }
+          }
+          std::cout << format_dataset_summary(sums, splits);
+        } else {
+          Clip clip = read_clip(path);
+          std::cout << format_summary(summarize_clip(clip));
           if (quality) {
-            std::printf("%s\n", e.file.c_str());
             show_quality(clip);
+            all.push_back(std::move(clip));
           }
         }
-        std::cout << format_dataset_summary(sums, splits);
-      } else {
-        const Clip clip = read_clip(insp);
-        std::cout << format_summary(summarize_clip(clip));
-        if (quality) show_quality(clip);
+      }
+      if (quality) {
+        std::vector<const Clip*> ptrs;
+        for (const auto& c : all) ptrs.push_back(&c);
+        const auto checks = gait_quality(ptrs);
+        std::printf("gait coherence over %zu clip(s):\n", all.size());
+        std::cout << format_gait_quality(checks);
+        if (!gait_quality_passes(checks)) {
+          std::fprintf(stderr, "divadata: a gait quality check failed\n");
+          return 2;
+        }
       }
     }
   } catch (const diva::Error& e) {

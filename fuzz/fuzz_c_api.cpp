@@ -17,6 +17,7 @@
 #include "nn/checkpoint.h"
 #include "runtime/diva_c.h"
 #include "train/config.h"
+#include "train/model_io.h"
 
 namespace {
 
@@ -52,9 +53,9 @@ const Models& models() {
     model::FModel f(cfg.net, rng);
     nn::CheckpointInfo info;
     info.config = cfg.to_toml();
-    nn::save_checkpoint(base + "_f.h5", f, nullptr, info);
+    nn::save_checkpoint(base + "_f.h5", f, nullptr, info, [](h5::File& h) { train::write_training_meta(h, 60); });
     model::CalibModel c(cfg.calib.hidden, rng);
-    nn::save_checkpoint(base + "_c.h5", c, nullptr, info);
+    nn::save_checkpoint(base + "_c.h5", c, nullptr, info, [](h5::File& h) { train::write_calib_meta(h); });
     out.fmodel = slurp(base + "_f.h5");
     out.calib = slurp(base + "_c.h5");
     return out;

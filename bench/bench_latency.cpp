@@ -45,6 +45,7 @@
 #include "runtime/motion_io.h"
 #include "runtime/tracker.h"
 #include "train/config.h"
+#include "train/model_io.h"
 
 using namespace diva;
 using Clock = std::chrono::steady_clock;
@@ -74,7 +75,7 @@ std::string make_checkpoint(const std::string& name, const train::TrainConfig& c
   model::FModel m(cfg.net, rng);
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
-  nn::save_checkpoint(path, m, nullptr, info);
+  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
   return path;
 }
 

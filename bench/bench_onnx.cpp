@@ -32,6 +32,7 @@
 #include "runtime/motion_io.h"
 #include "runtime/tracker.h"
 #include "train/config.h"
+#include "train/model_io.h"
 #include "train/onnx_file.h"
 
 using namespace diva;
@@ -103,7 +104,7 @@ int main(int argc, char** argv) {
       nn::CheckpointInfo info;
       info.config = cfg.to_toml();
       const std::string p = (dir / "paper_untrained.h5").string();
-      nn::save_checkpoint(p, m, nullptr, info);
+      nn::save_checkpoint(p, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
       models.emplace_back("paper (untrained)", p);
     }
     if (!checkpoint.empty()) models.emplace_back(checkpoint, checkpoint);

@@ -64,7 +64,7 @@ std::string perturbed_checkpoint(const std::string& tag, const std::function<voi
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
   info.step = 1;
-  nn::save_checkpoint(path, m, nullptr, info);
+  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
   return path;
 }
 

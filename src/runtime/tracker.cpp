@@ -226,7 +226,7 @@ struct Tracker::Impl {
     DIVA_CHECK(opt.fps == 0 || std::abs(opt.fps - lm.fps) < 1e-6 * lm.fps, source, ": the model was trained at ", lm.fps,
                " Hz; TrackerOptions::fps = ", opt.fps, " (leave it 0; input at other rates needs resample = true)");
     opt.fps = lm.fps;
-    train::check_model_convention(lm, source);
+    train::check_model_convention(lm.body_convention, source);
     use_contacts = lm.config.cvae.use_contacts;
     features = lm.config.data.features();
     table = data::FrameTable(kRawWindow, opt.fps);

@@ -60,10 +60,10 @@ void write_calib_meta(h5::File& f, int body_convention) {
   f.set_attr("train", "body_convention", int64_t(body_convention));
 }
 
-void check_model_convention(const LoadedFModel& m, const std::string& what) {
-  DIVA_CHECK(m.body_convention == model::kBodyConvention, what, ": the model was trained in body convention ",
-             m.body_convention, " (arms-down segment frames, before MVN v4's); today's clips and trackers use convention ",
-             model::kBodyConvention, " (docs/FORMAT.md): retrain it (scripts/train_shipped.sh for the shipped model)");
+void check_model_convention(int convention, const std::string& what, const std::string& retrain) {
+  DIVA_CHECK(convention == model::kBodyConvention, what, ": the model was trained in body convention ", convention,
+             " (arms-down segment frames, before MVN v4's); today's clips and trackers use convention ",
+             model::kBodyConvention, " (docs/FORMAT.md): retrain it (", retrain, ")");
 }
 
 LoadedFModel load_fmodel(const std::string& path) { return load_fmodel(h5::File::open(path)); }
@@ -78,9 +78,7 @@ LoadedCalib load_calib(const h5::File& f) {
   out.config = TrainConfig::from_toml(Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
   const int64_t convention =
       f.exists("train") && f.has_attr("train", "body_convention") ? f.attr_int("train", "body_convention") : 1;
-  DIVA_CHECK(convention == model::kBodyConvention, f.path(), ": the calibration model was trained in body convention ",
-             convention, " (arms-down segment frames, before MVN v4's); its skeletons do not fit convention ",
-             model::kBodyConvention, " (docs/FORMAT.md): retrain it with divatrain calib");
+  check_model_convention(int(convention), f.path() + " (calibration model)", "divatrain calib");
   check_model_fits(f, model::min_calib_parameters(out.config.calib.hidden));
   nn::Rng rng(1);
   out.model = std::make_unique<model::CalibModel>(out.config.calib.hidden, rng);

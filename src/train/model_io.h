@@ -28,8 +28,10 @@ struct LoadedFModel {
 // What a checkpoint records about the data it was trained on (read by load_fmodel): the
 // training frame rate and the current body convention, attributes of /train.
 void write_training_meta(h5::File& f, double fps, int body_convention = model::kBodyConvention);
-// Throws, naming `what`, unless the model was trained in the current body convention.
-void check_model_convention(const LoadedFModel& m, const std::string& what);
+// Throws, naming `what` and how to retrain, unless a model (F-Model or calibration MLP)
+// was trained in the current body convention.
+void check_model_convention(int convention, const std::string& what,
+                            const std::string& retrain = "scripts/train_shipped.sh for the shipped model");
 
 // Builds the F-Model described by the checkpoint's config and loads its weights (strict).
 LoadedFModel load_fmodel(const h5::File& f);

@@ -10,6 +10,7 @@
 #include "data/features.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
+#include "train/model_io.h"
 
 namespace diva::train {
 
@@ -81,9 +82,7 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   r.oracle_contacts = req.oracle_contacts;
   r.feedback = req.feedback;
   r.oracle_history = req.oracle_history;
-  DIVA_CHECK(req.body_convention == 0 || req.body_convention == model::kBodyConvention, "the model was trained in body "
-             "convention ", req.body_convention, " (arms-down segment frames, before MVN v4's); clips use convention ",
-             model::kBodyConvention, " (docs/FORMAT.md): retrain it");
+  if (req.body_convention != 0) check_model_convention(req.body_convention, "evaluate_clips");
   for (const data::Clip* c : clips)
     if (c->partial_body) r.partial_clips.push_back(c->name);
   OnlineOptions oo;

@@ -181,26 +181,59 @@ class PModel(nn.Module):
         z = mu + torch.exp(0.5 * logvar) * noise["eps"]
         return dict(upper=upper, lower=self.l.decode(z, cond), contact=contact, mu=mu, logvar=logvar)
 
+    def infer(self, x, prev_lower, use_contacts=True):
+        """Inference (eval mode, z = 0): the condition is the predicted upper body, the fed-back
+        lower body and the predicted contacts (zero without use_contacts); the CVAE encoder
+        is not used. Returns upper, lower, contact."""
+        upper, contact = self.uc(x)
+        c_contact = contact if use_contacts else contact * 0
+        cond = torch.cat([upper, prev_lower, c_contact], dim=2)
+        z = x.new_zeros(x.size(0), self.l.o.latent)
+        return dict(upper=upper, lower=self.l.decode(z, cond), contact=contact)
+
 
 class BModel(nn.Module):
-    """3T tokens [x, R_proj pose, R_traj pose in R_proj]; the decoders read the first T."""
+    """The B-Model in one of the three forms of networks.h (BlendForm).
+    paper:    3T tokens [x, R_proj pose, R_traj pose in R_proj]; the decoders read the first T.
+    residual: the same network, plus the mean of the two streams' full bodies on its full body.
+    weights:  T tokens Linear(x | R_proj pose | R_traj pose, 499 -> d) -> encoder -> one conv
+              decoder of 25 logits per frame; w = sigmoid: each segment's 9 values and each
+              foot's contact are w * R_proj + (1 - w) * R_traj."""
 
-    def __init__(self, o):
+    def __init__(self, o, form="paper"):
         super().__init__()
-        self.embed_x = nn.Linear(INPUT, o.dim)
-        self.embed_proj = nn.Linear(COND, o.dim)
-        self.embed_traj = nn.Linear(COND, o.dim)
+        assert form in ("paper", "residual", "weights"), form
+        self.form = form
+        if form == "weights":
+            self.embed = nn.Linear(INPUT + 2 * COND, o.dim)
+        else:
+            self.embed_x = nn.Linear(INPUT, o.dim)
+            self.embed_proj = nn.Linear(COND, o.dim)
+            self.embed_traj = nn.Linear(COND, o.dim)
         self.pos = PositionalEncoding(o.dim, o.frames)
         self.encoder = encoder(o)
-        self.full_dec = ConvDecoder(o.dim, o.dec_hidden, FULL, o.dec_kernel)
-        self.contact_dec = ConvDecoder(o.dim, o.dec_hidden, CONTACT, o.dec_kernel)
+        if form == "weights":
+            self.weight_dec = ConvDecoder(o.dim, o.dec_hidden, SEGMENTS + CONTACT, o.dec_kernel)
+        else:
+            self.full_dec = ConvDecoder(o.dim, o.dec_hidden, FULL, o.dec_kernel)
+            self.contact_dec = ConvDecoder(o.dim, o.dec_hidden, CONTACT, o.dec_kernel)
 
     def forward(self, x, p_proj, p_traj):
-        T = x.size(1)
+        B, T = x.shape[:2]
+        if self.form == "weights":
+            w = torch.sigmoid(self.weight_dec(self.encoder(self.pos(self.embed(torch.cat([x, p_proj, p_traj], dim=2))))))
+            ws = w[..., :SEGMENTS].unsqueeze(3)
+            seg = lambda p: p[..., :FULL].reshape(B, T, SEGMENTS, 9)
+            full = (ws * seg(p_proj) + (1 - ws) * seg(p_traj)).reshape(B, T, FULL)
+            wc = w[..., SEGMENTS:]
+            return full, wc * p_proj[..., FULL:] + (1 - wc) * p_traj[..., FULL:]
         tokens = torch.cat([self.pos(self.embed_x(x)), self.pos(self.embed_proj(p_proj)),
                             self.pos(self.embed_traj(p_traj))], dim=1)
         h = self.encoder(tokens)[:, :T]
-        return self.full_dec(h), torch.sigmoid(self.contact_dec(h))
+        full = self.full_dec(h)
+        if self.form == "residual":
+            full = full + 0.5 * (p_proj[..., :FULL] + p_traj[..., :FULL])
+        return full, torch.sigmoid(self.contact_dec(h))
 
 
 def rotate_vectors(pose207, R):
@@ -220,12 +253,12 @@ def pose_of(p):
 
 
 class FModel(nn.Module):
-    def __init__(self, o):
+    def __init__(self, o, blend="paper"):
         super().__init__()
         self.o = o
         self.proj = PModel(o)
         self.traj = PModel(o)
-        self.blend = BModel(o)
+        self.blend = BModel(o, blend)
         # Each stream's input normalisation statistics, saved with the weights.
         for s in ("proj", "traj"):
             self.register_buffer("mean_" + s, torch.zeros(INPUT))
@@ -240,6 +273,16 @@ class FModel(nn.Module):
         for s, net in (("proj", self.proj), ("traj", self.traj)):
             i = inp[s]
             out[s] = net(xs[s], i["prev_lower"], i["gt_lower"], i["gt_upper"], i["gt_contact"], noise[s])
+        traj_in_proj = rotate_pose(pose_of(out["traj"]), inp["traj_to_proj"])
+        out["full"], out["contact"] = self.blend(xs["proj"], pose_of(out["proj"]), traj_in_proj)
+        return out
+
+    def infer(self, inp, use_contacts=True):
+        """The inference path (call in eval mode): inp {proj: {x, prev_lower}, traj: {...},
+        traj_to_proj}, raw x; z = 0. Returns {proj, traj: {upper, lower, contact}, full, contact}."""
+        xs = {s: (inp[s]["x"] - getattr(self, "mean_" + s)) / getattr(self, "std_" + s) for s in ("proj", "traj")}
+        out = {s: net.infer(xs[s], inp[s]["prev_lower"], use_contacts)
+               for s, net in (("proj", self.proj), ("traj", self.traj))}
         traj_in_proj = rotate_pose(pose_of(out["traj"]), inp["traj_to_proj"])
         out["full"], out["contact"] = self.blend(xs["proj"], pose_of(out["proj"]), traj_in_proj)
         return out
@@ -462,12 +505,172 @@ def write_fixture(path, seed=20240614):
                                                          total.item()))
 
 
+# ---------------------------------------------------------------------------------------
+# The inference path at the paper's and the shipped size (tests/model/test_fmodel_eval_parity.cpp).
+# The weights are not stored: both sides compute them from a seed and each tensor's name
+# (formula_values; tests/support/formula_weights.h is the C++ side).
+
+GOLDEN = 0x9E3779B97F4A7C15
+MASK64 = (1 << 64) - 1
+
+
+def fnv1a64(text):
+    h = 0xCBF29CE484222325
+    for b in text.encode("utf-8"):
+        h = ((h ^ b) * 0x100000001B3) & MASK64
+    return h
+
+
+def formula_uniform(seed, name, n):
+    """n values r_i in (-1, 1): splitmix64 of fnv1a64("<seed>/<name>") + (i + 1) * golden,
+    the top 24 bits u, r = (u + 0.5) / 2^23 - 1 (exact in float64)."""
+    import numpy as np
+    z = np.arange(1, n + 1, dtype=np.uint64) * np.uint64(GOLDEN) + np.uint64(fnv1a64("%d/%s" % (seed, name)))
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return ((z >> np.uint64(40)).astype(np.float64) + 0.5) / 8388608.0 - 1.0
+
+
+def formula_values(seed, name, shape):
+    """A parameter's or buffer's values (row-major, float32) from its state-dict name:
+      running_var 0.5 + 0.25 r, running_mean 0.25 r (non-trivial BatchNorm statistics),
+      mean_proj / mean_traj 0.5 r, std_proj / std_traj 1 + 0.5 r (input normalisation),
+      other 1-D *weight (LayerNorm, BatchNorm) 1 + 0.25 r, other 1-D tensors (biases) 0.125 r,
+      everything else r / sqrt(fan_in), fan_in = numel / shape[0].
+    Every constant is dyadic, so the float64 value is exact and only its rounding to
+    float32 remains: the same on both sides. None for num_batches_tracked (left 0)."""
+    import numpy as np
+    leaf = name.rsplit(".", 1)[-1]
+    if leaf == "num_batches_tracked":
+        return None
+    n = int(np.prod(shape)) if len(shape) else 1
+    r = formula_uniform(seed, name, n)
+    if leaf == "running_var":
+        v = 0.5 + 0.25 * r
+    elif leaf == "running_mean":
+        v = 0.25 * r
+    elif name in ("mean_proj", "mean_traj"):
+        v = 0.5 * r
+    elif name in ("std_proj", "std_traj"):
+        v = 1.0 + 0.5 * r
+    elif len(shape) == 1 and leaf.endswith("weight"):
+        v = 1.0 + 0.25 * r
+    elif len(shape) == 1:
+        v = 0.125 * r
+    else:
+        v = r / math.sqrt(n // shape[0])
+    return v.astype(np.float32).reshape(shape)
+
+
+def fill_formula(model, seed):
+    """Every parameter and persistent buffer of the model from formula_values."""
+    with torch.no_grad():
+        for name, t in model.state_dict().items():
+            v = formula_values(seed, name, tuple(t.shape))
+            if v is None:
+                t.zero_()
+            else:
+                t.copy_(torch.from_numpy(v).to(t.dtype))
+
+
+NET_KEYS = ("dim", "heads", "layers", "ff", "dropout", "latent", "dec_hidden", "dec_kernel", "norm_first")
+
+
+def config_options(path):
+    """NetOptions and (blend, use_contacts) from a config file's [model] and [cvae] sections
+    (missing keys: our defaults, which are NetOptions'; blend "paper", use_contacts true)."""
+    import tomllib
+    with open(path, "rb") as f:
+        cfg = tomllib.load(f)
+    m = cfg.get("model", {})
+    o = NetOptions(**{k: m[k] for k in NET_KEYS if k in m})
+    return o, m.get("blend", "paper"), bool(cfg.get("cvae", {}).get("use_contacts", True))
+
+
+EVAL_FORMS = ("paper", "residual", "weights")
+EVAL_FIXTURES = dict(paper=dict(batch=2, seed=1701), shipped=dict(batch=3, seed=1702))
+
+
+def write_eval_fixture(config, path, batch, seed):
+    """The inference path of configs/<config>.toml in eval mode: formula weights (seed), z = 0,
+    use_contacts as the config, BatchNorm on its running statistics, for each B-Model form.
+    Stores inputs and outputs only (layout in the module docstring)."""
+    import h5py
+    import numpy as np
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+    o, config_blend, use_contacts = config_options(os.path.join(root, "configs", config + ".toml"))
+    g = torch.Generator().manual_seed(seed)
+    B, T = batch, o.frames
+    models = {}
+    for form in EVAL_FORMS:
+        m = FModel(o, form)
+        fill_formula(m, seed)
+        models[form] = m.double().eval()
+    ref = models["paper"]
+    # Raw features around the model's own statistics (so normalisation is exercised, not
+    # the identity), yaw rotations R_traj -> R_proj, fed-back lower bodies; all float32
+    # values, so both dtypes of ours read the same inputs.
+    f32 = lambda t: t.to(torch.float32).to(torch.float64)
+    inp = {"traj_to_proj": f32(yaw(torch.rand(B, generator=g, dtype=torch.float64) * 2 * math.pi))}
+    for s in ("proj", "traj"):
+        mean, std = getattr(ref, "mean_" + s), getattr(ref, "std_" + s)
+        x = mean + std * torch.randn(B, T, INPUT, generator=g, dtype=torch.float64)
+        inp[s] = dict(x=f32(x), prev_lower=f32(0.3 * torch.randn(B, T, LOWER, generator=g, dtype=torch.float64)))
+    with torch.no_grad():
+        outs = {form: m.infer(inp, use_contacts) for form, m in models.items()}
+    for form in EVAL_FORMS[1:]:  # one set of P-Model weights: the streams agree across forms
+        for s in ("proj", "traj"):
+            for k in ("upper", "lower", "contact"):
+                assert torch.equal(outs[form][s][k], outs["paper"][s][k]), (form, s, k)
+    arr32 = lambda t: t.detach().to(torch.float32).numpy()
+    arr64 = lambda t: t.detach().to(torch.float64).numpy()
+    names = [n for n in ref.state_dict() if not n.endswith("num_batches_tracked")]
+    with h5py.File(path, "w", libver="latest") as f:
+        put = lambda name, v: f.create_dataset(name, data=v, compression="gzip", shuffle=True)
+        fixed = lambda text: np.bytes_(text.encode())  # fixed-length strings (our reader takes only those)
+        f.attrs["torch_version"] = fixed(str(torch.__version__))
+        f.attrs["config"] = fixed(config)
+        f.attrs["config_blend"] = fixed(config_blend)
+        f.attrs["use_contacts"] = int(use_contacts)
+        f.attrs["seed"] = seed
+        f.attrs["batch"] = B
+        f.attrs["frames"] = T
+        for k in NET_KEYS:
+            v = getattr(o, k)
+            f.attrs[k] = float(v) if isinstance(v, float) else int(v)
+        f.attrs["forms"] = fixed(",".join(EVAL_FORMS))
+        put("inputs/traj_to_proj", arr32(inp["traj_to_proj"]))
+        for s in ("proj", "traj"):
+            for k in ("x", "prev_lower"):
+                put("inputs/%s/%s" % (s, k), arr32(inp[s][k]))
+            for k in ("upper", "lower", "contact"):
+                put("streams/%s/%s" % (s, k), arr32(outs["paper"][s][k]))
+        for form in EVAL_FORMS:
+            put("last/%s/full" % form, arr64(outs[form]["full"][:, -1]))
+            put("last/%s/contact" % form, arr64(outs[form]["contact"][:, -1]))
+        # A checksum of each formula tensor (the paper form's state; sums in float64), so a
+        # formula mismatch is reported by name before any output is compared.
+        sd = ref.state_dict()
+        f.create_dataset("weights/names", data=np.array([n.encode() for n in names]))
+        put("weights/sums", np.array([sd[n].to(torch.float64).sum().item() for n in names]))
+    print("wrote %s (%s, %d parameters, batch %d, forms %s)" % (
+        path, config, sum(p.numel() for p in ref.parameters()), B, ", ".join(EVAL_FORMS)))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests",
                                                    "fixtures", "fmodel_tiny.h5"))
     ap.add_argument("--paper", action="store_true", help="build the paper config and print parameter counts")
+    ap.add_argument("--eval", action="store_true",
+                    help="write the inference-path fixtures tests/fixtures/fmodel_eval_{paper,shipped}.h5")
     a = ap.parse_args()
+    if a.eval:
+        fixtures = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures")
+        for config, kw in EVAL_FIXTURES.items():
+            write_eval_fixture(config, os.path.normpath(os.path.join(fixtures, "fmodel_eval_%s.h5" % config)), **kw)
+        return 0
     if a.paper:
         m = FModel(NetOptions())
         for name, sub in m.named_children():

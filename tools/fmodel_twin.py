@@ -10,10 +10,15 @@ orders, the sinusoidal table, the conditioning of §3.5 and the loss terms of §
     /usr/bin/python3 tools/fmodel_twin.py            # writes tests/fixtures/fmodel_tiny.h5
     /usr/bin/python3 tools/fmodel_twin.py --out X.h5 # somewhere else
     /usr/bin/python3 tools/fmodel_twin.py --paper    # builds the paper config, prints counts
+    /usr/bin/python3 tools/fmodel_twin.py --eval     # writes tests/fixtures/fmodel_eval_{paper,shipped}.h5
+    build/test_runtime "[.tracker_windows]"          # then: the Tracker's windows ->
+    /usr/bin/python3 tools/fmodel_twin.py --tracker build/test_tmp/tracker_windows_shipped.h5
+                                                     # writes tests/fixtures/tracker_eval_shipped.h5
 
 bench/torch_fmodel.py imports this module for the training-step benchmark.
 
-Fixture layout (float64; CI does not need torch, the file is committed):
+fmodel_tiny.h5 layout (the training path at a tiny size; float64; CI does not need torch,
+the files are committed):
   params/<dotted name with / for .>    every parameter and buffer before the call
   inputs/{proj,traj}/{x,prev_lower,gt_lower,gt_upper,gt_contact}, inputs/traj_to_proj
   noise/{proj,traj}/{eps,prev_keep,flip}   (attribute prev_drop on the root)
@@ -26,6 +31,25 @@ Fixture layout (float64; CI does not need torch, the file is committed):
   after/<buffer path>                  buffers after the call (BatchNorm running stats)
 Root attributes: the NetOptions (frames, dim, heads, layers, ff, dropout, latent,
 dec_hidden, dec_kernel, norm_first), batch, torch_version.
+
+fmodel_eval_<config>.h5 (--eval; tests/model/test_fmodel_eval_parity.cpp): the inference
+path of configs/<config>.toml (paper, shipped) in eval mode (BatchNorm on its running
+statistics, no dropout, z = 0, use_contacts as the config) for the B-Model forms paper,
+residual and weights. No weights are stored: both sides compute every parameter and buffer
+from the seed and the tensor's name (formula_values here, tests/support/formula_weights.h
+there), so the paper model's 23 M parameters cost nothing.
+  inputs/{proj,traj}/{x,prev_lower}, inputs/traj_to_proj   float32 (raw x: the model normalises)
+  streams/{proj,traj}/{upper,lower,contact}               float32, the P-Models over the window
+  last/{paper,residual,weights}/{full,contact}            float64, the blended last frame (B, 207), (B, 2)
+  weights/names, weights/sums                             each formula tensor's sum (paper form)
+Root attributes: config, config_blend, use_contacts, seed, batch, frames, the [model] keys,
+forms, torch_version.
+
+tracker_eval_shipped.h5 (--tracker; tests/runtime/test_tracker_twin_parity.cpp): frames (the
+clip pushed to diva::Tracker, per frame time and per device p, q, a), inputs/<NetworkWindow
+input> (float32, as the Tracker built them at the pushes listed in attribute pushes) and
+outputs/{full, contact} (the newest frame), outputs/{lower_proj, lower_traj} (the window):
+the twin on those inputs with the formula weights of attribute seed, float64.
 """
 import argparse
 import dataclasses
@@ -658,6 +682,44 @@ def write_eval_fixture(config, path, batch, seed):
         path, config, sum(p.numel() for p in ref.parameters()), B, ", ".join(EVAL_FORMS)))
 
 
+def write_tracker_fixture(windows_path, path):
+    """The twin on diva::Tracker's network windows (tests/runtime/test_tracker_twin_parity.cpp
+    writes them): the shipped config's F-Model with the formula weights of the file's seed,
+    eval mode, z = 0. Copies the frames and inputs, adds outputs/{full, contact} (the newest
+    frame) and outputs/{lower_proj, lower_traj} (the window), float64."""
+    import h5py
+    import numpy as np
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+    o, blend, use_contacts = config_options(os.path.join(root, "configs", "shipped.toml"))
+    with h5py.File(windows_path, "r") as src:
+        seed = int(src.attrs["seed"])
+        pushes = np.asarray(src.attrs["pushes"], dtype=np.int64)
+        frames = src["frames"][()]
+        inputs = {k: src["inputs/" + k][()] for k in src["inputs"]}
+    m = FModel(o, blend)
+    fill_formula(m, seed)
+    m = m.double().eval()
+    t = lambda k: torch.from_numpy(inputs[k].astype(np.float64))
+    inp = {"traj_to_proj": t("traj_to_proj"),
+           "proj": dict(x=t("x_proj"), prev_lower=t("prev_lower_proj")),
+           "traj": dict(x=t("x_traj"), prev_lower=t("prev_lower_traj"))}
+    with torch.no_grad():
+        out = m.infer(inp, use_contacts)
+    outputs = dict(full=out["full"][:, -1], contact=out["contact"][:, -1], lower_proj=out["proj"]["lower"],
+                   lower_traj=out["traj"]["lower"])
+    with h5py.File(path, "w", libver="latest") as f:
+        put = lambda name, v: f.create_dataset(name, data=v, compression="gzip", shuffle=True)
+        f.attrs["torch_version"] = np.bytes_(str(torch.__version__).encode())
+        f.attrs["seed"] = seed
+        f.attrs["pushes"] = pushes
+        put("frames", frames)
+        for k, v in inputs.items():
+            put("inputs/" + k, v)
+        for k, v in outputs.items():
+            put("outputs/" + k, v.numpy())
+    print("wrote %s (%d windows of the shipped config's Tracker)" % (path, len(pushes)))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests",
@@ -665,7 +727,14 @@ def main():
     ap.add_argument("--paper", action="store_true", help="build the paper config and print parameter counts")
     ap.add_argument("--eval", action="store_true",
                     help="write the inference-path fixtures tests/fixtures/fmodel_eval_{paper,shipped}.h5")
+    ap.add_argument("--tracker", metavar="WINDOWS_H5",
+                    help="the twin on diva::Tracker's windows (build/test_runtime \"[.tracker_windows]\" writes "
+                         "build/test_tmp/tracker_windows_shipped.h5): writes tests/fixtures/tracker_eval_shipped.h5")
     a = ap.parse_args()
+    if a.tracker:
+        fixtures = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures")
+        write_tracker_fixture(a.tracker, os.path.normpath(os.path.join(fixtures, "tracker_eval_shipped.h5")))
+        return 0
     if a.eval:
         fixtures = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures")
         for config, kw in EVAL_FIXTURES.items():

@@ -48,8 +48,9 @@ forms, torch_version.
 tracker_eval_shipped.h5 (--tracker; tests/runtime/test_tracker_twin_parity.cpp): frames (the
 clip pushed to diva::Tracker, per frame time and per device p, q, a), inputs/<NetworkWindow
 input> (float32, as the Tracker built them at the pushes listed in attribute pushes) and
-outputs/{full, contact} (the newest frame), outputs/{lower_proj, lower_traj} (the window):
-the twin on those inputs with the formula weights of attribute seed, float64.
+outputs/<form>/{full, contact} (the newest frame; forms paper, residual, weights),
+outputs/{lower_proj, lower_traj} (the window): the twin on those inputs with the formula
+weights of attribute seed, float64.
 """
 import argparse
 import dataclasses
@@ -684,29 +685,35 @@ def write_eval_fixture(config, path, batch, seed):
 
 def write_tracker_fixture(windows_path, path):
     """The twin on diva::Tracker's network windows (tests/runtime/test_tracker_twin_parity.cpp
-    writes them): the shipped config's F-Model with the formula weights of the file's seed,
-    eval mode, z = 0. Copies the frames and inputs, adds outputs/{full, contact} (the newest
-    frame) and outputs/{lower_proj, lower_traj} (the window), float64."""
+    writes them): the shipped config's F-Model in each B-Model form with the formula weights
+    of the file's seed, eval mode, z = 0. Copies the frames and inputs, adds
+    outputs/<form>/{full, contact} (the newest frame) and outputs/{lower_proj, lower_traj}
+    (the window; one set of P-Model weights for all forms), float64."""
     import h5py
     import numpy as np
     root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-    o, blend, use_contacts = config_options(os.path.join(root, "configs", "shipped.toml"))
+    o, _, use_contacts = config_options(os.path.join(root, "configs", "shipped.toml"))
     with h5py.File(windows_path, "r") as src:
         seed = int(src.attrs["seed"])
         pushes = np.asarray(src.attrs["pushes"], dtype=np.int64)
         frames = src["frames"][()]
         inputs = {k: src["inputs/" + k][()] for k in src["inputs"]}
-    m = FModel(o, blend)
-    fill_formula(m, seed)
-    m = m.double().eval()
     t = lambda k: torch.from_numpy(inputs[k].astype(np.float64))
     inp = {"traj_to_proj": t("traj_to_proj"),
            "proj": dict(x=t("x_proj"), prev_lower=t("prev_lower_proj")),
            "traj": dict(x=t("x_traj"), prev_lower=t("prev_lower_traj"))}
-    with torch.no_grad():
-        out = m.infer(inp, use_contacts)
-    outputs = dict(full=out["full"][:, -1], contact=out["contact"][:, -1], lower_proj=out["proj"]["lower"],
-                   lower_traj=out["traj"]["lower"])
+    outputs = {}
+    for form in EVAL_FORMS:
+        m = FModel(o, form)
+        fill_formula(m, seed)
+        m = m.double().eval()
+        with torch.no_grad():
+            out = m.infer(inp, use_contacts)
+        outputs[form + "/full"], outputs[form + "/contact"] = out["full"][:, -1], out["contact"][:, -1]
+        for s in ("proj", "traj"):
+            if "lower_" + s in outputs:
+                assert torch.equal(outputs["lower_" + s], out[s]["lower"])
+            outputs["lower_" + s] = out[s]["lower"]
     with h5py.File(path, "w", libver="latest") as f:
         put = lambda name, v: f.create_dataset(name, data=v, compression="gzip", shuffle=True)
         f.attrs["torch_version"] = np.bytes_(str(torch.__version__).encode())
@@ -717,8 +724,7 @@ def write_tracker_fixture(windows_path, path):
             put("inputs/" + k, v)
         for k, v in outputs.items():
             put("outputs/" + k, v.numpy())
-    print("wrote %s (%d windows of the shipped config's Tracker)" % (path, len(pushes)))
-
+    print("wrote %s (%d windows of the shipped config's Tracker, forms %s)" % (path, len(pushes), ", ".join(EVAL_FORMS)))
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -1,10 +1,12 @@
 // PyTorch parity of the runtime path: diva::Tracker with the shipped config's F-Model
-// (configs/shipped.toml, its paper-form B-Model), weights from the seeded formula of
-// tests/support/formula_weights.h in a checkpoint image, pushed a generated clip with
-// keep_window; at three ticks its NetworkWindow (the inputs it built: raw features in R_proj
-// and R_traj, the fed-back lower bodies, R_traj -> R_proj; and the outputs: the newest
-// frame's body and contacts, both P-Models' lower bodies) is compared with the twin
-// (tools/fmodel_twin.py) run on those same inputs in float64, eval mode, z = 0.
+// (configs/shipped.toml) in each B-Model form (paper: the config's; residual: that of
+// configs/quick.toml, whose model has the shipped one's size; weights), weights from the
+// seeded formula of tests/support/formula_weights.h in a checkpoint image, pushed a
+// generated clip with keep_window; at three ticks its NetworkWindow (the inputs it built:
+// raw features in R_proj and R_traj, the fed-back lower bodies, R_traj -> R_proj; and the
+// outputs: the newest frame's body and contacts, both P-Models' lower bodies) is compared
+// with the twin (tools/fmodel_twin.py) run on those same inputs in float64, eval mode, z = 0.
+// The forms share the P-Models' weights, so their windows' inputs are the same.
 //
 // The fixture tests/fixtures/tracker_eval_shipped.h5 holds the clip's frames as pushed, the
 // windows' inputs and the twin's outputs. It is made in two steps:
@@ -27,7 +29,6 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
-#include <iterator>
 #include <tuple>
 
 #include "model/networks.h"
@@ -45,14 +46,20 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr uint64_t kSeed = 1703;
-// The pushes (0-based) whose windows are compared: the first after start-up (the feedback
-// restarts from zero at the 30th frame) and two later ones with fed-back lower bodies.
-const std::vector<int> kPushes = {34, 50, 70};
+// The pushes (0-based) whose windows are compared: the first after start-up (the 30th
+// frame: no kWarmingUp, the feedback restarts from zero) and two later ones with fed-back
+// lower bodies.
+const std::vector<int> kPushes = {29, 37, 45};
 constexpr int kFrameValues = 1 + kTrackerDevices * 10;  // time, then per device p 3, q 4, a 3
 
-// The shipped config's F-Model with the formula weights, as a checkpoint image (bytes).
-std::string formula_checkpoint_image() {
-  const train::TrainConfig cfg = train::TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/shipped.toml");
+const std::vector<model::BlendForm> kForms = {model::BlendForm::Paper, model::BlendForm::Residual,
+                                             model::BlendForm::Weights};
+
+// The shipped config's F-Model in blend form `form` with the formula weights, as a
+// checkpoint image (bytes).
+std::string formula_checkpoint_image(model::BlendForm form) {
+  train::TrainConfig cfg = train::TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/shipped.toml");
+  cfg.net.blend = form;
   nn::Rng init(1);
   model::FModel m(cfg.net, init);
   test::fill_formula(m, kSeed);
@@ -65,16 +72,20 @@ std::string formula_checkpoint_image() {
   info.step = 1;
   nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
   std::ifstream in(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::string image(size_t(fs::file_size(path)), '\0');
+  in.read(image.data(), std::streamsize(image.size()));
+  REQUIRE(in.gcount() == std::streamsize(image.size()));
+  return image;
 }
 
 // The windows of the pushes in kPushes.
-std::vector<NetworkWindow> tracker_windows(const std::vector<TrackerFrame>& frames) {
-  const std::string image = formula_checkpoint_image();
+std::vector<NetworkWindow> tracker_windows(const std::vector<TrackerFrame>& frames, model::BlendForm form) {
+  const std::string image = formula_checkpoint_image(form);
   TrackerOptions opt;
   opt.keep_window = true;
   opt.threads = 1;
   Tracker tr = Tracker::from_memory(image.data(), image.size(), opt, "formula weights (shipped config)");
+  REQUIRE(tr.info().step == 1);
   std::vector<NetworkWindow> out;
   for (int i = 0; i <= kPushes.back(); ++i) {
     const TrackerPose& p = tr.push(frames.at(size_t(i)));
@@ -151,6 +162,8 @@ const std::vector<Field>& input_fields() {
   return f;
 }
 
+// The outputs; full and contact differ by form (outputs/<form>/...), the P-Models' lower
+// bodies do not (outputs/...).
 const std::vector<Field>& output_fields() {
   using W = NetworkWindow;
   static const std::vector<Field> f = {
@@ -161,6 +174,8 @@ const std::vector<Field>& output_fields() {
   };
   return f;
 }
+
+bool per_form(const Field& f) { return std::string(f.name) == "full" || std::string(f.name) == "contact"; }
 
 h5::Dims with_windows(int64_t W, const h5::Dims& d) {
   h5::Dims out{W};
@@ -180,26 +195,29 @@ double rel_err(const std::vector<float>& ours, const std::vector<double>& want) 
 
 }  // namespace
 
-TEST_CASE("runtime: the Tracker's network windows vs the PyTorch twin on the same inputs (shipped config)",
+TEST_CASE("runtime: the Tracker's network windows vs the PyTorch twin on the same inputs (shipped config, 3 blend forms)",
           "[runtime][parity]") {
   const h5::File f = h5::File::open_fixture(std::string(DIVA_SOURCE_DIR) + "/tests/fixtures/tracker_eval_shipped.h5");
   REQUIRE(uint64_t(f.attr_int("/", "seed")) == kSeed);
   REQUIRE(f.attr_ints("/", "pushes") == std::vector<int64_t>(kPushes.begin(), kPushes.end()));
   const std::vector<TrackerFrame> frames = unpack_frames(f.read<double>("frames", {kPushes.back() + 1, kFrameValues}));
-  const std::vector<NetworkWindow> ws = tracker_windows(frames);
-  const int64_t W = int64_t(ws.size());
-  std::printf("tracker twin parity (shipped config, %d windows), max rel err:", int(W));
-  for (const auto& [fields, group, tol] : {std::tuple{&input_fields(), "inputs", 1e-5}, {&output_fields(), "outputs", 1e-4}}) {
-    for (const Field& fd : *fields) {
-      const std::string name = std::string(group) + "/" + fd.name;
-      const double e = rel_err(fd.get(ws), f.read<double>(name, with_windows(W, fd.dims)));
-      std::printf("  %s %.2e", fd.name, e);
-      INFO(name << " rel err " << e << ", tolerance " << tol
-                << (std::string(group) == "inputs" ? " (the Tracker's inputs changed: remake the fixture, see the top of this file)" : ""));
-      CHECK(e < tol);
+  for (model::BlendForm form : kForms) {
+    const std::string fname = model::blend_form_name(form);
+    const std::vector<NetworkWindow> ws = tracker_windows(frames, form);
+    const int64_t W = int64_t(ws.size());
+    std::printf("tracker twin parity (shipped config, blend %s, %d windows), max rel err:", fname.c_str(), int(W));
+    for (const auto& [fields, group, tol] : {std::tuple{&input_fields(), "inputs", 1e-5}, {&output_fields(), "outputs", 1e-4}}) {
+      for (const Field& fd : *fields) {
+        const std::string name = std::string(group) + "/" + (per_form(fd) ? fname + "/" : "") + fd.name;
+        const double e = rel_err(fd.get(ws), f.read<double>(name, with_windows(W, fd.dims)));
+        std::printf("  %s %.2e", fd.name, e);
+        INFO("blend " << fname << ": " << name << " rel err " << e << ", tolerance " << tol
+                      << (std::string(group) == "inputs" ? " (the Tracker's inputs changed: remake the fixture, see the top of this file)" : ""));
+        CHECK(e < tol);
+      }
     }
+    std::printf("\n");
   }
-  std::printf("\n");
 }
 
 // The first step of the fixture's generation (see the top of this file); hidden.
@@ -207,7 +225,11 @@ TEST_CASE("runtime: write the Tracker's window inputs (step 1 of the fixture)", 
   std::vector<TrackerFrame> frames = runtime::frames_from_clip(test::runtime_clip());
   REQUIRE(frames.size() > size_t(kPushes.back()));
   frames.resize(size_t(kPushes.back()) + 1);
-  const std::vector<NetworkWindow> ws = tracker_windows(frames);
+  const std::vector<NetworkWindow> ws = tracker_windows(frames, kForms[0]);
+  for (size_t k = 1; k < kForms.size(); ++k) {  // the forms' windows have the same inputs
+    const std::vector<NetworkWindow> other = tracker_windows(frames, kForms[k]);
+    for (const Field& fd : input_fields()) CHECK(fd.get(other) == fd.get(ws));
+  }
   const int64_t W = int64_t(ws.size());
   const std::string path = (fs::path(DIVA_BINARY_DIR) / "test_tmp" / "tracker_windows_shipped.h5").string();
   h5::File out = h5::File::create(path);

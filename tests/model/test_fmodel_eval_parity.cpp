@@ -23,7 +23,7 @@
 //            batch statistics, or the residual form without its mean term, give O(1)
 //            errors.
 // To compare another inference path (e.g. a one-step last-frame API) with the same
-// fixtures, add a function that returns an EvalResult and a line to kPaths.
+// fixtures, add a line to kPaths.
 #include <catch2/catch.hpp>
 
 #include <cstdio>
@@ -150,10 +150,11 @@ Tensor last_frame(const Tensor& t) {
   return ops::reshape(ops::slice(t, 1, T - 1, T), {B, C});
 }
 
-EvalResult via_forward(FModel& m, const FModelInputs& in) {
-  FModelOut out = m.forward(in, nullptr);  // no Rng: eval mode draws nothing
+// An FModelOut as an EvalResult: full and contact over the window or for the last frame
+// alone (T = 1), the P-Models' outputs over the window.
+EvalResult result_of(const FModelOut& out) {
   EvalResult r{last_frame(out.full), last_frame(out.contact), {}};
-  for (auto [s, p] : {std::pair<std::string, PModelOut*>{"proj", &out.proj}, {"traj", &out.traj}}) {
+  for (auto [s, p] : {std::pair<std::string, const PModelOut*>{"proj", &out.proj}, {"traj", &out.traj}}) {
     r.streams[s + "/upper"] = p->upper;
     r.streams[s + "/lower"] = p->lower;
     r.streams[s + "/contact"] = p->contact;
@@ -163,7 +164,8 @@ EvalResult via_forward(FModel& m, const FModelInputs& in) {
 
 using EvalPath = std::function<EvalResult(FModel&, const FModelInputs&)>;
 const std::vector<std::pair<const char*, EvalPath>> kPaths = {
-    {"FModel::forward", via_forward},
+    // No Rng: eval mode draws nothing (dropout would throw).
+    {"FModel::forward", [](FModel& m, const FModelInputs& in) { return result_of(m.forward(in, nullptr)); }},
 };
 
 struct Worst {

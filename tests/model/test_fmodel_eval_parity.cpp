@@ -23,7 +23,7 @@
 //            batch statistics, or the residual form without its mean term, give O(1)
 //            errors.
 // To compare another inference path (e.g. a one-step last-frame API) with the same
-// fixtures, add a line to kPaths.
+// fixtures, add a line to kPaths (f64 false for a float32-only path, as the runtime's).
 #include <catch2/catch.hpp>
 
 #include <cstdio>
@@ -162,10 +162,14 @@ EvalResult result_of(const FModelOut& out) {
   return r;
 }
 
-using EvalPath = std::function<EvalResult(FModel&, const FModelInputs&)>;
-const std::vector<std::pair<const char*, EvalPath>> kPaths = {
+struct EvalPath {
+  const char* name;
+  bool f64;  // runs in float64 too (else float32 only)
+  std::function<EvalResult(FModel&, const FModelInputs&)> run;
+};
+const std::vector<EvalPath> kPaths = {
     // No Rng: eval mode draws nothing (dropout would throw).
-    {"FModel::forward", [](FModel& m, const FModelInputs& in) { return result_of(m.forward(in, nullptr)); }},
+    {"FModel::forward", true, [](FModel& m, const FModelInputs& in) { return result_of(m.forward(in, nullptr)); }},
 };
 
 struct Worst {
@@ -213,10 +217,11 @@ void check_config(const std::string& config, const std::vector<DType>& dtypes, b
     for (DType dt : dtypes) {
       m->to(dt);
       const FModelInputs in = eval_inputs(fx, dt);
-      for (const auto& [path, run] : kPaths) {
-        INFO("configs/" << config << ".toml, blend " << blend_form_name(form) << ", " << path << ", "
+      for (const EvalPath& path : kPaths) {
+        if (dt == DType::F64 && !path.f64) continue;
+        INFO("configs/" << config << ".toml, blend " << blend_form_name(form) << ", " << path.name << ", "
                         << nn::dtype_name(dt));
-        compare(fx, form, run(*m, in), dt, worst[dt]);
+        compare(fx, form, path.run(*m, in), dt, worst[dt]);
       }
     }
   }

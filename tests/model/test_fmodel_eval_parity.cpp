@@ -1,27 +1,29 @@
 // PyTorch parity of the inference path at full size: tests/fixtures/fmodel_eval_paper.h5 and
-// fmodel_eval_shipped.h5 are written by the twin (tools/fmodel_twin.py --eval; PyTorch 1.13,
-// float64) for configs/paper.toml (d 256, 8 heads, 3 layers, ff 1024, latent 256, decoders
-// 128 x 29; 23 M parameters) and configs/shipped.toml (d 96, 2 layers, ff 192; 2 M), in eval
-// mode: BatchNorm on its running statistics, dropout off (the configs' 0.1 is not applied:
-// our forward gets no Rng, so any dropout in eval would throw), z = 0, use_contacts as the
-// config, for each B-Model form (paper: both configs' own; residual: configs/quick.toml's at
-// the shipped size; weights). The weights are not stored: both sides compute them from the
-// fixture's seed and each tensor's name (tests/support/formula_weights.h), BatchNorm running
-// statistics and the input normalisation included; the raw features are normalised by the
-// model. The fixture holds the inputs (float32), the P-Models' outputs over the window
-// (float32) and the blended last frame, full body and contacts, per form (float64).
+// fmodel_eval_shipped.h5 are written by the twin (/usr/bin/python3 tools/fmodel_twin.py
+// --eval; PyTorch 1.13, float64) for configs/paper.toml (d 256, 8 heads, 3 layers, ff 1024,
+// latent 256, decoders 128 x 29; 23 M parameters) and configs/shipped.toml (d 96, 2 layers,
+// ff 192; 2 M), in eval mode: BatchNorm on its running statistics, dropout off (the
+// configs' 0.1 is not applied: our forward gets no Rng, so any dropout in eval would
+// throw), z = 0, use_contacts as the config, for each B-Model form: paper (both configs'
+// own), residual (configs/quick.toml's, whose model is the shipped size) and weights (at
+// the shipped size only, see check_config). The weights are not stored: both sides compute
+// them from the fixture's seed and each tensor's name (tests/support/formula_weights.h),
+// BatchNorm running statistics and the input normalisation included; the raw features are
+// normalised by the model. The fixture holds the inputs (float32), the P-Models' outputs
+// over the window (float32) and the blended last frame, full body and contacts, per form
+// (float64).
 //
 // Tolerances (max-norm relative error, test::rel_err), from the twin's float64:
 //   float64  1e-9: the weights and inputs are the same float32 numbers on both sides, so
-//            only summation order differs (1e-14 in practice); the float32-stored window
-//            outputs carry their own rounding, 6e-8, so they get 1e-6.
+//            only summation order differs (measured 1e-15); the float32-stored window
+//            outputs carry their own rounding, 6e-8, so they get 1e-6 (measured 5e-8).
 //   float32  1e-4: every output passes three transformer stacks in series (UC encoder, L
 //            decoder, B encoder: 3 post-norm layers each at the paper's size) and sums of
 //            up to 7424 float32 products (the decoders' first conv, d 256 x kernel 29; ff
-//            1024, d 256 elsewhere), each rounding at 6e-8 relative. The measured worst is
-//            printed (about 1e-5 or below); a real mistake is orders above: BatchNorm on
-//            batch statistics, or the residual form without its mean term, give O(1)
-//            errors.
+//            1024, d 256 elsewhere), each rounding at 6e-8 relative. Measured: 4e-7 at
+//            worst (printed each run). A real mistake is orders above: BatchNorm on batch
+//            statistics gave 1.1 on the last frame, the residual form without its mean
+//            term 0.86 (both tried by breaking the code).
 // To compare another inference path (e.g. a one-step last-frame API) with the same
 // fixtures, add a line to kPaths (f64 false for a float32-only path, as the runtime's).
 #include <catch2/catch.hpp>

@@ -8,8 +8,9 @@
 // with the twin (tools/fmodel_twin.py) run on those same inputs in float64, eval mode, z = 0.
 // The forms share the P-Models' weights, so their windows' inputs are the same.
 //
-// The fixture tests/fixtures/tracker_eval_shipped.h5 holds the clip's frames as pushed, the
-// windows' inputs and the twin's outputs. It is made in two steps:
+// The fixture tests/fixtures/tracker_eval_shipped.h5 holds the clip's frames as pushed
+// (stored, so a change to the synthetic generator does not touch this test), the windows'
+// inputs and the twin's outputs. It is made in two steps:
 //   build/test_runtime "[.tracker_windows]"     # the frames and the Tracker's window inputs
 //       -> build/test_tmp/tracker_windows_shipped.h5
 //   /usr/bin/python3 tools/fmodel_twin.py --tracker build/test_tmp/tracker_windows_shipped.h5
@@ -20,8 +21,11 @@
 //
 // Tolerances (max-norm relative): the inputs 1e-5, as the Tracker builds them in float64
 // and stores float32 (the fed-back lower bodies are float32 network outputs, so a
-// different kernel table may move them by a few 1e-7); the outputs 1e-4, the float32
-// bound of tests/model/test_fmodel_eval_parity.cpp (measured there: 3e-7).
+// different kernel table may move them by a few 1e-7; measured 0 where the fixture was
+// made); the outputs 1e-4, the float32 bound of tests/model/test_fmodel_eval_parity.cpp
+// (measured: 6e-7). The residual form's last frame without the streams' mean (the
+// Tracker's own addition broken on purpose) gave 0.87, its decoders' BatchNorm without
+// the running mean 0.45.
 #include <catch2/catch.hpp>
 
 #include <algorithm>

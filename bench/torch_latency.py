@@ -35,10 +35,10 @@ NET_KEYS = ("dim", "heads", "layers", "ff", "dropout", "latent", "dec_hidden", "
 
 
 def quick_model():
-    """configs/quick.toml's model section: the twin's NetOptions, and model.blend_residual."""
+    """configs/quick.toml's model section: the twin's NetOptions, and whether model.blend is "residual"."""
     with open(os.path.join(HERE, "..", "configs", "quick.toml"), "rb") as f:
         m = tomllib.load(f).get("model", {})
-    return twin.NetOptions(**{k: m[k] for k in NET_KEYS if k in m}), bool(m.get("blend_residual", False))
+    return twin.NetOptions(**{k: m[k] for k in NET_KEYS if k in m}), m.get("blend", "paper") == "residual"
 
 
 def stream(net, x, prev_lower, latent):
@@ -54,7 +54,7 @@ def forward(model, xp, xt, lp, lt, R, residual):
     p_proj = stream(model.proj, xp, lp, model.o.latent)
     p_traj = twin.rotate_pose(stream(model.traj, xt, lt, model.o.latent), R)
     full, contact = model.blend(xp, p_proj, p_traj)
-    if residual:  # model.blend_residual: plus the mean of the streams' full bodies
+    if residual:  # model.blend = "residual": plus the mean of the streams' full bodies
         full = full + 0.5 * (p_proj[..., :207] + p_traj[..., :207])
     return full, contact
 

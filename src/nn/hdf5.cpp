@@ -87,8 +87,8 @@ hid_t compact_gcpl(hid_t cls) {
 void check_type(hid_t type, int kind, size_t max_string, const std::string& where) {
   const H5T_class_t cls = H5Tget_class(type);
   DIVA_CHECK(cls != H5T_VLEN && !(cls == H5T_STRING && H5Tis_variable_str(type) > 0), where,
-             " holds variable-length data; files are read with fixed-length ", kind_name(kind),
-             " only (variable-length reads go through libhdf5's global heap, which a damaged or hostile "
+             " holds variable-length data, expected ", kind_name(kind),
+             " (variable-length reads go through libhdf5's global heap, which a damaged or hostile "
              "file crashes)");
   if (kind == kString) {
     DIVA_CHECK(cls == H5T_STRING, where, " is not ", kind_name(kind));

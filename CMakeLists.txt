@@ -123,9 +123,17 @@ if(DIVA_HAVE_train)
   diva_library(diva_train train ${_deps})
   list(APPEND _deps diva_train)
 endif()
-# The real-time runtime (diva::Tracker, its C API): src/runtime/tracker.h and diva_c.h.
+# The real-time runtime (diva::Tracker, its C API): src/runtime/tracker.h and diva_c.h. It
+# links the layers below the trainer only (nn, model, data; issue 17): an application that
+# embeds it links no training code. ctest runtime_needs_no_train checks that no runtime
+# source includes a src/train header and that libdiva_runtime.a calls nothing of
+# diva::train; libdivatrack's link (--no-undefined) fails on such a call.
 if(DIVA_HAVE_train AND EXISTS ${DIVA_ROOT}/src/runtime/tracker.cpp)
-  diva_library(diva_runtime runtime ${_deps})
+  diva_library(diva_runtime runtime diva_nn diva_model diva_data)
+  # Until train::reexpress_lower moves to src/data (issue 17, online17's part) the runtime
+  # makes that one call into src/train: this link and the allowance below go with it.
+  target_link_libraries(diva_runtime PUBLIC diva_train)
+  set(DIVA_RUNTIME_TRAIN_ALLOWED "train/evaluate.h;diva::train::reexpress_lower")
   target_compile_definitions(diva_runtime PRIVATE DIVA_VERSION="${PROJECT_VERSION}")  # diva_version()
   list(APPEND _deps diva_runtime)
   set(DIVA_HAVE_runtime ON)
@@ -220,6 +228,14 @@ if(DIVA_BUILD_TESTS)
       endif()
     endif()
   endforeach()
+endif()
+
+# The runtime needs no trainer: no src/runtime file includes "train/...", and the runtime's
+# library leaves no diva::train symbol to resolve (but those DIVA_RUNTIME_TRAIN_ALLOWED names).
+if(DIVA_BUILD_TESTS AND DIVA_HAVE_runtime)
+  add_test(NAME runtime_needs_no_train
+    COMMAND bash ${DIVA_ROOT}/cmake/check_runtime_layers.sh ${CMAKE_NM} ${DIVA_ROOT}/src/runtime
+            $<TARGET_FILE:diva_runtime> "${DIVA_RUNTIME_TRAIN_ALLOWED}")
 endif()
 
 # The kernel tables compiled with wider target flags share no symbol with other code.

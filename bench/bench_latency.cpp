@@ -39,13 +39,13 @@
 #include <vector>
 
 #include "data/synth.h"
+#include "model/model_file.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
 #include "runtime/motion_io.h"
 #include "runtime/tracker.h"
 #include "train/config.h"
-#include "train/model_io.h"
 
 using namespace diva;
 using Clock = std::chrono::steady_clock;
@@ -72,10 +72,10 @@ double percentile(std::vector<double> v, double q) {
 std::string make_checkpoint(const std::string& name, const train::TrainConfig& cfg) {
   const std::string path = "/tmp/bench_latency_" + name + ".h5";
   nn::Rng rng(cfg.train.seed);
-  model::FModel m(cfg.net, rng);
+  model::FModel m(cfg.model.net, rng);
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
-  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
+  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { model::write_training_meta(f, 60); });
   return path;
 }
 
@@ -134,7 +134,7 @@ int main(int argc, char** argv) {
     const std::vector<TrackerFrame> input = runtime::frames_from_clip(clip);
     for (const std::string& cname : split(configs)) {
       train::TrainConfig cfg;  // the paper's defaults
-      cfg.name = cname;
+      cfg.model.name = cname;
       if (cname == "quick") {
         cfg = train::TrainConfig::load(std::string(DIVA_BENCH_SOURCE_DIR) + "/configs/quick.toml");
       } else if (cname != "paper") {

@@ -26,13 +26,13 @@
 #include <vector>
 
 #include "data/synth.h"
+#include "model/model_file.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
 #include "runtime/motion_io.h"
 #include "runtime/tracker.h"
 #include "train/config.h"
-#include "train/model_io.h"
 #include "train/onnx_file.h"
 
 using namespace diva;
@@ -98,13 +98,13 @@ int main(int argc, char** argv) {
     std::vector<std::pair<std::string, std::string>> models;  // (label, checkpoint)
     {
       train::TrainConfig cfg;  // the paper's defaults
-      cfg.name = "paper";
+      cfg.model.name = "paper";
       nn::Rng rng(cfg.train.seed);
-      model::FModel m(cfg.net, rng);
+      model::FModel m(cfg.model.net, rng);
       nn::CheckpointInfo info;
       info.config = cfg.to_toml();
       const std::string p = (dir / "paper_untrained.h5").string();
-      nn::save_checkpoint(p, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
+      nn::save_checkpoint(p, m, nullptr, info, [](h5::File& f) { model::write_training_meta(f, 60); });
       models.emplace_back("paper (untrained)", p);
     }
     if (!checkpoint.empty()) models.emplace_back(checkpoint, checkpoint);

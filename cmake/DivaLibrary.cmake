@@ -4,11 +4,12 @@
 # a calibration model (diva_create_embedded, diva_calibrate_embedded: DIVA_EMBED_SOURCE and
 # DIVA_EMBED_CALIB_SOURCE of cmake/DivaEmbed.cmake), so it is the one file an engine ships.
 #
-# It bundles the static libraries below it (diva_runtime and what that links, today
-# diva_train too), which CMAKE_POSITION_INDEPENDENT_CODE compiles position-independent. Its
-# own code is compiled with hidden visibility (DIVA_API marks the C API), and the version
-# script cmake/divatrack.map keeps every symbol of the bundled libraries local, so the
-# dynamic symbol table is the C API (ctest libdivatrack_exports). In the build tree it is
+# It bundles the static libraries below it (diva_runtime and what that links: diva_data,
+# diva_model, diva_nn; not diva_train, but for the one call CMakeLists.txt notes), which
+# CMAKE_POSITION_INDEPENDENT_CODE compiles position-independent. Its own code is compiled
+# with hidden visibility (DIVA_API marks the C API), and the version script
+# cmake/divatrack.map keeps every symbol of the bundled libraries local, so the dynamic
+# symbol table is the C API (ctest libdivatrack_exports). In the build tree it is
 # build/lib/libdivatrack.so.
 #
 # cmake --install (--prefix P) places:

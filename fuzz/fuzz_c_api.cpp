@@ -13,11 +13,11 @@
 #include <vector>
 
 #include "fuzz/fuzz_common.h"
+#include "model/model_file.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "runtime/diva_c.h"
 #include "train/config.h"
-#include "train/model_io.h"
 
 namespace {
 
@@ -43,19 +43,19 @@ const Models& models() {
   static const Models m = [] {
     using namespace diva;
     train::TrainConfig cfg;
-    cfg.name = "fuzz";
-    cfg.net.dim = 8, cfg.net.heads = 2, cfg.net.layers = 1, cfg.net.ff = 8, cfg.net.latent = 4;
-    cfg.net.dec_hidden = 4, cfg.net.dec_kernel = 5;
-    cfg.calib.hidden = 8;
+    cfg.model.name = "fuzz";
+    cfg.model.net.dim = 8, cfg.model.net.heads = 2, cfg.model.net.layers = 1, cfg.model.net.ff = 8, cfg.model.net.latent = 4;
+    cfg.model.net.dec_hidden = 4, cfg.model.net.dec_kernel = 5;
+    cfg.model.calib_hidden = 8;
     Models out;
     const std::string base = fuzz::scratch_dir() + "/diva_fuzz_c_api_" + std::to_string(getpid());
     nn::Rng rng(1);
-    model::FModel f(cfg.net, rng);
+    model::FModel f(cfg.model.net, rng);
     nn::CheckpointInfo info;
     info.config = cfg.to_toml();
-    nn::save_checkpoint(base + "_f.h5", f, nullptr, info, [](h5::File& h) { train::write_training_meta(h, 60); });
-    model::CalibModel c(cfg.calib.hidden, rng);
-    nn::save_checkpoint(base + "_c.h5", c, nullptr, info, [](h5::File& h) { train::write_calib_meta(h); });
+    nn::save_checkpoint(base + "_f.h5", f, nullptr, info, [](h5::File& h) { model::write_training_meta(h, 60); });
+    model::CalibModel c(cfg.model.calib_hidden, rng);
+    nn::save_checkpoint(base + "_c.h5", c, nullptr, info, [](h5::File& h) { model::write_calib_meta(h); });
     out.fmodel = slurp(base + "_f.h5");
     out.calib = slurp(base + "_c.h5");
     return out;

@@ -7,21 +7,21 @@
 #include <functional>
 
 #include "fuzz/fuzz_common.h"
+#include "model/model_file.h"
 #include "nn/checkpoint.h"
 #include "nn/error.h"
 #include "nn/layers.h"
-#include "train/model_io.h"
 
 namespace diva::fuzz {
 
 inline void load_every_way(const std::function<h5::File()>& open) {
   try {
-    train::LoadedFModel lm = train::load_fmodel(open());
+    model::LoadedFModel lm = model::load_fmodel(open());
     require(lm.model != nullptr, "load_fmodel returns a model");
   } catch (const Error&) {
   }
   try {
-    train::LoadedCalib lc = train::load_calib(open());
+    model::LoadedCalib lc = model::load_calib(open());
     require(lc.model != nullptr, "load_calib returns a model");
   } catch (const Error&) {
   }

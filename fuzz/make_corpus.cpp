@@ -15,12 +15,12 @@
 #include "data/clip.h"
 #include "data/export.h"
 #include "data/synth.h"
+#include "model/model_file.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/layers.h"
 #include "runtime/motion_io.h"
 #include "train/config.h"
-#include "train/model_io.h"
 
 using namespace diva;
 namespace fs = std::filesystem;
@@ -37,11 +37,11 @@ data::Clip short_clip(double seconds, bool calibration, uint64_t seed) {
 
 train::TrainConfig tiny_config(model::Arch arch) {
   train::TrainConfig cfg;
-  cfg.name = "fuzz-tiny";
-  cfg.net.arch = arch;
-  cfg.net.dim = 4, cfg.net.heads = 1, cfg.net.layers = 1, cfg.net.ff = 4, cfg.net.latent = 2;
-  cfg.net.dec_hidden = 2, cfg.net.dec_kernel = 3;
-  cfg.calib.hidden = 4;
+  cfg.model.name = "fuzz-tiny";
+  cfg.model.net.arch = arch;
+  cfg.model.net.dim = 4, cfg.model.net.heads = 1, cfg.model.net.layers = 1, cfg.model.net.ff = 4, cfg.model.net.latent = 2;
+  cfg.model.net.dec_hidden = 2, cfg.model.net.dec_kernel = 3;
+  cfg.model.calib_hidden = 4;
   return cfg;
 }
 
@@ -70,23 +70,23 @@ int main(int argc, char** argv) {
     for (const model::Arch arch : {model::Arch::DivaTrack, model::Arch::AvatarPoser}) {
       const train::TrainConfig cfg = tiny_config(arch);
       nn::Rng rng(1);
-      model::FModel m(cfg.net, rng);
+      model::FModel m(cfg.model.net, rng);
       nn::CheckpointInfo info;
       info.config = cfg.to_toml();
       const std::vector<float> mean_pose(model::kFullDim, 0.1f);
       nn::save_checkpoint(out + "/checkpoint/" + (arch == model::Arch::DivaTrack ? "fmodel.h5" : "avatarposer.h5"), m,
                           nullptr, info, [&](h5::File& f) {
                             f.write("train/mean_pose", mean_pose.data(), {model::kFullDim});
-                            train::write_training_meta(f, 60);
+                            model::write_training_meta(f, 60);
                           });
     }
     {
       const train::TrainConfig cfg = tiny_config(model::Arch::DivaTrack);
       nn::Rng rng(1);
-      model::CalibModel c(cfg.calib.hidden, rng);
+      model::CalibModel c(cfg.model.calib_hidden, rng);
       nn::CheckpointInfo info;
       info.config = cfg.to_toml();
-      nn::save_checkpoint(out + "/checkpoint/calib.h5", c, nullptr, info, [](h5::File& f) { train::write_calib_meta(f); });
+      nn::save_checkpoint(out + "/checkpoint/calib.h5", c, nullptr, info, [](h5::File& f) { model::write_calib_meta(f); });
       nn::LinearOptions lo;
       lo.in = 3, lo.out = 2;
       nn::Linear lin(lo, rng);

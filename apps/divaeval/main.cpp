@@ -10,10 +10,10 @@
 
 #include "data/resample.h"
 #include "data/windows.h"
+#include "model/model_file.h"
 #include "nn/error.h"
 #include "nn/gemm.h"
 #include "train/html_report.h"
-#include "train/model_io.h"
 #include "train/report.h"
 #include "train/trainer.h"
 
@@ -63,8 +63,8 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   try {
     diva::nn::set_num_threads(threads);
-    diva::train::LoadedFModel lm = diva::train::load_fmodel(ckpt);
-    diva::train::DataConfig dc = lm.config.data;
+    diva::model::LoadedFModel lm = diva::model::load_fmodel(ckpt);
+    diva::train::DataConfig dc = diva::train::TrainConfig::from_checkpoint(ckpt).data;
     if (!data.empty()) dc.dir = data;
     const std::string dir = diva::train::ensure_dataset(dc, [](const std::string& s) { std::fprintf(stderr, "%s\n", s.c_str()); });
     std::vector<diva::data::Clip> clips = diva::data::load_split(dir, split);
@@ -83,11 +83,11 @@ int main(int argc, char** argv) {
     req.sample_z = sample_z;
     req.seed = seed;
     // A model trained without contacts is evaluated without them (as in training and the runtime).
-    req.use_contacts = lm.config.cvae.use_contacts && !no_contacts;
+    req.use_contacts = lm.config.use_contacts && !no_contacts;
     req.feedback = !no_feedback;
     req.oracle_contacts = oracle_contacts;
     req.oracle_history = oracle_history;
-    req.features = lm.config.data.features();
+    req.features = lm.config.features;
     req.model_fps = lm.fps;
     req.body_convention = lm.body_convention;
     req.perturb = diva::data::parse_perturbation(perturb);
@@ -101,9 +101,9 @@ int main(int argc, char** argv) {
                         " is a baseline (model.arch = " + diva::model::arch_name(lm.model->options.arch) +
                         "), which has no L-Model");
     req.mean_pose = lm.mean_pose;
-    diva::train::LoadedCalib lc;
+    diva::model::LoadedCalib lc;
     if (!calib.empty()) {
-      lc = diva::train::load_calib(calib);
+      lc = diva::model::load_calib(calib);
       req.calib = lc.model.get();
     }
     const bool tty = isatty(STDERR_FILENO);

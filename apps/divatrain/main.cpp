@@ -43,7 +43,7 @@ int run_demo(const train::CopyTaskOptions& o) {
 
 train::TrainConfig load_config(const std::string& path, const std::vector<std::string>& sets, const std::string& data,
                                const std::string& out, int threads) {
-  train::Toml t = train::Toml::load(path);
+  nn::Toml t = nn::Toml::load(path);
   for (const std::string& s : sets) t.set_from_string(s);
   if (!data.empty()) t.set_from_string("data.dir=\"" + data + "\"");
   if (!out.empty()) t.set_from_string("train.out_dir=\"" + out + "\"");
@@ -55,7 +55,7 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume, bool rep
   train::install_stop_handlers();
   train::TrainerOptions opt;
   opt.resume = resume;
-  std::printf("divatrain: config '%s', %ld steps of batch %ld, output in %s\n", cfg.name.c_str(), long(cfg.train.steps),
+  std::printf("divatrain: config '%s', %ld steps of batch %ld, output in %s\n", cfg.model.name.c_str(), long(cfg.train.steps),
               long(cfg.train.batch), cfg.train.out_dir.c_str());
   train::TrainSummary s = train::train_fmodel(cfg, opt);
   if (!s.term_names.empty() && !s.first_terms.empty()) {
@@ -69,7 +69,7 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume, bool rep
     std::printf("  %-10s", "");
     for (const auto& [n, v] : s.val.named()) std::printf(" %8s", n.c_str());
     auto cell = [](double v) { std::printf(" %8s", train::format_metric(v).c_str()); };
-    std::printf("\n  %-10s", cfg.net.arch == diva::model::Arch::DivaTrack ? "DivaTrack" : "baseline");
+    std::printf("\n  %-10s", cfg.model.net.arch == diva::model::Arch::DivaTrack ? "DivaTrack" : "baseline");
     for (const auto& [n, v] : s.val.named()) cell(v);
     std::printf("\n  %-10s", "mean pose");
     for (const auto& [n, v] : s.baseline.named()) cell(v);

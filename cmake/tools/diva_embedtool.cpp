@@ -14,11 +14,11 @@
 #include <string>
 #include <vector>
 
+#include "model/model_file.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/error.h"
 #include "train/config.h"
-#include "train/model_io.h"
 
 namespace {
 
@@ -32,7 +32,7 @@ void save_fmodel(const std::string& out, const model::FModel& m, const train::Tr
   info.config = cfg.to_toml();
   nn::save_checkpoint(out, m, nullptr, info, [&](h5::File& f) {
     if (!mean_pose.empty()) f.write("train/mean_pose", mean_pose.data(), {model::kFullDim});
-    train::write_training_meta(f, fps, body_convention);
+    model::write_training_meta(f, fps, body_convention);
   });
 }
 
@@ -40,10 +40,10 @@ int random_fmodel(const std::string& config, const std::string& out, const char*
   train::TrainConfig cfg = train::TrainConfig::load(config);
   if (seed) cfg.train.seed = std::stoull(seed);
   nn::Rng rng(cfg.train.seed);
-  model::FModel m(cfg.net, rng);
+  model::FModel m(cfg.model.net, rng);
   m.eval();
   save_fmodel(out, m, cfg, 0, {}, 60.0, model::kBodyConvention);
-  std::printf("diva_embedtool: untrained F-Model (%s config, %lld parameters, seed %llu) -> %s\n", cfg.name.c_str(),
+  std::printf("diva_embedtool: untrained F-Model (%s config, %lld parameters, seed %llu) -> %s\n", cfg.model.name.c_str(),
               static_cast<long long>(m.num_parameters()), static_cast<unsigned long long>(cfg.train.seed), out.c_str());
   return 0;
 }
@@ -51,17 +51,17 @@ int random_fmodel(const std::string& config, const std::string& out, const char*
 int random_calib(const std::string& config, const std::string& out) {
   const train::TrainConfig cfg = train::TrainConfig::load(config);
   nn::Rng rng(cfg.train.seed);
-  model::CalibModel m(cfg.calib.hidden, rng);
+  model::CalibModel m(cfg.model.calib_hidden, rng);
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
-  nn::save_checkpoint(out, m, nullptr, info, [](h5::File& f) { train::write_calib_meta(f); });
+  nn::save_checkpoint(out, m, nullptr, info, [](h5::File& f) { model::write_calib_meta(f); });
   std::printf("diva_embedtool: untrained calibration model -> %s\n", out.c_str());
   return 0;
 }
 
 int slim(const std::string& in, const std::string& out) {
-  const train::LoadedFModel lm = train::load_fmodel(in);
-  save_fmodel(out, *lm.model, lm.config, lm.step, lm.mean_pose, lm.fps, lm.body_convention);
+  const model::LoadedFModel lm = model::load_fmodel(in);
+  save_fmodel(out, *lm.model, train::TrainConfig::from_checkpoint(in), lm.step, lm.mean_pose, lm.fps, lm.body_convention);
   std::printf("diva_embedtool: %s (step %lld) -> %s without optimizer state\n", in.c_str(),
               static_cast<long long>(lm.step), out.c_str());
   return 0;

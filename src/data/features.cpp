@@ -3,7 +3,9 @@
 #include <cmath>
 #include <cstring>
 
+#include "model/networks.h"
 #include "nn/error.h"
+#include "nn/tape.h"
 
 namespace diva::data {
 
@@ -115,7 +117,7 @@ void FrameTable::shift(int64_t n) {
   std::memmove(category_.data(), category_.data() + n, size_t(frames_ - n) * sizeof(int32_t));
 }
 
-WindowFrames reference_frames(const FrameTable& ft, int64_t start, const FeatureOptions& opt) {
+WindowFrames reference_frames(const FrameTable& ft, int64_t start, const model::FeatureOptions& opt) {
   DIVA_CHECK(start >= 0 && start + kRawWindow <= ft.frames(), "reference_frames: window [", start, ", ",
              start + kRawWindow, ") outside the clip's ", ft.frames(), " frames");
   const float* mid = ft.frame(start + 1 + kMidFrame);
@@ -153,22 +155,7 @@ inline void rot_point(double c, double s, double ox, double oz, const float* p, 
 
 }  // namespace
 
-const char* accel_source_name(AccelSource a) {
-  switch (a) {
-    case AccelSource::Imu: return "imu";
-    case AccelSource::FiniteDiff: return "finite_diff";
-    case AccelSource::None: return "none";
-  }
-  return "?";
-}
-
-AccelSource parse_accel_source(const std::string& s) {
-  for (AccelSource a : {AccelSource::Imu, AccelSource::FiniteDiff, AccelSource::None})
-    if (s == accel_source_name(a)) return a;
-  DIVA_FAIL("acceleration source '", s, "' is not one of imu, finite_diff, none");
-}
-
-void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x, const FeatureOptions& opt) {
+void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x, const model::FeatureOptions& opt) {
   const double c = std::cos(ref.yaw), s = std::sin(ref.yaw), ox = ref.origin.x(), oz = ref.origin.z();
   const float fps = float(ft.fps());
   for (int t = 0; t < kWindow; ++t) {
@@ -183,15 +170,15 @@ void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, f
       rot_dir(c, s, f + FrameTable::kTrkVel + k * 3, q + 9);
       for (int d = 0; d < 6; ++d) q[12 + d] = f[FrameTable::kTrkDRot + k * 6 + d];
       switch (opt.accel) {
-        case AccelSource::Imu: rot_dir(c, s, f + FrameTable::kTrkAcc + k * 3, q + 18); break;
-        case AccelSource::FiniteDiff: {
+        case model::AccelSource::Imu: rot_dir(c, s, f + FrameTable::kTrkAcc + k * 3, q + 18); break;
+        case model::AccelSource::FiniteDiff: {
           float a[3];
           for (int d = 0; d < 3; ++d)
             a[d] = (f[FrameTable::kTrkVel + k * 3 + d] - f_prev[FrameTable::kTrkVel + k * 3 + d]) * fps;
           rot_dir(c, s, a, q + 18);
           break;
         }
-        case AccelSource::None: q[18] = q[19] = q[20] = 0.0f; break;
+        case model::AccelSource::None: q[18] = q[19] = q[20] = 0.0f; break;
       }
     }
     float* hp = o + 3 * kTrackerDim;
@@ -306,6 +293,19 @@ void calibration_sample(const Clip& clip, float* x, float* y) {
   }
   for (int j = 1; j < J; ++j)
     for (int d = 0; d < 3; ++d) y[(j - 1) * 3 + d] = float(clip.offsets(j, d));
+}
+
+model::Offsets predict_skeleton(const model::CalibModel& calib, const Clip& clip) {
+  DIVA_CHECK(clip.has_calibration(), "clip '", clip.name, "' has no calibration poses; DivaTrack* needs them");
+  nn::Tensor x = nn::Tensor::empty({1, kNumCalibrationPoses, 3, 9});
+  std::vector<float> y(size_t(kCalibJoints * 3));
+  calibration_sample(clip, x.data<float>(), y.data());
+  nn::NoGrad ng;
+  nn::Tensor pred = calib.forward(x);
+  model::Offsets off = model::Offsets::Zero();
+  for (int j = 1; j < model::kNumSegments; ++j)
+    for (int k = 0; k < 3; ++k) off(j, k) = pred.get((j - 1) * 3 + k);
+  return off;
 }
 
 }  // namespace diva::data

@@ -25,12 +25,17 @@
 // It equals the paper's definition for |d| >= eps, is smooth in d and reaches f_proj at
 // d = 0. (No continuous direction field can extend d/|d| over the whole disc, so one
 // singular point remains, at d = -0.38 eps f_proj; there we return f_proj.)
-// FeatureOptions::traj_fallback = false turns this off: the paper's d / |d|.
+// model::FeatureOptions::traj_fallback = false turns this off: the paper's d / |d|.
 #include <cstdint>
 #include <string>
 #include <vector>
 
 #include "data/clip.h"
+#include "model/inputs.h"  // model::FeatureOptions: the model's feature options
+
+namespace diva::model {
+class CalibModel;  // model/networks.h
+}
 
 namespace diva::data {
 
@@ -54,23 +59,6 @@ struct RefFrame {
   Mat3 rotation() const { return model::rot_y(yaw); }
   Vec3 to_local(const Vec3& p) const;       // points
   Vec3 dir_to_local(const Vec3& v) const;   // directions, velocities
-};
-
-// Where the acceleration channels of the input come from (the Table 7 ablation).
-enum class AccelSource {
-  Imu,         // the IMU free acceleration (the paper's input)
-  FiniteDiff,  // finite difference of the tracker's linear velocity, (v_t - v_{t-1}) fps
-  None,        // zero
-};
-const char* accel_source_name(AccelSource a);  // "imu", "finite_diff", "none"
-AccelSource parse_accel_source(const std::string& s);  // throws naming the accepted values
-
-struct FeatureOptions {
-  double traj_min_disp = 0.05;  // m over the window, eps above
-  // false: R_traj is the paper's d / |d| however small d is (§3.2; for d = 0 exactly, where
-  // it is undefined, R_proj's forward), with no fallback.
-  bool traj_fallback = true;
-  AccelSource accel = AccelSource::Imu;
 };
 
 // One frame of the three trackers (head, left hand, right hand; kTrackerSegments order):
@@ -139,14 +127,14 @@ struct WindowFrames {
 };
 
 // Reference frames of the window of raw frames [start, start + 30).
-WindowFrames reference_frames(const FrameTable& ft, int64_t start, const FeatureOptions& opt = {});
+WindowFrames reference_frames(const FrameTable& ft, int64_t start, const model::FeatureOptions& opt = {});
 
 // x: (T, 81), y: (T, 207), y_prev_lower: (T, 72) the lower body one frame earlier (raw
 // frames start .. start + 28, the L-model's previous-window condition, §3.5), expressed
 // in the same frame; contacts: (T, 2). Any output pointer may be null. opt.accel picks the
 // acceleration channels.
 void window_features(const FrameTable& ft, int64_t start, const RefFrame& ref, float* x,
-                     const FeatureOptions& opt = {});
+                     const model::FeatureOptions& opt = {});
 void window_targets(const FrameTable& ft, int64_t start, const RefFrame& ref, float* y, float* y_prev_lower);
 void window_contacts(const FrameTable& ft, int64_t start, float* contacts);
 
@@ -168,5 +156,8 @@ void features_traj_to_proj(const Mat3& D, float* x, int T);
 // head, left hand, right hand in that pose's ground-projected head frame; targets (22, 3)
 // = the subject's offsets of segments 1..22. The clip must carry calibration poses.
 void calibration_sample(const Clip& clip, float* x, float* y);
+// The skeleton the calibration model predicts from a clip's six calibration poses: its
+// calibration_sample through the model (no gradients), the pelvis's row zero.
+model::Offsets predict_skeleton(const model::CalibModel& calib, const Clip& clip);
 
 }  // namespace diva::data

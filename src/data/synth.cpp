@@ -106,6 +106,8 @@ Subject sample_subject(const std::string& id, nn::Rng& rng) {
   return make_subject(id, H, leg, arm, shoulder, hip, foot);
 }
 
+model::Offsets default_skeleton() { return make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
+
 // ---------------------------------------------------------------------------------------
 // Motion parameters. Everything continuous lives in Params so transitions are a crossfade.
 

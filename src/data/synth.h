@@ -40,6 +40,9 @@ double sample_height_cm(nn::Rng& rng);
 Subject make_subject(const std::string& id, double height_m, double leg, double arm, double shoulder,
                      double hip, double foot);
 Subject sample_subject(const std::string& id, nn::Rng& rng);
+// The default skeleton: the dataset's average subject (§3.9: 173.77 cm) with the
+// generator's unit proportions. A Tracker starts from it until it is calibrated.
+model::Offsets default_skeleton();
 
 struct GenClipOptions {
   double fps = 60.0;

@@ -47,7 +47,7 @@ struct NormStats {
 
 struct WindowOptions {
   int stride = 1;  // raw frames between consecutive window starts
-  FeatureOptions features;
+  model::FeatureOptions features;
   // Training augmentation (data/augment.h): each window's tracker input perturbed with a
   // fresh draw, when fill() is given an augment seed. Targets are never perturbed.
   TrackerPerturbation augment;

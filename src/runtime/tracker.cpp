@@ -12,6 +12,7 @@
 #include "data/features.h"
 #include "data/resample.h"
 #include "data/synth.h"
+#include "model/model_file.h"
 #include "model/reconstruct.h"
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
@@ -23,8 +24,6 @@
 #include "nn/rng.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
-#include "train/model_io.h"
-#include "train/report.h"
 
 namespace diva {
 
@@ -73,9 +72,6 @@ SampleCheck check_sample(const DeviceSample& d) {
 }
 
 bool usable(const DeviceSample& d) { return check_sample(d) == SampleCheck::kOk; }
-
-// The dataset's average subject (§3.9: 173.77 cm; the generator's unit proportions).
-model::Offsets default_skeleton() { return data::make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
 
 // The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
 // Conv1d 1): live inference returns only the newest frame of the B-Model, so this is 1/T
@@ -184,10 +180,10 @@ struct Tracker::Impl {
   };
   TrackerOptions opt;
   std::string source;
-  train::LoadedFModel lm;
+  model::LoadedFModel lm;
   bool use_contacts = true;
-  data::FeatureOptions features;  // the checkpoint's acceleration source
-  model::Offsets skeleton = default_skeleton();
+  model::FeatureOptions features;  // the checkpoint's acceleration source
+  model::Offsets skeleton = data::default_skeleton();
   model::Positions neutral;  // the skeleton in its neutral pose (model::i_pose), pelvis at the origin
 
   // The window: 30 raw frames, the newest last. Its tracker slots are filled by the data
@@ -221,7 +217,7 @@ struct Tracker::Impl {
   TrackerPose pose;          // returned by reference
   bool has_pose = false;
 
-  void init(train::LoadedFModel loaded, const TrackerOptions& o, std::string src) {
+  void init(model::LoadedFModel loaded, const TrackerOptions& o, std::string src) {
     check_options(o);
     opt = o;
     source = std::move(src);
@@ -236,16 +232,16 @@ struct Tracker::Impl {
     DIVA_CHECK(opt.fps == 0 || std::abs(opt.fps - lm.fps) < 1e-6 * lm.fps, source, ": the model was trained at ", lm.fps,
                " Hz; TrackerOptions::fps = ", opt.fps, " (leave it 0; input at other rates needs resample = true)");
     opt.fps = lm.fps;
-    train::check_model_convention(lm.body_convention, source);
-    use_contacts = lm.config.cvae.use_contacts;
-    features = lm.config.data.features();
+    model::check_model_convention(lm.body_convention, source);
+    use_contacts = lm.config.use_contacts;
+    features = lm.config.features;
     table = data::FrameTable(kRawWindow, opt.fps);
     xp = Tensor::zeros({1, kWindow, kFeatureDim});
     xt = Tensor::zeros({1, kWindow, kFeatureDim});
     lp = Tensor::zeros({1, kWindow, kLowerDim});
     lt = Tensor::zeros({1, kWindow, kLowerDim});
     D = Tensor::zeros({1, 3, 3});
-    set_skeleton(default_skeleton());
+    set_skeleton(data::default_skeleton());
     reset();
   }
 
@@ -604,20 +600,20 @@ Tracker::~Tracker() = default;
 
 Tracker Tracker::from_file(const std::string& checkpoint, const TrackerOptions& opt) {
   auto impl = std::make_unique<Impl>();
-  impl->init(train::load_fmodel(h5::File::open(checkpoint)), opt, checkpoint);
+  impl->init(model::load_fmodel(h5::File::open(checkpoint)), opt, checkpoint);
   return Tracker(std::move(impl));
 }
 
 Tracker Tracker::from_memory(const void* data, size_t size, const TrackerOptions& opt, const std::string& name) {
   auto impl = std::make_unique<Impl>();
-  impl->init(train::load_fmodel(h5::File::open_image(data, size, name)), opt, name);
+  impl->init(model::load_fmodel(h5::File::open_image(data, size, name)), opt, name);
   return Tracker(std::move(impl));
 }
 
 namespace {
 model::Offsets calibrated(const CalibrationPoses& poses, const model::CalibModel& calib) {
   // The poses as a clip's calibration block, so the calibration model sees exactly the
-  // inputs it was trained on (data::calibration_sample via train::predict_skeleton).
+  // inputs it was trained on (data::calibration_sample via data::predict_skeleton).
   data::Clip c;
   c.name = "calibration";
   const int J = model::kNumSegments;
@@ -633,16 +629,16 @@ model::Offsets calibrated(const CalibrationPoses& poses, const model::CalibModel
       for (int i = 0; i < 3; ++i) c.calib_positions[size_t((p * J + seg) * 3 + i)] = d.position[i];
       for (int i = 0; i < 4; ++i) c.calib_orientations[size_t((p * J + seg) * 4 + i)] = d.rotation[i];
     }
-  return train::predict_skeleton(calib, c);
+  return data::predict_skeleton(calib, c);
 }
 }  // namespace
 
 void Tracker::calibrate(const CalibrationPoses& poses, const std::string& calib_checkpoint) {
-  impl_->set_skeleton(calibrated(poses, *train::load_calib(h5::File::open(calib_checkpoint)).model));
+  impl_->set_skeleton(calibrated(poses, *model::load_calib(h5::File::open(calib_checkpoint)).model));
 }
 
 void Tracker::calibrate(const CalibrationPoses& poses, const void* image, size_t size, const std::string& name) {
-  impl_->set_skeleton(calibrated(poses, *train::load_calib(h5::File::open_image(image, size, name)).model));
+  impl_->set_skeleton(calibrated(poses, *model::load_calib(h5::File::open_image(image, size, name)).model));
 }
 
 void Tracker::set_skeleton(const double offsets[kTrackerJoints][3]) {

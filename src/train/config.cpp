@@ -10,7 +10,7 @@ namespace diva::train {
 
 // Every key is read, written and checked the way its entry in the table says
 // (config_keys.cpp); the schedule's base rate and length come from optim.lr and train.steps.
-TrainConfig TrainConfig::from_toml(const Toml& t) {
+TrainConfig TrainConfig::from_toml(const nn::Toml& t) {
   TrainConfig c;
   for (const ConfigKey& k : config_keys()) k.read(t, c);
   c.optim.schedule.base_lr = c.optim.lr;
@@ -22,14 +22,14 @@ TrainConfig TrainConfig::from_toml(const Toml& t) {
   return c;
 }
 
-TrainConfig TrainConfig::load(const std::string& path) { return from_toml(Toml::load(path)); }
+TrainConfig TrainConfig::load(const std::string& path) { return from_toml(nn::Toml::load(path)); }
 
-data::FeatureOptions DataConfig::features() const {
-  data::FeatureOptions f;
-  f.accel = accel;
-  f.traj_fallback = traj_fallback;
-  return f;
+TrainConfig TrainConfig::from_checkpoint(const h5::File& f) {
+  DIVA_CHECK(f.has_attr("/", "config"), f.path(), ": no stored config (attribute /config)");
+  return from_toml(nn::Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
 }
+
+TrainConfig TrainConfig::from_checkpoint(const std::string& path) { return from_checkpoint(h5::File::open(path)); }
 
 double CvaeConfig::rollout_prob(int64_t step) const {
   if (prev_rollout_ramp <= 0 || step >= prev_rollout_ramp) return prev_rollout;

@@ -1,17 +1,20 @@
 #pragma once
 // Training configuration: the fields configs/*.toml set, with their defaults. The keys
-// that set them, their ranges and their meaning are one table (train/config_keys.h), from
-// which reading, writing, validation and docs/CONFIG.md are all made. The resolved config
-// is written into every checkpoint as TOML text, so a checkpoint alone rebuilds its model.
+// that set them, their ranges and their meaning are one table (train/config_keys.h, which
+// lifts the model's keys from model/model_config.h), from which reading, writing,
+// validation and docs/CONFIG.md are all made. The resolved config is written into every
+// checkpoint as TOML text, so a checkpoint alone rebuilds its model (model::ModelConfig
+// reads the model's part of it).
 #include <cstdint>
 #include <string>
 
 #include "data/augment.h"
-#include "data/features.h"
 #include "model/loss.h"
+#include "model/model_config.h"
 #include "model/networks.h"
+#include "nn/hdf5.h"
 #include "nn/optim.h"
-#include "train/toml.h"
+#include "nn/toml.h"
 
 namespace diva::train {
 
@@ -26,14 +29,7 @@ struct DataConfig {
   double gen_clip_seconds = 60;
   int stride = 1;              // raw frames between training windows
   int64_t norm_windows = 20000;
-  // Acceleration input channels (Table 7): the IMU's, finite differences, or none. Part of
-  // the model: evaluation and the runtime build the features the same way.
-  data::AccelSource accel = data::AccelSource::Imu;
-  // R_traj for a (nearly) stationary head: blend towards R_proj's forward (true, ours) or
-  // the paper's d / |d| (false; features.h). Part of the model like accel.
-  bool traj_fallback = true;
-  // The feature options these keys give (training, evaluation and the runtime use them).
-  data::FeatureOptions features() const;
+  // data.accel and data.traj_fallback are the model's: TrainConfig::model.features.
 };
 
 struct CvaeConfig {
@@ -46,7 +42,7 @@ struct CvaeConfig {
   double contact_flip = 0.1;   // §3.5
   model::ConditionSource upper_source = model::ConditionSource::Predicted;
   model::ConditionSource contact_source = model::ConditionSource::GroundTruth;
-  bool use_contacts = true;
+  // cvae.use_contacts is the model's: TrainConfig::model.use_contacts.
   bool sample_z = false;       // inference: z ~ N(0, I) seeded (true) or z = 0 (false)
   // Scheduled sampling against exposure bias: the probability that a training window's
   // previous lower body is the model's own prediction (rolled out, without gradients,
@@ -83,19 +79,19 @@ struct EvalConfig {
   int64_t val_max_frames = 600; // frames per clip in the online protocol while training
 };
 
-struct CalibConfig {
-  int64_t hidden = 256;         // §3.3
+struct CalibConfig {  // calib.hidden is the model's: TrainConfig::model.calib_hidden
   int64_t steps = 2000;
   int64_t batch = 64;
   double lr = 1e-3;
 };
 
 struct TrainConfig {
-  std::string name = "paper";
+  // The model's part (name, [model], cvae.use_contacts, data.accel, data.traj_fallback,
+  // calib.hidden): what a checkpoint needs to be loaded and run without the trainer.
+  model::ModelConfig model;
   // [augment]: what a real headset does to the tracker input (data/augment.h), a fresh
   // draw per training window; every key 0 (off) by default.
   data::TrackerPerturbation augment;
-  model::NetOptions net;  // net.frames is the data layer's window (data::kWindow), not a key
   model::LossWeights loss;
   CvaeConfig cvae;
   OptimConfig optim;
@@ -106,8 +102,13 @@ struct TrainConfig {
 
   // Reads every key of the table; an unknown key, a wrong type or a value the key does
   // not allow is an error naming the file, the line, the key and what it must be.
-  static TrainConfig from_toml(const Toml& t);
+  static TrainConfig from_toml(const nn::Toml& t);
   static TrainConfig load(const std::string& path);
+  // All of the config a checkpoint stores (attribute /config), read as from_toml reads a
+  // file: resuming a run, reporting one, exporting it. (model::load_fmodel reads only the
+  // model's keys of it.)
+  static TrainConfig from_checkpoint(const h5::File& f);
+  static TrainConfig from_checkpoint(const std::string& path);
   // The resolved config as TOML: from_toml(to_toml()) is this config exactly.
   std::string to_toml() const;
   // The checks from_toml makes, for a config built in code ("config: key '...' must be").

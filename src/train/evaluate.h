@@ -26,7 +26,7 @@ struct OnlineOptions {
   // training without dropout), the upper bound the feedback is measured against.
   bool oracle_history = false;
   bool oracle_contacts = false;  // condition the L-Model on ground-truth contacts (Table 6)
-  data::FeatureOptions features;  // must match the training features (the config's data.accel)
+  model::FeatureOptions features;  // must match the training features (the config's data.accel)
   // The model's frame rate (its checkpoint's training rate): a clip at another rate is an
   // error naming both (resample it first: data::resample_clip). 0: not checked.
   double model_fps = 0;

@@ -9,9 +9,9 @@
 
 #include "data/synth.h"
 #include "data/windows.h"
+#include "model/model_file.h"
 #include "model/skeleton.h"
 #include "nn/file_io.h"
-#include "train/model_io.h"
 
 namespace diva::train {
 
@@ -303,13 +303,13 @@ void write_html_report(const std::string& path, const HtmlReportInput& in) {
 std::string write_run_report(const TrainConfig& cfg, const TrainSummary& s) {
   const std::string ckpt = s.best_checkpoint.empty() ? s.last_checkpoint : s.best_checkpoint;
   HtmlReportInput in;
-  in.title = "DivaTrack training run: " + cfg.name + " (" + cfg.train.out_dir + ")";
+  in.title = "DivaTrack training run: " + cfg.model.name + " (" + cfg.train.out_dir + ")";
   in.log = read_training_log(cfg.train.out_dir);
-  in.facts = {{"run", cfg.train.out_dir}, {"config", cfg.name}, {"steps", std::to_string(s.end_step)},
+  in.facts = {{"run", cfg.train.out_dir}, {"config", cfg.model.name}, {"steps", std::to_string(s.end_step)},
               {"data", s.data_dir}};
   EvalReport r;
   if (!ckpt.empty() && std::filesystem::exists(ckpt)) {
-    LoadedFModel lm = load_fmodel(ckpt);
+    model::LoadedFModel lm = model::load_fmodel(ckpt);
     // Without a validation split the report has the training curves only; a broken clip
     // of one is an error.
     bool has_val = false;
@@ -324,8 +324,8 @@ std::string write_run_report(const TrainConfig& cfg, const TrainSummary& s) {
       req.max_frames = cfg.eval.val_max_frames;
       req.sample_z = cfg.cvae.sample_z;
       req.seed = cfg.train.seed + 11;
-      req.use_contacts = cfg.cvae.use_contacts;
-      req.features.accel = cfg.data.accel;
+      req.use_contacts = cfg.model.use_contacts;
+      req.features.accel = cfg.model.features.accel;
       req.mean_pose = lm.mean_pose;
       req.trace_clip = 0;
       r = evaluate_clips(*lm.model, ptrs, req);

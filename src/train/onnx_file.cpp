@@ -2,29 +2,30 @@
 
 #include <cstdio>
 
+#include "model/model_file.h"
 #include "model/onnx_export.h"
 #include "nn/file_io.h"
-#include "train/model_io.h"
+#include "train/config.h"
 
 namespace diva::train {
 
 OnnxFileSummary export_onnx_file(const std::string& checkpoint, const std::string& out) {
-  const LoadedFModel lm = load_fmodel(checkpoint);
+  const model::LoadedFModel lm = model::load_fmodel(checkpoint);
   model::OnnxExportOptions o;
-  o.use_contacts = lm.config.cvae.use_contacts;
+  o.use_contacts = lm.config.use_contacts;
   o.info.producer_version = DIVA_VERSION;
   o.info.doc = "DivaTrack F-Model (Yang et al., EG 2024) per-window inference, z = 0: see docs/USER_GUIDE.md";
-  const data::FeatureOptions features = lm.config.data.features();
+  const model::FeatureOptions features = lm.config.features;
   char fps[32];
   std::snprintf(fps, sizeof fps, "%.17g", lm.fps);
-  o.info.metadata = {{"diva.config", lm.config.to_toml()},
+  o.info.metadata = {{"diva.config", TrainConfig::from_checkpoint(checkpoint).to_toml()},
                      {"diva.config_name", lm.config.name},
                      {"diva.step", std::to_string(lm.step)},
                      {"diva.fps", fps},
-                     {"diva.features.accel", data::accel_source_name(features.accel)},
+                     {"diva.features.accel", model::accel_source_name(features.accel)},
                      {"diva.features.traj_min_disp_m", std::to_string(features.traj_min_disp)},
                      {"diva.features.traj_fallback", features.traj_fallback ? "true" : "false"},
-                     {"diva.use_contacts", lm.config.cvae.use_contacts ? "true" : "false"},
+                     {"diva.use_contacts", lm.config.use_contacts ? "true" : "false"},
                      {"diva.z", "0"}};
   const model::OnnxExport e = model::export_onnx(*lm.model, o);
   nn::write_file_atomically(out, e.bytes);

@@ -8,24 +8,11 @@
 #include <sstream>
 
 #include "data/features.h"
+#include "model/model_file.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
-#include "train/model_io.h"
 
 namespace diva::train {
-
-model::Offsets predict_skeleton(const model::CalibModel& calib, const data::Clip& clip) {
-  DIVA_CHECK(clip.has_calibration(), "clip '", clip.name, "' has no calibration poses; DivaTrack* needs them");
-  nn::Tensor x = nn::Tensor::empty({1, data::kNumCalibrationPoses, 3, 9});
-  std::vector<float> y(size_t(data::kCalibJoints * 3));
-  data::calibration_sample(clip, x.data<float>(), y.data());
-  nn::NoGrad ng;
-  nn::Tensor pred = calib.forward(x);
-  model::Offsets off = model::Offsets::Zero();
-  for (int j = 1; j < model::kNumSegments; ++j)
-    for (int k = 0; k < 3; ++k) off(j, k) = pred.get((j - 1) * 3 + k);
-  return off;
-}
 
 namespace {
 // The clip's ground truth and trackers for the first frames the online protocol predicts
@@ -82,7 +69,7 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
   r.oracle_contacts = req.oracle_contacts;
   r.feedback = req.feedback;
   r.oracle_history = req.oracle_history;
-  if (req.body_convention != 0) check_model_convention(req.body_convention, "evaluate_clips");
+  if (req.body_convention != 0) model::check_model_convention(req.body_convention, "evaluate_clips");
   for (const data::Clip* c : clips)
     if (c->partial_body) r.partial_clips.push_back(c->name);
   OnlineOptions oo;
@@ -106,7 +93,7 @@ EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Cl
     double err = 0;
     int n = 0;
     for (const data::Clip* c : clips) {
-      oc.skeletons.push_back(predict_skeleton(*req.calib, *c));
+      oc.skeletons.push_back(data::predict_skeleton(*req.calib, *c));
       for (int j = 1; j < model::kNumSegments; ++j, ++n)
         err += std::abs(oc.skeletons.back().row(j).norm() - c->offsets.row(j).norm()) * 100.0;
     }

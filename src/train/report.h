@@ -60,7 +60,7 @@ struct EvalRequest {
   bool feedback = true;
   bool oracle_contacts = false;   // ground-truth contacts condition the L-Model (Table 6)
   bool oracle_history = false;    // the ground-truth previous lower body instead of the feedback
-  data::FeatureOptions features;  // the checkpoint's (config data.accel)
+  model::FeatureOptions features;  // the checkpoint's (config data.accel)
   double model_fps = 0;           // the checkpoint's training rate: clips at another rate are refused
   int body_convention = 0;        // the checkpoint's body convention: refused unless current (0: unchecked)
   data::TrackerPerturbation perturb;  // test-time perturbation of the tracker input (OnlineOptions::perturb)
@@ -78,9 +78,6 @@ std::string model_label(const model::FModel& m);
 // With a calibration model, every clip's skeleton is predicted (and its calibration poses
 // checked) before anything is evaluated, so a clip without them fails at once.
 EvalReport evaluate_clips(model::FModel& model, const std::vector<const data::Clip*>& clips, const EvalRequest& req);
-
-// The skeleton the calibration model predicts from a clip's six calibration poses.
-model::Offsets predict_skeleton(const model::CalibModel& calib, const data::Clip& clip);
 
 std::string format_report(const EvalReport& r);
 void write_report_json(const std::string& path, const EvalReport& r);

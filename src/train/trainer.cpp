@@ -15,6 +15,7 @@
 #include "data/synth.h"
 #include "data/windows.h"
 #include "model/loss.h"
+#include "model/model_file.h"
 #include "model/networks.h"
 #include "nn/checkpoint.h"
 #include "nn/gemm.h"
@@ -23,7 +24,6 @@
 #include "nn/ops/shape.h"
 #include "nn/tape.h"
 #include "train/evaluate.h"
-#include "train/model_io.h"
 
 namespace diva::train {
 
@@ -122,11 +122,11 @@ void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data:
     }
     in.proj.prev_lower = lp;
     in.traj.prev_lower = lt;
-    in.proj.use_contacts = in.traj.use_contacts = cfg.cvae.use_contacts;
+    in.proj.use_contacts = in.traj.use_contacts = cfg.model.use_contacts;
     in.proj.zero_z = in.traj.zero_z = !cfg.cvae.sample_z;
     if (cfg.cvae.sample_z) {
-      in.proj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
-      in.traj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
+      in.proj.noise.eps = nn::randn({A, cfg.model.net.latent}, noise);
+      in.traj.noise.eps = nn::randn({A, cfg.model.net.latent}, noise);
     }
     in.traj_to_proj = rb.traj_to_proj;
     model::FModelOut out;
@@ -219,7 +219,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   }
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;
-  wo.features = cfg.data.features();
+  wo.features = cfg.model.features;
   wo.augment = cfg.augment;
   data::WindowDataset ds(train_clips, wo);
   if (cfg.augment.any()) log("data: augmenting the tracker input per window: " + cfg.augment.describe());
@@ -230,7 +230,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
 
   // Model, optimizer, RNG streams.
   nn::Rng init_rng(cfg.train.seed);
-  model::FModel net(cfg.net, init_rng);
+  model::FModel net(cfg.model.net, init_rng);
   nn::AdamOptions ao;
   ao.lr = cfg.optim.lr;
   ao.weight_decay = cfg.optim.weight_decay;
@@ -257,12 +257,12 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     DIVA_CHECK(std::isfinite(seconds_before) && seconds_before >= 0, opt.resume, ": attribute train/seconds = ",
                seconds_before, ", expected the run's training seconds so far (>= 0)");
     // The config that matters for the trajectory must agree.
-    TrainConfig stored = TrainConfig::from_toml(Toml::parse(info.config, opt.resume + " (stored config)"));
-    DIVA_CHECK(stored.net.dim == cfg.net.dim && stored.net.layers == cfg.net.layers &&
+    TrainConfig stored = TrainConfig::from_toml(nn::Toml::parse(info.config, opt.resume + " (stored config)"));
+    DIVA_CHECK(stored.model.net.dim == cfg.model.net.dim && stored.model.net.layers == cfg.model.net.layers &&
                    stored.train.seed == cfg.train.seed && stored.train.batch == cfg.train.batch &&
-                   stored.net.arch == cfg.net.arch && stored.net.blend == cfg.net.blend &&
-                   stored.net.streams == cfg.net.streams && stored.data.accel == cfg.data.accel &&
-                   stored.data.traj_fallback == cfg.data.traj_fallback,
+                   stored.model.net.arch == cfg.model.net.arch && stored.model.net.blend == cfg.model.net.blend &&
+                   stored.model.net.streams == cfg.model.net.streams && stored.model.features.accel == cfg.model.features.accel &&
+                   stored.model.features.traj_fallback == cfg.model.features.traj_fallback,
                opt.resume, ": checkpoint was written by a run with a different model, seed, batch size, "
                "architecture, B-Model form, streams, acceleration source or R_traj fallback");
     log("resume: " + opt.resume + " at step " + std::to_string(step));
@@ -288,7 +288,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       f.write("train/mean_pose", mean_pose.data(), {data::kFullDim});
       f.set_attr("train", "best_mjpe", best_mjpe);
       f.set_attr("train", "seconds", train_seconds);
-      write_training_meta(f, ds.fps());
+      model::write_training_meta(f, ds.fps());
     });
   };
 
@@ -318,8 +318,8 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     oo.sample_z = cfg.cvae.sample_z;
     oo.seed = cfg.train.seed + 11;
     oo.mean_pose = mean_pose;
-    oo.use_contacts = cfg.cvae.use_contacts;
-    oo.features = cfg.data.features();
+    oo.use_contacts = cfg.model.use_contacts;
+    oo.features = cfg.model.features;
     OnlineResult r = evaluate_online(net, val_set, oo);
     net.train();
     sum.has_val = true;
@@ -346,7 +346,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   nn::LrSchedule sched = cfg.optim.schedule;
   sched.base_lr = cfg.optim.lr;
   sched.total_steps = cfg.train.steps;
-  const int64_t B = cfg.train.batch, T = cfg.net.frames, latent = cfg.net.latent;
+  const int64_t B = cfg.train.batch, T = cfg.model.net.frames, latent = cfg.model.net.latent;
   DIVA_CHECK(T == data::kWindow, "model.frames = ", T, " but the data layer makes windows of ", data::kWindow, " frames");
   data::Batch batch;
   Tensor offsets = Tensor::empty({B, model::kNumSegments, 3});
@@ -382,7 +382,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       p.gt_contact = batch.contacts;
       p.upper_source = cfg.cvae.upper_source;
       p.contact_source = cfg.cvae.contact_source;
-      p.use_contacts = cfg.cvae.use_contacts;
+      p.use_contacts = cfg.model.use_contacts;
       p.noise.eps = nn::randn({B, latent}, noise);
       const bool per_sample = cfg.cvae.prev_dropout_mode == "sample";
       p.noise.prev_drop = per_sample ? 0.0 : cfg.cvae.prev_dropout;  // a sample-level keep is not rescaled
@@ -541,7 +541,7 @@ CalibSummary train_calibration(const TrainConfig& cfg, const TrainerOptions& opt
   log("calib: " + std::to_string(all.x.size(0)) + " training sessions, " + std::to_string(test_b.x.size(0)) +
       " test sessions");
   nn::Rng rng(cfg.train.seed + 21);
-  model::CalibModel m(cfg.calib.hidden, rng);
+  model::CalibModel m(cfg.model.calib_hidden, rng);
   nn::AdamOptions ao;
   ao.lr = cfg.calib.lr;
   nn::Adam adam(m.named_parameters(), ao);
@@ -610,7 +610,7 @@ CalibSummary train_calibration(const TrainConfig& cfg, const TrainerOptions& opt
   nn::CheckpointInfo info;
   info.step = cfg.calib.steps;
   info.config = cfg.to_toml();
-  nn::save_checkpoint(sum.checkpoint, m, &adam, info, [](h5::File& f) { write_calib_meta(f); });
+  nn::save_checkpoint(sum.checkpoint, m, &adam, info, [](h5::File& f) { model::write_calib_meta(f); });
   return sum;
 }
 

@@ -9,11 +9,11 @@
 #include <iterator>
 
 #include "data/clip.h"
+#include "model/model_file.h"
 #include "nn/checkpoint.h"
 #include "nn/error.h"
 #include "nn/layers.h"
 #include "runtime/tracker.h"
-#include "train/model_io.h"
 
 using namespace diva;
 
@@ -29,8 +29,8 @@ TEST_CASE("known files: every fuzzing reproducer is refused by every reader, wit
     std::ifstream in(p, std::ios::binary);
     const std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     CHECK_THROWS_AS(data::read_clip(p), Error);
-    CHECK_THROWS_AS(train::load_fmodel(p), Error);
-    CHECK_THROWS_AS(train::load_calib(p), Error);
+    CHECK_THROWS_AS(model::load_fmodel(p), Error);
+    CHECK_THROWS_AS(model::load_calib(p), Error);
     CHECK_THROWS_AS(Tracker::from_memory(bytes.data(), bytes.size()), Error);
     nn::Rng rng(1);
     nn::LinearOptions lo;

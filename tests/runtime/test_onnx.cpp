@@ -15,12 +15,13 @@
 #include <functional>
 #include <iterator>
 
+#include "model/model_file.h"
 #include "model/onnx_export.h"
 #include "nn/checkpoint.h"
 #include "runtime/motion_io.h"
 #include "runtime/runtime_fixtures.h"
 #include "support/helpers.h"
-#include "train/model_io.h"
+#include "train/config.h"
 #include "train/onnx_file.h"
 
 using namespace diva;
@@ -39,10 +40,10 @@ fs::path tmp_dir() {
 // parameters and input normalisation are random: the untrained defaults (0 and 1) would
 // make the folding and the normalisation identities that no mistake could show.
 std::string perturbed_checkpoint(const std::string& tag, const std::function<void(train::TrainConfig&)>& edit) {
-  train::TrainConfig cfg = train::load_fmodel(untrained_checkpoint()).config;
+  train::TrainConfig cfg = train::TrainConfig::from_checkpoint(untrained_checkpoint());
   edit(cfg);
   nn::Rng rng(cfg.train.seed + 17);
-  model::FModel m(cfg.net, rng);
+  model::FModel m(cfg.model.net, rng);
   auto uniform = [&](nn::Tensor t, double lo, double hi) {
     for (int64_t i = 0; i < t.numel(); ++i) t.set(i, rng.uniform(lo, hi));
   };
@@ -64,7 +65,7 @@ std::string perturbed_checkpoint(const std::string& tag, const std::function<voi
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
   info.step = 1;
-  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
+  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { model::write_training_meta(f, 60); });
   return path;
 }
 
@@ -146,20 +147,20 @@ Errors compare(const std::vector<float>& ort, const std::vector<NetworkWindow>& 
 }  // namespace
 
 TEST_CASE("ONNX export: the baseline is refused, the file is deterministic, bad paths are named", "[onnx]") {
-  train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+  model::LoadedFModel lm = model::load_fmodel(untrained_checkpoint());
   const model::OnnxExport a = model::export_onnx(*lm.model), b = model::export_onnx(*lm.model);
   CHECK(a.bytes == b.bytes);
   CHECK(a.nodes > 100);
   // The baseline architecture has no L- or B-Model: refused, as diva::Tracker refuses it.
-  train::TrainConfig cfg = lm.config;
-  cfg.net.arch = model::Arch::AvatarPoser;
+  train::TrainConfig cfg = train::TrainConfig::from_checkpoint(untrained_checkpoint());
+  cfg.model.net.arch = model::Arch::AvatarPoser;
   nn::Rng rng(1);
-  model::FModel baseline(cfg.net, rng);
+  model::FModel baseline(cfg.model.net, rng);
   CHECK_THAT(test::error_of([&] { model::export_onnx(baseline); }), Catch::Contains("is a baseline (model.arch = avatarposer)"));
   // A single stream (Table 5) has no B-Model: refused too.
-  cfg.net.arch = model::Arch::DivaTrack;
-  cfg.net.streams = model::Streams::Proj;
-  model::FModel single(cfg.net, rng);
+  cfg.model.net.arch = model::Arch::DivaTrack;
+  cfg.model.net.streams = model::Streams::Proj;
+  model::FModel single(cfg.model.net, rng);
   CHECK_THAT(test::error_of([&] { model::export_onnx(single); }), Catch::Contains("one stream (model.streams = proj)"));
   CHECK_THAT(test::error_of([&] { train::export_onnx_file(untrained_checkpoint(), "/nonexistent/dir/m.onnx"); }),
              Catch::Contains("/nonexistent/dir/m.onnx"));
@@ -170,7 +171,7 @@ TEST_CASE("ONNX export: the baseline is refused, the file is deterministic, bad 
   train::export_onnx_file(untrained_checkpoint(), onnx.string());
   std::ifstream in(onnx, std::ios::binary);
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  CHECK(train::load_fmodel(untrained_checkpoint()).fps == 60.0);
+  CHECK(model::load_fmodel(untrained_checkpoint()).fps == 60.0);
   CHECK(bytes.find(std::string("diva.fps") + '\x12' + '\x02' + "60") != std::string::npos);
 }
 
@@ -227,10 +228,10 @@ TEST_CASE("ONNX export equals diva::Tracker under ONNX Runtime", "[.][onnxruntim
   };
   std::vector<Case> cases = {
       {"ci (post-norm, BatchNorm and normalisation random)", perturbed_checkpoint("post", [](train::TrainConfig&) {})},
-      {"ci, residual B-Model", perturbed_checkpoint("residual", [](train::TrainConfig& c) { c.net.blend = model::BlendForm::Residual; })},
-      {"ci, weights B-Model", perturbed_checkpoint("weights", [](train::TrainConfig& c) { c.net.blend = model::BlendForm::Weights; })},
-      {"ci, pre-norm", perturbed_checkpoint("prenorm", [](train::TrainConfig& c) { c.net.norm_first = true; })},
-      {"ci, no contacts in the condition", perturbed_checkpoint("nocontacts", [](train::TrainConfig& c) { c.cvae.use_contacts = false; })},
+      {"ci, residual B-Model", perturbed_checkpoint("residual", [](train::TrainConfig& c) { c.model.net.blend = model::BlendForm::Residual; })},
+      {"ci, weights B-Model", perturbed_checkpoint("weights", [](train::TrainConfig& c) { c.model.net.blend = model::BlendForm::Weights; })},
+      {"ci, pre-norm", perturbed_checkpoint("prenorm", [](train::TrainConfig& c) { c.model.net.norm_first = true; })},
+      {"ci, no contacts in the condition", perturbed_checkpoint("nocontacts", [](train::TrainConfig& c) { c.model.use_contacts = false; })},
   };
   const fs::path shipped = fs::path(DIVA_SOURCE_DIR) / "models/divatrack.h5";
   if (fs::exists(shipped)) cases.push_back({"shipped model (trained)", shipped.string()});

@@ -16,13 +16,14 @@
 #include <tuple>
 
 #include "data/features.h"
+#include "model/model_file.h"
 #include "model/reconstruct.h"
 #include "nn/checkpoint.h"
 #include "nn/hdf5.h"
 #include "runtime/motion_io.h"
 #include "runtime/runtime_fixtures.h"
+#include "train/config.h"
 #include "train/evaluate.h"
-#include "train/model_io.h"
 #include "train/report.h"
 
 using namespace diva;
@@ -40,24 +41,25 @@ struct RefFrame {
 // the paper's weights (the loaders build the model from the config text, so that is all
 // that changes); the weights form has its own, from a fresh model of the same config.
 std::string blend_checkpoint(model::BlendForm form) {
-  train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
-  lm.config.net.blend = form;
+  model::LoadedFModel lm = model::load_fmodel(untrained_checkpoint());
+  train::TrainConfig cfg = train::TrainConfig::from_checkpoint(untrained_checkpoint());
+  cfg.model.net.blend = form;
   const std::filesystem::path dir = std::filesystem::path(DIVA_BINARY_DIR) / "test_tmp";
   std::filesystem::create_directories(dir);
   const std::string p = (dir / (std::string("untrained_") + model::blend_form_name(form) + ".h5")).string();
   nn::CheckpointInfo info;
-  info.config = lm.config.to_toml();
+  info.config = cfg.to_toml();
   info.step = lm.step;
   if (form == model::BlendForm::Weights) {
     nn::Rng rng(5);
-    model::FModel m(lm.config.net, rng);
+    model::FModel m(cfg.model.net, rng);
     std::map<std::string, nn::Tensor> dst;
     for (const auto& [n, t] : m.state()) dst[n] = t;
     for (const auto& [n, t] : lm.model->state())  // the P-Models and the normalisation
       if (n.rfind("blend.", 0) != 0) dst.at(n).copy_from(t);
-    nn::save_checkpoint(p, m, nullptr, info, [&](h5::File& f) { train::write_training_meta(f, lm.fps); });
+    nn::save_checkpoint(p, m, nullptr, info, [&](h5::File& f) { model::write_training_meta(f, lm.fps); });
   } else {
-    nn::save_checkpoint(p, *lm.model, nullptr, info, [&](h5::File& f) { train::write_training_meta(f, lm.fps); });
+    nn::save_checkpoint(p, *lm.model, nullptr, info, [&](h5::File& f) { model::write_training_meta(f, lm.fps); });
   }
   return p;
 }
@@ -73,7 +75,7 @@ std::string weights_checkpoint() {
 // evaluate_online's world-space pose of every predicted frame of one clip.
 std::vector<RefFrame> reference(const data::Clip& clip, bool sample_z, uint64_t seed,
                                 const std::string& checkpoint = untrained_checkpoint()) {
-  train::LoadedFModel lm = train::load_fmodel(checkpoint);
+  model::LoadedFModel lm = model::load_fmodel(checkpoint);
   std::vector<RefFrame> out(size_t(clip.frames));
   train::OnlineOptions oo;
   oo.sample_z = sample_z;
@@ -167,8 +169,8 @@ TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seed
   const data::Clip& clip = runtime_clip();
   const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
   // The variants are really built.
-  REQUIRE(train::load_fmodel(residual_checkpoint()).model->blend->form == model::BlendForm::Residual);
-  REQUIRE(train::load_fmodel(weights_checkpoint()).model->blend->form == model::BlendForm::Weights);
+  REQUIRE(model::load_fmodel(residual_checkpoint()).model->blend->form == model::BlendForm::Residual);
+  REQUIRE(model::load_fmodel(weights_checkpoint()).model->blend->form == model::BlendForm::Weights);
   for (const std::string& ckpt : {untrained_checkpoint(), residual_checkpoint(), weights_checkpoint()})
   for (const bool sample_z : {false, true}) {
     if (sample_z && ckpt == weights_checkpoint()) continue;  // z reaches the B-Model as in the other forms
@@ -494,7 +496,7 @@ TEST_CASE("runtime: embedded weights give the same tracker as the checkpoint fil
   for (size_t t = 0; t < 80; ++t) REQUIRE(same_pose(a.push(frames[t]), b.push(frames[t])));
 }
 
-TEST_CASE("runtime: calibration predicts the skeleton train::predict_skeleton does", "[runtime]") {
+TEST_CASE("runtime: calibration predicts the skeleton data::predict_skeleton does", "[runtime]") {
   const data::Clip& clip = runtime_clip();
   REQUIRE(clip.has_calibration());
   CalibrationPoses poses;
@@ -505,8 +507,8 @@ TEST_CASE("runtime: calibration predicts the skeleton train::predict_skeleton do
       for (int d = 0; d < 3; ++d) poses.pose[i][k].position[d] = clip.calib_positions[size_t((i * J + seg) * 3 + d)];
       for (int d = 0; d < 4; ++d) poses.pose[i][k].rotation[d] = clip.calib_orientations[size_t((i * J + seg) * 4 + d)];
     }
-  const train::LoadedCalib lc = train::load_calib(diva::test::untrained_calib());
-  const model::Offsets want = train::predict_skeleton(*lc.model, clip);
+  const model::LoadedCalib lc = model::load_calib(diva::test::untrained_calib());
+  const model::Offsets want = data::predict_skeleton(*lc.model, clip);
   Tracker tr = make();
   tr.calibrate(poses, diva::test::untrained_calib());
   double got[kTrackerJoints][3];
@@ -539,10 +541,10 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
         std::tuple{model::Arch::DivaTrack, model::Streams::Proj, "model.streams is proj"}}) {
     // The baselines and single streams are for divaeval only: the runtime names the reason.
     train::TrainConfig cfg = train::TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
-    cfg.net.arch = arch;
-    cfg.net.streams = streams;
+    cfg.model.net.arch = arch;
+    cfg.model.net.streams = streams;
     nn::Rng rng(1);
-    model::FModel m(cfg.net, rng);
+    model::FModel m(cfg.model.net, rng);
     nn::CheckpointInfo info;
     info.config = cfg.to_toml();
     const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_baseline.h5").string();
@@ -598,12 +600,12 @@ TEST_CASE("runtime: bad checkpoints, images, options and skeletons are clear err
   {
     // A model of the old body convention (arms-down frames; any checkpoint written before
     // the convention was recorded) does not fit today's trackers: refused, naming why.
-    train::LoadedFModel lm = train::load_fmodel(untrained_checkpoint());
+    model::LoadedFModel lm = model::load_fmodel(untrained_checkpoint());
     CHECK(lm.body_convention == model::kBodyConvention);
     nn::CheckpointInfo info;
-    info.config = lm.config.to_toml();
+    info.config = train::TrainConfig::from_checkpoint(untrained_checkpoint()).to_toml();
     const std::string path = (std::filesystem::temp_directory_path() / "diva_runtime_convention1.h5").string();
-    nn::save_checkpoint(path, *lm.model, nullptr, info, [&](h5::File& f) { train::write_training_meta(f, 60, 1); });
+    nn::save_checkpoint(path, *lm.model, nullptr, info, [&](h5::File& f) { model::write_training_meta(f, 60, 1); });
     CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("trained in body convention 1"));
     nn::save_checkpoint(path, *lm.model, nullptr, info);  // no /train attributes at all
     CHECK_THROWS_WITH(Tracker::from_file(path), Catch::Contains("retrain it"));

@@ -1,5 +1,6 @@
-// TOML reader and training config: values, defaults, round trip, and errors that name the
-// key, the file and the line.
+// Training config and its key tables (the model's and the trainer's): values, defaults,
+// round trip, and errors that name the key, the file and the line. (The TOML reader alone:
+// tests/nn/test_toml.cpp.)
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -12,112 +13,80 @@
 #include <sstream>
 
 #include "data/features.h"
+#include "model/model_config.h"
+#include "model/model_file.h"
+#include "support/helpers.h"
 #include "train/config.h"
 #include "train/config_keys.h"
-#include "train/model_io.h"
-#include "support/helpers.h"
 
 using diva::test::error_of;
 
 using namespace diva;
 using namespace diva::train;
 
-TEST_CASE("toml: tables, scalars, arrays, comments", "[config]") {
-  Toml t = Toml::parse(R"(
-name = "quick"   # trailing comment
-[model]
-dim = 64
-dropout = 0.1
-norm_first = true
-[data.sub]
-names = ["a", "b # not a comment"]
-big = 1_000
-)", "test.toml");
-  CHECK(t.get_string("name", "") == "quick");
-  CHECK(t.get_int("model.dim", 0) == 64);
-  CHECK(t.get_double("model.dropout", 0) == 0.1);
-  CHECK(t.get_double("model.dim", 0) == 64.0);
-  CHECK(t.get_bool("model.norm_first", false));
-  CHECK(t.get_strings("data.sub.names", {}) == std::vector<std::string>{"a", "b # not a comment"});
-  CHECK(t.get_int("data.sub.big", 0) == 1000);
-  CHECK(t.get_int("missing", 7) == 7);
-  t.check_all_used();
-}
-
-TEST_CASE("toml: malformed input names file and line", "[config]") {
-  CHECK(error_of([] { Toml::parse("a = 1\nb 2\n", "x.toml"); }).find("x.toml:2: expected 'key = value'") != std::string::npos);
-  CHECK(error_of([] { Toml::parse("[model\n", "x.toml"); }).find("x.toml:1: malformed table header") != std::string::npos);
-  CHECK(error_of([] { Toml::parse("a = \"open\n", "x.toml"); }).find("unterminated string") != std::string::npos);
-  CHECK(error_of([] { Toml::parse("a = 1\na = 2\n", "x.toml"); }).find("defined twice") != std::string::npos);
-  CHECK(error_of([] { Toml::parse("a = 1x\n", "x.toml"); }).find("cannot read value '1x'") != std::string::npos);
-  Toml t = Toml::parse("[train]\nsteps = \"ten\"\n", "x.toml");
-  CHECK(error_of([&] { t.get_int("train.steps", 0); }).find("x.toml:2: key 'train.steps' must be an integer, got string") !=
-        std::string::npos);
-}
-
 TEST_CASE("config: unknown keys and bad values are named", "[config]") {
-  const std::string unk = error_of([] { TrainConfig::from_toml(Toml::parse("[train]\nstpes = 5\n", "bad.toml")); });
+  const std::string unk = error_of([] { TrainConfig::from_toml(nn::Toml::parse("[train]\nstpes = 5\n", "bad.toml")); });
   CHECK(unk.find("bad.toml") != std::string::npos);
   CHECK(unk.find("unknown key 'train.stpes' (line 2)") != std::string::npos);
-  const std::string val = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\ndim = 30\nheads = 8\n", "b.toml")); });
+  const std::string val = error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\ndim = 30\nheads = 8\n", "b.toml")); });
   CHECK(val.find("model.dim") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[optim]\nschedule = \"linear\"\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[optim]\nschedule = \"linear\"\n", "b.toml")); })
             .find("optim.schedule") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[cvae]\nupper_source = \"gt\"\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[cvae]\nupper_source = \"gt\"\n", "b.toml")); })
             .find("cvae.upper_source") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[train]\nbatch = 0\n", "b.toml")); }).find("train.batch") !=
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[train]\nbatch = 0\n", "b.toml")); }).find("train.batch") !=
         std::string::npos);
   // Upper bounds: a checkpoint's stored config comes from its file (issue 18).
   for (const char* text : {"[model]\ndim = 131072\nheads = 8\n", "[model]\nlayers = 5000\n", "[model]\nff = 2000000\n",
                            "[model]\nframes = 5000\n", "[model]\ndec_kernel = 61\n", "[calib]\nhidden = 2000000\n"}) {
-    const std::string e = error_of([&] { TrainConfig::from_toml(Toml::parse(text, "b.toml")); });
+    const std::string e = error_of([&] { TrainConfig::from_toml(nn::Toml::parse(text, "b.toml")); });
     INFO(text);
     CHECK(e.find("must be") != std::string::npos);
   }
 }
 
 TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[config]") {
-  TrainConfig c = TrainConfig::from_toml(Toml::parse("", "empty"));
-  CHECK(c.net.dim == 256);
-  CHECK(c.net.heads == 8);
-  CHECK(c.net.layers == 3);
-  CHECK(c.net.frames == 29);
+  TrainConfig c = TrainConfig::from_toml(nn::Toml::parse("", "empty"));
+  CHECK(c.model.net.dim == 256);
+  CHECK(c.model.net.heads == 8);
+  CHECK(c.model.net.layers == 3);
+  CHECK(c.model.net.frames == 29);
   CHECK(c.loss.vel == 0.1);
   CHECK(c.loss.consist == 1e-5);
   CHECK(c.optim.lr == 1e-4);
   CHECK(c.train.batch == 256);
   CHECK(c.cvae.prev_dropout == 0.9);
-  Toml t = Toml::parse("name = \"x\"\n[model]\ndim = 32\nheads = 4\n[optim]\nschedule = \"cosine\"\nwarmup_steps = 10\n", "x");
+  nn::Toml t = nn::Toml::parse("name = \"x\"\n[model]\ndim = 32\nheads = 4\n[optim]\nschedule = \"cosine\"\nwarmup_steps = 10\n", "x");
   TrainConfig a = TrainConfig::from_toml(t);
-  TrainConfig b = TrainConfig::from_toml(Toml::parse(a.to_toml(), "dump"));
+  TrainConfig b = TrainConfig::from_toml(nn::Toml::parse(a.to_toml(), "dump"));
   CHECK(a.to_toml() == b.to_toml());
-  CHECK(b.net.dim == 32);
+  CHECK(b.model.net.dim == 32);
   CHECK(b.optim.schedule.kind == nn::LrSchedule::Kind::Cosine);
   CHECK(b.optim.schedule.total_steps == b.train.steps);
   // Command-line overrides.
-  Toml o = Toml::parse(a.to_toml(), "dump");
+  nn::Toml o = nn::Toml::parse(a.to_toml(), "dump");
   o.set_from_string("train.steps=12");
   CHECK(TrainConfig::from_toml(o).train.steps == 12);
 }
 
 TEST_CASE("config: [augment] keys default to off, parse, round-trip and are checked", "[config]") {
-  CHECK(!TrainConfig::from_toml(Toml::parse("", "empty")).augment.any());
-  const TrainConfig a = TrainConfig::from_toml(Toml::parse(
+  CHECK(!TrainConfig::from_toml(nn::Toml::parse("", "empty")).augment.any());
+  const TrainConfig a = TrainConfig::from_toml(nn::Toml::parse(
       "[augment]\npos_noise = 0.002\nrot_noise_deg = 1\nimu_noise = 0.3\nimu_bias = 0.2\ngravity_tilt_deg = 2\n"
       "latency_frames = 2\nwrist_offset = 0.08\nimu_heading_deg = 10\n",
       "aug.toml"));
   CHECK(a.augment.pos_noise == 0.002);
   CHECK(a.augment.latency_frames == 2);
   CHECK(a.augment.imu_heading_deg == 10);
-  const TrainConfig b = TrainConfig::from_toml(Toml::parse(a.to_toml(), "dump"));
+  const TrainConfig b = TrainConfig::from_toml(nn::Toml::parse(a.to_toml(), "dump"));
   CHECK(b.augment.describe() == a.augment.describe());
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nimu_bias = -1\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[augment]\nimu_bias = -1\n", "b.toml")); })
             .find("augment.imu_bias") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nwrist_offset = 2\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[augment]\nwrist_offset = 2\n", "b.toml")); })
             .find("b.toml:2: key 'augment.wrist_offset' must be in [0, 1], got 2") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nlatency_frames = 1.5\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[augment]\nlatency_frames = 1.5\n", "b.toml")); })
             .find("whole number") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[augment]\nheading = 1\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[augment]\nheading = 1\n", "b.toml")); })
             .find("unknown key 'augment.heading'") != std::string::npos);
 }
 
@@ -134,23 +103,23 @@ TEST_CASE("config: the shipped configs load", "[config]") {
 }
 
 TEST_CASE("config: model.arch, model.blend, model.streams, data.accel and the rollout keys round-trip", "[config]") {
-  TrainConfig c = TrainConfig::from_toml(Toml::parse(
+  TrainConfig c = TrainConfig::from_toml(nn::Toml::parse(
       "[model]\narch = \"avatarposer\"\nblend = \"weights\"\n[data]\naccel = \"finite_diff\"\ntraj_fallback = false\n", "x"));
-  CHECK(c.net.arch == model::Arch::AvatarPoser);
-  CHECK(c.net.blend == model::BlendForm::Weights);
-  CHECK(c.data.accel == data::AccelSource::FiniteDiff);
-  CHECK_FALSE(c.data.traj_fallback);
-  CHECK_FALSE(c.data.features().traj_fallback);
-  CHECK(c.data.features().accel == data::AccelSource::FiniteDiff);
-  TrainConfig d = TrainConfig::from_toml(Toml::parse(c.to_toml(), "dump"));
-  CHECK(d.net.arch == model::Arch::AvatarPoser);
-  CHECK(d.net.blend == model::BlendForm::Weights);
-  CHECK(d.data.accel == data::AccelSource::FiniteDiff);
-  CHECK_FALSE(d.data.traj_fallback);
-  TrainConfig r = TrainConfig::from_toml(Toml::parse(
+  CHECK(c.model.net.arch == model::Arch::AvatarPoser);
+  CHECK(c.model.net.blend == model::BlendForm::Weights);
+  CHECK(c.model.features.accel == model::AccelSource::FiniteDiff);
+  CHECK_FALSE(c.model.features.traj_fallback);
+  CHECK_FALSE(c.model.features.traj_fallback);
+  CHECK(c.model.features.accel == model::AccelSource::FiniteDiff);
+  TrainConfig d = TrainConfig::from_toml(nn::Toml::parse(c.to_toml(), "dump"));
+  CHECK(d.model.net.arch == model::Arch::AvatarPoser);
+  CHECK(d.model.net.blend == model::BlendForm::Weights);
+  CHECK(d.model.features.accel == model::AccelSource::FiniteDiff);
+  CHECK_FALSE(d.model.features.traj_fallback);
+  TrainConfig r = TrainConfig::from_toml(nn::Toml::parse(
       "[model]\nstreams = \"traj\"\n[cvae]\nprev_rollout = 0.5\nprev_rollout_windows = 3\nprev_rollout_ramp = 100\n", "r"));
-  TrainConfig r2 = TrainConfig::from_toml(Toml::parse(r.to_toml(), "dump"));
-  CHECK(r2.net.streams == model::Streams::Traj);
+  TrainConfig r2 = TrainConfig::from_toml(nn::Toml::parse(r.to_toml(), "dump"));
+  CHECK(r2.model.net.streams == model::Streams::Traj);
   CHECK(r2.cvae.prev_rollout == 0.5);
   CHECK(r2.cvae.prev_rollout_windows == 3);
   CHECK(r2.cvae.prev_rollout_ramp == 100);
@@ -159,32 +128,32 @@ TEST_CASE("config: model.arch, model.blend, model.streams, data.accel and the ro
   CHECK(r2.cvae.rollout_prob(50) == Approx(0.25));
   CHECK(r2.cvae.rollout_prob(100) == 0.5);
   CHECK(r2.cvae.rollout_prob(5000) == 0.5);
-  const TrainConfig def = TrainConfig::from_toml(Toml::parse("", "empty"));
-  CHECK(def.net.arch == model::Arch::DivaTrack);
-  CHECK(def.net.blend == model::BlendForm::Paper);  // the paper's B-Model
-  CHECK(def.net.streams == model::Streams::Both);
-  CHECK(def.data.accel == data::AccelSource::Imu);
-  CHECK(def.data.traj_fallback);
+  const TrainConfig def = TrainConfig::from_toml(nn::Toml::parse("", "empty"));
+  CHECK(def.model.net.arch == model::Arch::DivaTrack);
+  CHECK(def.model.net.blend == model::BlendForm::Paper);  // the paper's B-Model
+  CHECK(def.model.net.streams == model::Streams::Both);
+  CHECK(def.model.features.accel == model::AccelSource::Imu);
+  CHECK(def.model.features.traj_fallback);
   CHECK(def.cvae.prev_rollout == 0.0);
   CHECK(def.cvae.rollout_prob(1000) == 0.0);
   // The key model.blend replaced is still read (configs and checkpoints written before).
-  CHECK(TrainConfig::from_toml(Toml::parse("[model]\nblend_residual = true\n", "old")).net.blend == model::BlendForm::Residual);
-  CHECK(TrainConfig::from_toml(Toml::parse("[model]\nblend_residual = false\n", "old")).net.blend == model::BlendForm::Paper);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\nblend_residual = true\nblend = \"weights\"\n", "both")); })
+  CHECK(TrainConfig::from_toml(nn::Toml::parse("[model]\nblend_residual = true\n", "old")).model.net.blend == model::BlendForm::Residual);
+  CHECK(TrainConfig::from_toml(nn::Toml::parse("[model]\nblend_residual = false\n", "old")).model.net.blend == model::BlendForm::Paper);
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\nblend_residual = true\nblend = \"weights\"\n", "both")); })
             .find("disagree") != std::string::npos);
-  const std::string a = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"poser\"\n", "b.toml")); });
+  const std::string a = error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\narch = \"poser\"\n", "b.toml")); });
   CHECK(a.find("b.toml:2: key 'model.arch' must be \"divatrack\", \"regress\" or \"avatarposer\", got \"poser\"") !=
         std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\nblend = \"mean\"\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\nblend = \"mean\"\n", "b.toml")); })
             .find("b.toml:2: key 'model.blend'") != std::string::npos);
-  const std::string e = error_of([] { TrainConfig::from_toml(Toml::parse("[data]\naccel = \"fd\"\n", "b.toml")); });
+  const std::string e = error_of([] { TrainConfig::from_toml(nn::Toml::parse("[data]\naccel = \"fd\"\n", "b.toml")); });
   CHECK(e.find("b.toml:2: key 'data.accel'") != std::string::npos);
   CHECK(e.find("\"imu\", \"finite_diff\" or \"none\"") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[cvae]\nprev_rollout = 1.5\n", "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[cvae]\nprev_rollout = 1.5\n", "b.toml")); })
             .find("cvae.prev_rollout") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"regress\"\n[cvae]\nprev_rollout = 0.5\n", "b")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\narch = \"regress\"\n[cvae]\nprev_rollout = 0.5\n", "b")); })
             .find("0 unless model.arch is \"divatrack\"") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\narch = \"regress\"\nstreams = \"proj\"\n", "b")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\narch = \"regress\"\nstreams = \"proj\"\n", "b")); })
             .find("model.streams") != std::string::npos);
 }
 
@@ -196,7 +165,7 @@ TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {
   auto write = [](const fs::path& p, const std::string& text) { std::ofstream(p) << text; };
   write(dir / "base.toml", "name = \"base\"\n[train]\nsteps = 10\nbatch = 4\n");
   write(dir / "sub" / "child.toml", "base = \"../base.toml\"\nname = \"child\"\n[train]\nsteps = 20\n");
-  Toml t = Toml::load((dir / "sub" / "child.toml").string());
+  nn::Toml t = nn::Toml::load((dir / "sub" / "child.toml").string());
   CHECK(t.get_string("name", "") == "child");
   CHECK(t.get_int("train.steps", 0) == 20);
   CHECK(t.get_int("train.batch", 0) == 4);
@@ -204,12 +173,12 @@ TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {
   t.check_all_used();
   // A missing base, a base that is not a string, and a cycle are named.
   write(dir / "missing.toml", "base = \"nope.toml\"\n");
-  CHECK(error_of([&] { Toml::load((dir / "missing.toml").string()); }).find("nope.toml: cannot open config file") !=
+  CHECK(error_of([&] { nn::Toml::load((dir / "missing.toml").string()); }).find("nope.toml: cannot open config file") !=
         std::string::npos);
   write(dir / "num.toml", "base = 3\n");
-  CHECK(error_of([&] { Toml::load((dir / "num.toml").string()); }).find("'base' must be a \"string\"") != std::string::npos);
+  CHECK(error_of([&] { nn::Toml::load((dir / "num.toml").string()); }).find("'base' must be a \"string\"") != std::string::npos);
   write(dir / "loop.toml", "base = \"loop.toml\"\n");
-  CHECK(error_of([&] { Toml::load((dir / "loop.toml").string()); }).find("deeper than 8") != std::string::npos);
+  CHECK(error_of([&] { nn::Toml::load((dir / "loop.toml").string()); }).find("deeper than 8") != std::string::npos);
   // An unknown key in the child is reported against the child file.
   write(dir / "typo.toml", "base = \"base.toml\"\n[train]\nstpes = 1\n");
   const std::string u = error_of([&] { TrainConfig::load((dir / "typo.toml").string()); });
@@ -228,19 +197,19 @@ TEST_CASE("toml: a config extends its base, its own keys win", "[config]") {
 // nan passed the range checks (data.gen_hours = inf generated forever).
 TEST_CASE("config: strings with escapes round-trip; inf, nan and control characters are refused", "[config]") {
   const std::string text = "name = \"a\\\\nb \\\"q\\\" #x\\tz\"\n[data]\ndir = \"C:\\\\data\\\\\"  # a comment\n";
-  const TrainConfig c = TrainConfig::from_toml(Toml::parse(text, "esc.toml"));
-  CHECK(c.name == "a\\nb \"q\" #x\tz");
+  const TrainConfig c = TrainConfig::from_toml(nn::Toml::parse(text, "esc.toml"));
+  CHECK(c.model.name == "a\\nb \"q\" #x\tz");
   CHECK(c.data.dir == "C:\\data\\");
-  const TrainConfig r = TrainConfig::from_toml(Toml::parse(c.to_toml(), "to_toml"));
-  CHECK(r.name == c.name);
+  const TrainConfig r = TrainConfig::from_toml(nn::Toml::parse(c.to_toml(), "to_toml"));
+  CHECK(r.model.name == c.model.name);
   CHECK(r.data.dir == c.data.dir);
   CHECK(r.to_toml() == c.to_toml());
   for (const char* bad : {"[data]\ngen_hours = inf\n", "[optim]\nlr = nan\n", "[loss]\npose = inf\n"})
-    CHECK(error_of([&] { TrainConfig::from_toml(Toml::parse(bad, "b.toml")); }).find("must be a finite number") !=
+    CHECK(error_of([&] { TrainConfig::from_toml(nn::Toml::parse(bad, "b.toml")); }).find("must be a finite number") !=
           std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse(std::string("name = \"a\0b\"\n", 13), "b.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse(std::string("name = \"a\0b\"\n", 13), "b.toml")); })
             .find("control character 0") != std::string::npos);
-  CHECK(error_of([] { Toml::parse("name = \"a\"b\"\n", "b.toml"); }).find("unescaped quote") != std::string::npos);
+  CHECK(error_of([] { nn::Toml::parse("name = \"a\"b\"\n", "b.toml"); }).find("unescaped quote") != std::string::npos);
 }
 
 // The key table (issue 17): reading, writing, validation and docs/CONFIG.md all come from it.
@@ -273,8 +242,8 @@ std::vector<std::string> candidates(const ConfigKey& k) {
     }
     case ConfigKey::Type::Boolean: out = {"true", "false"}; break;
     case ConfigKey::Type::String:
-      if (k.names.empty()) out.push_back(toml_string("C:\\runs\\ \"q\" #x\tz"));
-      for (const std::string& n : k.names) out.push_back(toml_string(n));
+      if (k.names.empty()) out.push_back(nn::toml_string("C:\\runs\\ \"q\" #x\tz"));
+      for (const std::string& n : k.names) out.push_back(nn::toml_string(n));
       break;
   }
   return out;
@@ -330,7 +299,7 @@ TEST_CASE("config: the key table is whole: unique names, known sections, default
   }
   CHECK_NOTHROW(def.validate());
   // The struct's defaults are the defaults of a config with no keys.
-  CHECK(TrainConfig::from_toml(Toml::parse("", "empty")).to_toml() == def.to_toml());
+  CHECK(TrainConfig::from_toml(nn::Toml::parse("", "empty")).to_toml() == def.to_toml());
   CHECK(config_key("model.dim").allowed() == "in [1, 65536]; a multiple of model.heads");
   CHECK(config_key("optim.lr").allowed() == "positive");
   CHECK(config_key("cvae.prev_dropout").allowed() == "in [0, 1)");
@@ -350,7 +319,7 @@ TEST_CASE("config: every key round-trips exactly through to_toml", "[config]") {
     for (const std::string& v : candidates(k)) {
       TrainConfig c;
       try {
-        c = TrainConfig::from_toml(Toml::parse(assign(k, v), "set.toml"));
+        c = TrainConfig::from_toml(nn::Toml::parse(assign(k, v), "set.toml"));
       } catch (const Error&) {
         continue;
       }
@@ -358,7 +327,7 @@ TEST_CASE("config: every key round-trips exactly through to_toml", "[config]") {
       found = true;
       INFO(v);
       const std::string text = c.to_toml();
-      const TrainConfig r = TrainConfig::from_toml(Toml::parse(text, "to_toml"));
+      const TrainConfig r = TrainConfig::from_toml(nn::Toml::parse(text, "to_toml"));
       CHECK(r.to_toml() == text);
       // The value read back from to_toml is the one given, exactly.
       if (k.type == ConfigKey::Type::Number)
@@ -377,13 +346,52 @@ TEST_CASE("config: every key round-trips exactly through to_toml", "[config]") {
   CHECK(keys > 60);
   // Doubles are written as the shortest text that reads back as the same double.
   for (double v : {0.1, 1e-5, 1.0 / 3, 2.5e-300, 123456789.125, 60.0, -0.0, 1e21})
-    CHECK(std::strtod(number_text(v).c_str(), nullptr) == v);
-  CHECK(number_text(0.1) == "0.1");
-  CHECK(number_text(1e-5) == "1e-05");
-  CHECK(number_text(60) == "60");
-  CHECK(number_text(180) == "180");
-  CHECK(number_text(1e-4) == "0.0001");
-  CHECK(number_text(1.0 / 3) == "0.3333333333333333");
+    CHECK(std::strtod(nn::number_text(v).c_str(), nullptr) == v);
+  CHECK(nn::number_text(0.1) == "0.1");
+  CHECK(nn::number_text(1e-5) == "1e-05");
+  CHECK(nn::number_text(60) == "60");
+  CHECK(nn::number_text(180) == "180");
+  CHECK(nn::number_text(1e-4) == "0.0001");
+  CHECK(nn::number_text(1.0 / 3) == "0.3333333333333333");
+}
+
+TEST_CASE("config: the model's keys are lifted once, and the model's reader reads what the trainer's does", "[config]") {
+  // Each key of the model's table (src/model) is in the trainer's table once, as it is.
+  const std::vector<nn::ConfigKey<model::ModelConfig>>& mk = model::model_config_keys();
+  for (const nn::ConfigKey<model::ModelConfig>& m : mk) {
+    INFO(m.name);
+    int n = 0;
+    for (const ConfigKey& k : config_keys())
+      if (k.name == m.name) {
+        ++n;
+        CHECK(k.type == m.type);
+        CHECK(k.allowed() == m.allowed());
+        CHECK(k.doc == m.doc);
+        CHECK(k.legacy == m.legacy);
+      }
+    CHECK(n == 1);
+  }
+  CHECK(mk.size() >= 17);
+  // Any value of a model key the trainer reads, ModelConfig::from_toml reads from the
+  // written config the same: both bind the same fields (TrainConfig::model).
+  int tried = 0;
+  for (const nn::ConfigKey<model::ModelConfig>& m : mk) {
+    if (m.legacy) continue;
+    for (const std::string& v : candidates(config_key(m.name))) {
+      INFO(m.name << " = " << v);
+      TrainConfig c;
+      try {
+        c = TrainConfig::from_toml(nn::Toml::parse(assign(config_key(m.name), v), "set.toml"));
+      } catch (const Error&) {
+        continue;
+      }
+      ++tried;
+      const model::ModelConfig r = model::ModelConfig::from_toml(nn::Toml::parse(c.to_toml(), "to_toml"));
+      for (const nn::ConfigKey<model::ModelConfig>& o : mk)
+        if (!o.legacy) CHECK(o.write(r) == o.write(c.model));
+    }
+  }
+  CHECK(tried > 30);
 }
 
 TEST_CASE("config: a wrong type or a value out of range names the file, the line and the key", "[config]") {
@@ -397,7 +405,7 @@ TEST_CASE("config: a wrong type or a value out of range names the file, the line
                            : k.type == ConfigKey::Type::Boolean ? "true or false, got string"
                                                                 : "a \"string\", got integer";
     const std::string wrong = k.type == ConfigKey::Type::String ? "12" : "\"twelve\"";
-    const std::string e = error_of([&] { TrainConfig::from_toml(Toml::parse(assign(k, wrong), "t.toml")); });
+    const std::string e = error_of([&] { TrainConfig::from_toml(nn::Toml::parse(assign(k, wrong), "t.toml")); });
     CHECK(e.find(at + expected) != std::string::npos);
     // Past each finite bound, and a name that is none of the key's.
     std::vector<std::string> bad;
@@ -405,14 +413,14 @@ TEST_CASE("config: a wrong type or a value out of range names the file, the line
       if (k.int_hi < std::numeric_limits<int64_t>::max()) bad.push_back(std::to_string(k.int_hi + 1));
       if (k.int_lo > std::numeric_limits<int64_t>::min()) bad.push_back(std::to_string(k.int_lo - 1));
     } else if (k.type == ConfigKey::Type::Number) {
-      if (std::isfinite(k.num_hi)) bad.push_back(number_text(k.hi_open ? k.num_hi : k.num_hi + 1));
-      if (std::isfinite(k.num_lo)) bad.push_back(number_text(k.lo_open ? k.num_lo : k.num_lo - 1));
+      if (std::isfinite(k.num_hi)) bad.push_back(nn::number_text(k.hi_open ? k.num_hi : k.num_hi + 1));
+      if (std::isfinite(k.num_lo)) bad.push_back(nn::number_text(k.lo_open ? k.num_lo : k.num_lo - 1));
     } else if (!k.names.empty()) {
       bad.push_back("\"no_such_value\"");
     }
     for (const std::string& v : bad) {
       INFO(v);
-      const std::string r = error_of([&] { TrainConfig::from_toml(Toml::parse(assign(k, v), "t.toml")); });
+      const std::string r = error_of([&] { TrainConfig::from_toml(nn::Toml::parse(assign(k, v), "t.toml")); });
       CHECK(r.find(at + k.allowed().substr(0, k.allowed().find(';'))) != std::string::npos);
       CHECK(r.find(", got ") != std::string::npos);
       ++out_of_range;
@@ -420,14 +428,14 @@ TEST_CASE("config: a wrong type or a value out of range names the file, the line
   }
   CHECK(out_of_range > 80);
   // A rule between keys: named by the key, with what it must be and what it was.
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\ndim = 30\nheads = 8\n", "t.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\ndim = 30\nheads = 8\n", "t.toml")); })
             .find("t.toml:2: key 'model.dim' must be in [1, 65536]; a multiple of model.heads, got 30") !=
         std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\ndec_kernel = 28\n", "t.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\ndec_kernel = 28\n", "t.toml")); })
             .find("t.toml:2: key 'model.dec_kernel' must be in [1, 59]; odd, got 28") != std::string::npos);
   // A config built in code is held to the same table.
   TrainConfig c;
-  c.net.dim = 30;
+  c.model.net.dim = 30;
   CHECK(error_of([&] { c.validate(); }).find("config: key 'model.dim' must be in [1, 65536]; a multiple of model.heads, got 30") !=
         std::string::npos);
   c = TrainConfig{};
@@ -437,12 +445,12 @@ TEST_CASE("config: a wrong type or a value out of range names the file, the line
 
 TEST_CASE("config: command-line overrides are read and checked like the file's keys", "[config]") {
   auto with = [](const std::string& set) {
-    Toml t = Toml::parse("[train]\nsteps = 5\n", "x.toml");
+    nn::Toml t = nn::Toml::parse("[train]\nsteps = 5\n", "x.toml");
     t.set_from_string(set);
     return TrainConfig::from_toml(t);
   };
   CHECK(with("train.steps=12").train.steps == 12);
-  CHECK(with("model.blend=\"weights\"").net.blend == model::BlendForm::Weights);
+  CHECK(with("model.blend=\"weights\"").model.net.blend == model::BlendForm::Weights);
   CHECK(error_of([&] { with("train.steps=\"ten\""); })
             .find("command-line override: key 'train.steps' must be an integer, got string") != std::string::npos);
   CHECK(error_of([&] { with("train.batch=0"); }).find("command-line override: key 'train.batch' must be positive, got 0") !=
@@ -454,23 +462,24 @@ TEST_CASE("config: command-line overrides are read and checked like the file's k
 // model.frames could take one value only (the data layer's 29-frame window): it is no
 // longer a key, but configs and checkpoints written with it still load.
 TEST_CASE("config: model.frames is the window: read from older files, never written, any other value refused", "[config]") {
-  CHECK(TrainConfig::from_toml(Toml::parse("[model]\nframes = 29\n", "old.toml")).net.frames == data::kWindow);
-  const std::string e = error_of([] { TrainConfig::from_toml(Toml::parse("[model]\nframes = 30\n", "old.toml")); });
+  CHECK(TrainConfig::from_toml(nn::Toml::parse("[model]\nframes = 29\n", "old.toml")).model.net.frames == data::kWindow);
+  const std::string e = error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\nframes = 30\n", "old.toml")); });
   CHECK(e.find("old.toml:2: key 'model.frames' must be 29, got 30") != std::string::npos);
   CHECK(e.find("no longer written") != std::string::npos);
-  CHECK(error_of([] { TrainConfig::from_toml(Toml::parse("[model]\nframes = \"29\"\n", "old.toml")); })
+  CHECK(error_of([] { TrainConfig::from_toml(nn::Toml::parse("[model]\nframes = \"29\"\n", "old.toml")); })
             .find("old.toml:2: key 'model.frames' must be an integer") != std::string::npos);
   CHECK(TrainConfig{}.to_toml().find("\nframes =") == std::string::npos);
   TrainConfig c;
-  c.net.frames = 5;
+  c.model.net.frames = 5;
   CHECK(error_of([&] { c.validate(); }).find("config: key 'model.frames' must be 29, got 5") != std::string::npos);
   // The shipped checkpoints store `frames = 29` and load.
-  const LoadedFModel f = load_fmodel(std::string(DIVA_SOURCE_DIR) + "/models/divatrack.h5");
+  const model::LoadedFModel f = model::load_fmodel(std::string(DIVA_SOURCE_DIR) + "/models/divatrack.h5");
   CHECK(f.config.name == "shipped");
   CHECK(f.config.net.frames == data::kWindow);
   CHECK(f.model->options.frames == data::kWindow);
-  const LoadedCalib k = load_calib(std::string(DIVA_SOURCE_DIR) + "/models/calib.h5");
+  const model::LoadedCalib k = model::load_calib(std::string(DIVA_SOURCE_DIR) + "/models/calib.h5");
   CHECK(k.config.name == "shipped");
   // And so does their stored config written again, without the key.
-  CHECK(TrainConfig::from_toml(Toml::parse(f.config.to_toml(), "rewritten")).to_toml() == f.config.to_toml());
+  const std::string stored = TrainConfig::from_checkpoint(std::string(DIVA_SOURCE_DIR) + "/models/divatrack.h5").to_toml();
+  CHECK(TrainConfig::from_toml(nn::Toml::parse(stored, "rewritten")).to_toml() == stored);
 }

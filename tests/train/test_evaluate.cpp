@@ -123,7 +123,7 @@ TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration sou
   CHECK(rg.proj.result().mujpe == Approx(fb.proj.result().mujpe).epsilon(1e-9));
   CHECK(rg.proj.result().mljpe != fb.proj.result().mljpe);
   OnlineOptions noacc = oo;
-  noacc.features.accel = data::AccelSource::None;
+  noacc.features.accel = model::AccelSource::None;
   const Metrics mn = evaluate_online(div, {&clip}, noacc).blend.result();
   CHECK(mn.mjpe != plain.mjpe);  // the inputs differ
 }

@@ -34,9 +34,9 @@ size_t count(const std::string& s, const std::string& what) {
 }
 
 struct Fixture {
-  TrainConfig cfg = TrainConfig::from_toml(Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml"));
+  TrainConfig cfg = TrainConfig::from_toml(nn::Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml"));
   nn::Rng rng{4};
-  model::FModel net{cfg.net, rng};
+  model::FModel net{cfg.model.net, rng};
   std::vector<data::Clip> clips;
   Fixture() {
     net.eval();

@@ -8,8 +8,9 @@
 
 #include "data/resample.h"
 #include "data/synth.h"
+#include "model/model_file.h"
 #include "nn/checkpoint.h"
-#include "train/model_io.h"
+#include "train/config.h"
 #include "train/evaluate.h"
 #include "train/report.h"
 
@@ -19,7 +20,7 @@ namespace fs = std::filesystem;
 
 namespace {
 TrainConfig tiny_config() {
-  TrainConfig c = TrainConfig::from_toml(Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml"));
+  TrainConfig c = TrainConfig::from_toml(nn::Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml"));
   return c;
 }
 std::string slurp(const std::string& p) {
@@ -36,13 +37,13 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
   const TrainConfig cfg = tiny_config();
   // A checkpoint written the way the trainer writes one rebuilds the same model.
   nn::Rng rng(4);
-  model::FModel net(cfg.net, rng);
+  model::FModel net(cfg.model.net, rng);
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
   info.step = 7;
   const std::string ck = (dir / "f.h5").string();
   nn::save_checkpoint(ck, net, nullptr, info);
-  LoadedFModel lm = load_fmodel(ck);
+  model::LoadedFModel lm = model::load_fmodel(ck);
   CHECK(lm.step == 7);
   CHECK(!lm.fps_recorded);  // written before the training rate was stored: taken as 60 Hz
   CHECK(lm.fps == 60.0);
@@ -58,21 +59,21 @@ TEST_CASE("report: evaluation of a checkpointed model, with calibrated skeletons
     });
     INFO(fps);
     if (fps == 90.0) {
-      const LoadedFModel r = load_fmodel(p);
+      const model::LoadedFModel r = model::load_fmodel(p);
       CHECK(r.fps_recorded);
       CHECK(r.fps == 90.0);
     } else {
-      CHECK_THROWS_WITH(load_fmodel(p), Catch::Contains("attribute /train fps = ") &&
+      CHECK_THROWS_WITH(model::load_fmodel(p), Catch::Contains("attribute /train fps = ") &&
                                             Catch::Contains("expected the training data's frame rate in (0, 10000]"));
     }
   }
-  model::CalibModel cm(cfg.calib.hidden, rng);
+  model::CalibModel cm(cfg.model.calib_hidden, rng);
   nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info);
   // Without its body convention (written before it was recorded): convention 1, refused.
-  CHECK_THROWS_WITH(load_calib((dir / "c.h5").string()), Catch::Contains("trained in body convention 1"));
-  nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info, [](h5::File& f) { write_calib_meta(f); });
-  CHECK_THROWS_AS(load_fmodel((dir / "c.h5").string()), Error);  // a calibration model is not an F-Model
-  LoadedCalib lc = load_calib((dir / "c.h5").string());
+  CHECK_THROWS_WITH(model::load_calib((dir / "c.h5").string()), Catch::Contains("trained in body convention 1"));
+  nn::save_checkpoint((dir / "c.h5").string(), cm, nullptr, info, [](h5::File& f) { model::write_calib_meta(f); });
+  CHECK_THROWS_AS(model::load_fmodel((dir / "c.h5").string()), Error);  // a calibration model is not an F-Model
+  model::LoadedCalib lc = model::load_calib((dir / "c.h5").string());
 
   nn::Rng srng(2);
   data::GenClipOptions go;
@@ -120,8 +121,8 @@ TEST_CASE("report: short clips, another frame rate and missing calibration poses
   fs::create_directories(dir);
   const TrainConfig cfg = tiny_config();
   nn::Rng rng(4);
-  model::FModel net(cfg.net, rng);
-  model::CalibModel cm(cfg.calib.hidden, rng);
+  model::FModel net(cfg.model.net, rng);
+  model::CalibModel cm(cfg.model.calib_hidden, rng);
   nn::Rng srng(2);
   data::GenClipOptions go;
   go.seconds = 3;
@@ -187,8 +188,8 @@ TEST_CASE("shipped model: trained, reported, and well ahead of the mean pose on 
   REQUIRE(fs::exists(path));
   CHECK(fs::file_size(path) < 50u * 1024 * 1024);
   CHECK(fs::exists(std::string(DIVA_SOURCE_DIR) + "/models/divatrack_eval.txt"));
-  LoadedFModel lm = load_fmodel(path);
-  CHECK(lm.step == lm.config.train.steps);
+  model::LoadedFModel lm = model::load_fmodel(path);
+  CHECK(lm.step == TrainConfig::from_checkpoint(path).train.steps);
   REQUIRE(lm.mean_pose.size() == size_t(model::kFullDim));
   nn::Rng rng(2026);
   const data::Subject subj = data::sample_subject("new", rng);
@@ -198,7 +199,7 @@ TEST_CASE("shipped model: trained, reported, and well ahead of the mean pose on 
       subj, {data::Category::Idle, data::Category::Gestures, data::Category::Walk, data::Category::Squat}, 77, go, "new");
   OnlineOptions oo;
   oo.mean_pose = lm.mean_pose;
-  oo.features.accel = lm.config.data.accel;
+  oo.features.accel = lm.config.features.accel;
   const OnlineResult r = evaluate_online(*lm.model, {&clip}, oo);
   const Metrics m = r.blend.result(), base = r.baseline.result();
   INFO("MJPE " << m.mjpe << " cm vs the mean pose's " << base.mjpe << " cm");

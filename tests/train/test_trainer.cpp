@@ -10,15 +10,15 @@
 #include <thread>
 #include <unistd.h>
 
+#include "data/synth.h"
+#include "model/model_file.h"
 #include "model/networks.h"
+#include "model/reconstruct.h"
 #include "nn/checkpoint.h"
 #include "nn/tape.h"
-#include "data/synth.h"
-#include "model/reconstruct.h"
-#include "train/evaluate.h"
-#include "train/model_io.h"
-#include "train/trainer.h"
 #include "support/helpers.h"
+#include "train/evaluate.h"
+#include "train/trainer.h"
 
 using diva::test::error_of;
 
@@ -36,7 +36,7 @@ std::string tmp_dir(const std::string& name) {
 }
 
 TrainConfig ci_config(const std::string& dir) {
-  Toml t = Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
+  nn::Toml t = nn::Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
   t.set_from_string("train.out_dir=\"" + dir + "/run\"");
   t.set_from_string("data.gen_dir=\"" + dir + "/data\"");
   t.set_from_string("train.threads=1");
@@ -67,7 +67,7 @@ TEST_CASE("trainer: a ci.toml run on generated data lowers every loss term", "[t
   CHECK(fs::exists(cfg.train.out_dir + "/last.h5"));
   CHECK(fs::exists(cfg.train.out_dir + "/best.h5"));
   {  // the checkpoint records the rate of its training data
-    const LoadedFModel lm = load_fmodel(cfg.train.out_dir + "/last.h5");
+    const model::LoadedFModel lm = model::load_fmodel(cfg.train.out_dir + "/last.h5");
     CHECK(lm.fps_recorded);
     CHECK(lm.fps == 60.0);
   }
@@ -151,7 +151,7 @@ TEST_CASE("trainer: a rolled-out previous lower body is what the online protocol
   cfg.cvae.prev_rollout = 1;
   cfg.cvae.prev_rollout_windows = 3;
   nn::Rng init(2);
-  model::FModel net(cfg.net, init);
+  model::FModel net(cfg.model.net, init);
   const data::NormStats ns = ds.compute_stats(500, 1);
   auto t81 = [](const std::vector<float>& v) { return nn::Tensor::from_vector(v, {81}); };
   net.set_normalization(t81(ns.mean_proj), t81(ns.std_proj), t81(ns.mean_traj), t81(ns.std_traj));
@@ -159,7 +159,7 @@ TEST_CASE("trainer: a rolled-out previous lower body is what the online protocol
   // condition's embedding so that a wrong history shows in the pose.
   for (model::PModel* p : {net.proj.get(), net.traj.get()}) {
     float* w = p->l->dec_cond->weight.data<float>();
-    for (int64_t o = 0; o < cfg.net.dim; ++o)
+    for (int64_t o = 0; o < cfg.model.net.dim; ++o)
       for (int64_t c = model::kUpperDim; c < model::kUpperDim + model::kLowerDim; ++c) w[o * model::kCondDim + c] *= 30.f;
   }
   std::vector<int64_t> idx = {0, 1, 2, 3, 40};
@@ -213,8 +213,8 @@ TEST_CASE("trainer: AvatarPoser, the regression baseline and a single stream tra
                                       std::pair{model::Arch::DivaTrack, model::Streams::Traj}}) {
     INFO(model::arch_name(arch) << ", streams " << model::streams_name(streams));
     TrainConfig cfg = ci_config(dir);
-    cfg.net.arch = arch;
-    cfg.net.streams = streams;
+    cfg.model.net.arch = arch;
+    cfg.model.net.streams = streams;
     cfg.train.steps = 60;
     cfg.train.val_every = 60;
     cfg.eval.val_clips = 1;
@@ -265,7 +265,7 @@ TEST_CASE("trainer: SIGINT and SIGKILL leave a loadable checkpoint", "[trainer]"
     }
     REQUIRE(fs::exists(out + "/last.h5"));
     nn::Rng rng(1);
-    model::FModel net(cfg.net, rng);
+    model::FModel net(cfg.model.net, rng);
     nn::CheckpointInfo info = nn::load_checkpoint(out + "/last.h5", net);
     CHECK(info.step > 0);
     CHECK(info.has_rng);

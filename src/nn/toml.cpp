@@ -1,4 +1,4 @@
-#include "train/toml.h"
+#include "nn/toml.h"
 
 #include <cctype>
 #include <cmath>
@@ -10,7 +10,7 @@
 
 #include "nn/error.h"
 
-namespace diva::train {
+namespace diva::nn {
 
 namespace {
 
@@ -275,4 +275,4 @@ std::vector<std::string> Toml::keys() const {
   return k;
 }
 
-}  // namespace diva::train
+}  // namespace diva::nn

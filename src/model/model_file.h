@@ -1,18 +1,21 @@
 #pragma once
 // Rebuilding trained models from checkpoints: a checkpoint stores its resolved config, so
-// the file alone determines the architecture.
+// the file alone determines the architecture. Only the model's part of that config is read
+// here (model::ModelConfig); the trainer reads all of it (train::TrainConfig::from_checkpoint).
+#include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
+#include "model/model_config.h"
 #include "model/networks.h"
 #include "nn/hdf5.h"
-#include "train/config.h"
 
-namespace diva::train {
+namespace diva::model {
 
 struct LoadedFModel {
-  std::unique_ptr<model::FModel> model;
-  TrainConfig config;
+  std::unique_ptr<FModel> model;
+  ModelConfig config;  // the stored config's model keys
   int64_t step = 0;
   std::vector<float> mean_pose;  // (207) training mean pose, empty when absent
   // The frame rate of the training data (attribute /train fps). Checkpoints written
@@ -27,26 +30,28 @@ struct LoadedFModel {
 
 // What a checkpoint records about the data it was trained on (read by load_fmodel): the
 // training frame rate and the current body convention, attributes of /train.
-void write_training_meta(h5::File& f, double fps, int body_convention = model::kBodyConvention);
+void write_training_meta(h5::File& f, double fps, int body_convention = kBodyConvention);
 // Throws, naming `what` and how to retrain, unless a model (F-Model or calibration MLP)
 // was trained in the current body convention.
 void check_model_convention(int convention, const std::string& what,
                             const std::string& retrain = "scripts/train_shipped.sh for the shipped model");
 
 // Builds the F-Model described by the checkpoint's config and loads its weights (strict).
+// The stored config's model keys are read strictly (a wrong type or value is an error
+// naming the checkpoint, the key and what it must be); the trainer's keys are not read.
 LoadedFModel load_fmodel(const h5::File& f);
 LoadedFModel load_fmodel(const std::string& path);
 
 struct LoadedCalib {
-  std::unique_ptr<model::CalibModel> model;
-  TrainConfig config;
+  std::unique_ptr<CalibModel> model;
+  ModelConfig config;  // the stored config's model keys (calib_hidden builds it)
 };
 // The body convention a calibration model's offsets are in, attribute /train
 // body_convention of its checkpoint (divatrain calib, diva_embedtool random-calib).
 // load_calib refuses another than the current one: its skeletons would put the arms of
 // the older convention into today's frames.
-void write_calib_meta(h5::File& f, int body_convention = model::kBodyConvention);
+void write_calib_meta(h5::File& f, int body_convention = kBodyConvention);
 LoadedCalib load_calib(const h5::File& f);
 LoadedCalib load_calib(const std::string& path);
 
-}  // namespace diva::train
+}  // namespace diva::model

@@ -12,7 +12,7 @@
 #include <variant>
 #include <vector>
 
-namespace diva::train {
+namespace diva::nn {
 
 class Toml {
  public:
@@ -59,4 +59,4 @@ class Toml {
   mutable std::set<std::string> used_;
 };
 
-}  // namespace diva::train
+}  // namespace diva::nn

@@ -54,7 +54,7 @@ const std::vector<std::string>& category_names() {
 
 double sample_height_cm(nn::Rng& rng) {
   for (;;) {
-    const double h = 173.77 + 8.98 * rng.normal();
+    const double h = kMeanHeightCm + 8.98 * rng.normal();
     if (h >= 159.0 && h <= 192.0) return h;
   }
 }
@@ -106,7 +106,7 @@ Subject sample_subject(const std::string& id, nn::Rng& rng) {
   return make_subject(id, H, leg, arm, shoulder, hip, foot);
 }
 
-model::Offsets default_skeleton() { return make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
+model::Offsets default_skeleton() { return make_subject("default", kMeanHeightCm / 100, 1, 1, 1, 1, 1).offsets; }
 
 // ---------------------------------------------------------------------------------------
 // Motion parameters. Everything continuous lives in Params so transitions are a crossfade.

@@ -34,6 +34,7 @@ struct Subject {
   double ankle_height = 0, heel_back = 0, toe_front = 0;
 };
 
+constexpr double kMeanHeightCm = 173.77;  // the dataset's average subject (§3.9)
 // Height in cm from N(173.77, 8.98^2) truncated to [159, 192] by rejection (§3.9), so the
 // bounds hold without piling mass onto them as clamping would.
 double sample_height_cm(nn::Rng& rng);

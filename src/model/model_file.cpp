@@ -13,13 +13,12 @@ void check_model_fits(const h5::File& f, double min_parameters) {
   DIVA_CHECK(min_parameters * 4 <= double(f.size()), f.path(), ": the stored config describes a model of at least ",
              min_parameters, " parameters, more than the ", f.size(), "-byte file can hold");
 }
-
-// The model keys of the config the checkpoint stores (attribute /config).
-ModelConfig stored_model_config(const h5::File& f) {
-  DIVA_CHECK(f.has_attr("/", "config"), f.path(), ": no stored config (attribute /config)");
-  return ModelConfig::from_toml(nn::Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
-}
 }  // namespace
+
+nn::Toml stored_config(const h5::File& f) {
+  DIVA_CHECK(f.has_attr("/", "config"), f.path(), ": no stored config (attribute /config)");
+  return nn::Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)");
+}
 
 LoadedFModel load_fmodel(const h5::File& f) {
   nn::check_checkpoint_format(f);
@@ -27,7 +26,7 @@ LoadedFModel load_fmodel(const h5::File& f) {
              ": not an F-Model checkpoint (model_type '",
              f.has_attr("/", "model_type") ? f.attr_string("/", "model_type") : std::string("?"), "')");
   LoadedFModel out;
-  out.config = stored_model_config(f);
+  out.config = ModelConfig::from_toml(stored_config(f));
   check_model_fits(f, min_parameters(out.config.net));
   nn::Rng rng(1);  // the initial weights are all replaced by the file's (load_checkpoint is strict)
   out.model = std::make_unique<FModel>(out.config.net, rng);
@@ -81,7 +80,7 @@ LoadedCalib load_calib(const h5::File& f) {
   DIVA_CHECK(f.has_attr("/", "model_type") && f.attr_string("/", "model_type") == "CalibModel", f.path(),
              ": not a calibration-model checkpoint (train one with divatrain calib)");
   LoadedCalib out;
-  out.config = stored_model_config(f);
+  out.config = ModelConfig::from_toml(stored_config(f));
   const int64_t convention =
       f.exists("train") && f.has_attr("train", "body_convention") ? f.attr_int("train", "body_convention") : 1;
   check_model_convention(int(convention), f.path() + " (calibration model)", "divatrain calib");

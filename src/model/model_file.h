@@ -10,6 +10,7 @@
 #include "model/model_config.h"
 #include "model/networks.h"
 #include "nn/hdf5.h"
+#include "nn/toml.h"
 
 namespace diva::model {
 
@@ -35,6 +36,11 @@ void write_training_meta(h5::File& f, double fps, int body_convention = kBodyCon
 // was trained in the current body convention.
 void check_model_convention(int convention, const std::string& what,
                             const std::string& retrain = "scripts/train_shipped.sh for the shipped model");
+
+// The config a checkpoint stores (attribute /config), parsed: its errors name
+// "<path> (stored config):<line>". load_fmodel and load_calib read its model keys,
+// train::TrainConfig::from_checkpoint all of it.
+nn::Toml stored_config(const h5::File& f);
 
 // Builds the F-Model described by the checkpoint's config and loads its weights (strict).
 // The stored config's model keys are read strictly (a wrong type or value is an error

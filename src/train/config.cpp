@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <sstream>
 
+#include "model/model_file.h"
 #include "nn/error.h"
 #include "train/config_keys.h"
 
@@ -24,10 +25,7 @@ TrainConfig TrainConfig::from_toml(const nn::Toml& t) {
 
 TrainConfig TrainConfig::load(const std::string& path) { return from_toml(nn::Toml::load(path)); }
 
-TrainConfig TrainConfig::from_checkpoint(const h5::File& f) {
-  DIVA_CHECK(f.has_attr("/", "config"), f.path(), ": no stored config (attribute /config)");
-  return from_toml(nn::Toml::parse(f.attr_string("/", "config"), f.path() + " (stored config)"));
-}
+TrainConfig TrainConfig::from_checkpoint(const h5::File& f) { return from_toml(model::stored_config(f)); }
 
 TrainConfig TrainConfig::from_checkpoint(const std::string& path) { return from_checkpoint(h5::File::open(path)); }
 

@@ -8,6 +8,7 @@
 #include "data/quality.h"
 #include "data/synth.h"
 #include "data/windows.h"
+#include "model/skeleton.h"
 
 using namespace diva::data;
 
@@ -120,6 +121,23 @@ TEST_CASE("synth: heights follow the truncated normal of §3.9", "[synth]") {
   CHECK(hi <= 192.0);
   CHECK(std::abs(mean - 174.28) < 0.25);
   CHECK(std::abs(sd - 7.53) < 0.15);
+}
+
+TEST_CASE("synth: the default skeleton is the average subject, 173.77 cm, unit proportions", "[synth]") {
+  using namespace diva::model;
+  const Offsets o = default_skeleton();
+  // Standing in the T-pose (identity global rotations), pelvis at the origin: the head's
+  // origin is 0.88 H above the ground and the ankle 0.039 H (the generator's anthropometry).
+  Rotations tpose;
+  tpose.fill(Mat3::Identity());
+  const Positions p = positions_from_global(Vec3::Zero(), tpose, o);
+  const double H = kMeanHeightCm / 100;
+  CHECK(std::abs(p[Head].y() - p[LeftFoot].y() - (0.88 - 0.039) * H) < 1e-12);
+  CHECK(std::abs(p[Head].y() - p[RightFoot].y() - (0.88 - 0.039) * H) < 1e-12);
+  // Unit proportions: upper arm 0.186 H and forearm 0.146 H, in line in the T-pose, both sides.
+  CHECK(std::abs((p[LeftHand] - p[LeftUpperArm]).norm() - (0.186 + 0.146) * H) < 1e-12);
+  CHECK(std::abs((p[RightHand] - p[RightUpperArm]).norm() - (0.186 + 0.146) * H) < 1e-12);
+  CHECK(o.row(0).isZero());
 }
 
 TEST_CASE("synth: deterministic for a seed", "[synth]") {

@@ -16,6 +16,7 @@
 #include <tuple>
 
 #include "data/features.h"
+#include "data/synth.h"
 #include "model/model_file.h"
 #include "model/reconstruct.h"
 #include "nn/checkpoint.h"
@@ -217,6 +218,15 @@ TEST_CASE("runtime: start-up poses are sane: finite, head at the tracker, bones 
       CHECK(diva::test::quat_norm(p.joint[j]) == Approx(1.0).margin(1e-9));
     }
   }
+}
+
+TEST_CASE("runtime: a new Tracker's skeleton is data::default_skeleton()", "[runtime]") {
+  const Tracker tr = Tracker::from_file(untrained_checkpoint());
+  double got[kTrackerJoints][3];
+  tr.skeleton(got);
+  const model::Offsets want = data::default_skeleton();
+  for (int j = 0; j < kTrackerJoints; ++j)
+    for (int k = 0; k < 3; ++k) CHECK(got[j][k] == want(j, k));
 }
 
 TEST_CASE("runtime: missing devices are held, the head never leaves its last good place", "[runtime]") {

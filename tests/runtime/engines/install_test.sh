@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # ctest libdivatrack_installed_example: `cmake --install` of the build into a scratch
 # prefix, the installed tree checked (the header, which includes only C headers, the
-# library with its SONAME link, the CMake package, the pkg-config file), then
+# library with its SONAME link, the CMake package, the pkg-config file, and nothing of the
+# build's static libraries), then
 # examples/c_tracker built against that prefix alone, once through find_package(DivaTrack)
 # and once from a pkg-config compile line, and both programs run.
 #
@@ -29,6 +30,12 @@ for f in "$libdir/cmake/DivaTrack/DivaTrackConfig.cmake" "$libdir/cmake/DivaTrac
          "$libdir/cmake/DivaTrack/DivaTrackTargets.cmake" "$libdir/pkgconfig/divatrack.pc"; do
   [ -f "$f" ] || fail "missing $f"
 done
+# The package is libdivatrack alone: no static library of the build (diva_train, ...) is
+# installed or named by the CMake package or the pkg-config file (issue 17).
+static=$(find "$prefix" -name 'libdiva_*' | head -n 1)
+[ -z "$static" ] || fail "the installed tree holds $static"
+named=$(grep -rlE 'diva_(nn|model|data|train|runtime)' "$libdir/cmake/DivaTrack" "$libdir/pkgconfig" || true)
+[ -z "$named" ] || fail "the installed package names a static library of the build: $named"
 
 # find_package(DivaTrack) with the prefix as the only place to look.
 "$cmake" -S "$example" -B "$out/example" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$prefix" \

@@ -34,12 +34,16 @@ struct Subject {
   double ankle_height = 0, heel_back = 0, toe_front = 0;
 };
 
+constexpr double kMeanHeightCm = 173.77;  // the dataset's average subject (§3.9)
 // Height in cm from N(173.77, 8.98^2) truncated to [159, 192] by rejection (§3.9), so the
 // bounds hold without piling mass onto them as clamping would.
 double sample_height_cm(nn::Rng& rng);
 Subject make_subject(const std::string& id, double height_m, double leg, double arm, double shoulder,
                      double hip, double foot);
 Subject sample_subject(const std::string& id, nn::Rng& rng);
+// The default skeleton: the dataset's average subject (§3.9: 173.77 cm) with the
+// generator's unit proportions. A Tracker starts from it until it is calibrated.
+model::Offsets default_skeleton();
 
 struct GenClipOptions {
   double fps = 60.0;

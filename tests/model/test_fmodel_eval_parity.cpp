@@ -66,8 +66,8 @@ EvalFixture open_fixture(const std::string& config) {
   const std::string dir = std::string(DIVA_SOURCE_DIR);
   EvalFixture fx{config, h5::File::open_fixture(dir + "/tests/fixtures/fmodel_eval_" + config + ".h5"), {}, true, 0, 0, {}};
   const train::TrainConfig cfg = train::TrainConfig::load(dir + "/configs/" + config + ".toml");
-  fx.net = cfg.net;
-  fx.use_contacts = cfg.cvae.use_contacts;
+  fx.net = cfg.model.net;
+  fx.use_contacts = cfg.model.use_contacts;
   const h5::File& f = fx.file;
   // The fixture describes the config as it is: a changed config needs a new fixture.
   INFO("fixture of configs/" << config << ".toml (rerun /usr/bin/python3 tools/fmodel_twin.py --eval if it changed)");

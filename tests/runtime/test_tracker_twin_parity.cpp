@@ -42,7 +42,7 @@
 #include "support/formula_weights.h"
 #include "support/helpers.h"
 #include "train/config.h"
-#include "train/model_io.h"
+#include "model/model_file.h"
 
 using namespace diva;
 namespace fs = std::filesystem;
@@ -63,9 +63,9 @@ const std::vector<model::BlendForm> kForms = {model::BlendForm::Paper, model::Bl
 // checkpoint image (bytes).
 std::string formula_checkpoint_image(model::BlendForm form) {
   train::TrainConfig cfg = train::TrainConfig::load(std::string(DIVA_SOURCE_DIR) + "/configs/shipped.toml");
-  cfg.net.blend = form;
+  cfg.model.net.blend = form;
   nn::Rng init(1);
-  model::FModel m(cfg.net, init);
+  model::FModel m(cfg.model.net, init);
   test::fill_formula(m, kSeed);
   m.eval();
   const fs::path dir = fs::path(DIVA_BINARY_DIR) / "test_tmp";
@@ -74,7 +74,7 @@ std::string formula_checkpoint_image(model::BlendForm form) {
   nn::CheckpointInfo info;
   info.config = cfg.to_toml();
   info.step = 1;
-  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { train::write_training_meta(f, 60); });
+  nn::save_checkpoint(path, m, nullptr, info, [](h5::File& f) { model::write_training_meta(f, 60); });
   std::ifstream in(path, std::ios::binary);
   std::string image(size_t(fs::file_size(path)), '\0');
   in.read(image.data(), std::streamsize(image.size()));

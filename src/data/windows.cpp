@@ -203,50 +203,55 @@ NormStats NormStats::load(const h5::File& f, const std::string& group) {
   return s;
 }
 
-BatchSampler::BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t seed, bool shuffle, bool drop_last)
-    : ds_(ds), batch_(batch_size), seed_(seed), shuffle_(shuffle), drop_last_(drop_last) {
-  DIVA_CHECK(batch_size >= 1, "BatchSampler: batch size must be >= 1, got ", batch_size);
-  DIVA_CHECK(ds.size() >= (drop_last ? batch_size : 1), "BatchSampler: dataset has ", ds.size(),
-             " windows, fewer than one batch of ", batch_size);
+EpochSampler::EpochSampler(int64_t n, int64_t batch_size, uint64_t seed, bool shuffle, bool drop_last)
+    : n_(n), batch_(batch_size), seed_(seed), shuffle_(shuffle), drop_last_(drop_last) {
+  DIVA_CHECK(batch_size >= 1, "EpochSampler: batch size must be >= 1, got ", batch_size);
+  DIVA_CHECK(n >= (drop_last ? batch_size : 1), "EpochSampler: ", n, " items, fewer than one batch of ", batch_size);
   new_epoch();
 }
 
-int64_t BatchSampler::batches_per_epoch() const {
-  return drop_last_ ? ds_.size() / batch_ : (ds_.size() + batch_ - 1) / batch_;
-}
+int64_t EpochSampler::batches_per_epoch() const { return drop_last_ ? n_ / batch_ : (n_ + batch_ - 1) / batch_; }
 
-void BatchSampler::new_epoch() {
+void EpochSampler::new_epoch() {
   ++epoch_;
   pos_ = 0;
-  order_.resize(size_t(ds_.size()));
-  for (int64_t i = 0; i < ds_.size(); ++i) order_[size_t(i)] = i;
+  order_.resize(size_t(n_));
+  for (int64_t i = 0; i < n_; ++i) order_[size_t(i)] = i;
   if (shuffle_) {
     nn::Rng rng(seed_ ^ (0x9E3779B97F4A7C15ull * uint64_t(epoch_ + 1)));
-    for (int64_t i = ds_.size() - 1; i > 0; --i) std::swap(order_[size_t(i)], order_[size_t(rng.randint(i + 1))]);
+    for (int64_t i = n_ - 1; i > 0; --i) std::swap(order_[size_t(i)], order_[size_t(rng.randint(i + 1))]);
   }
 }
 
-void BatchSampler::next(Batch& b, const NormStats* norm) {
-  const int64_t left = ds_.size() - pos_;
+EpochSampler::Draw EpochSampler::next() {
+  const int64_t left = n_ - pos_;
   if (left <= 0 || (drop_last_ && left < batch_)) new_epoch();
-  const int64_t n = std::min(batch_, ds_.size() - pos_);
+  const Draw d{order_.data() + pos_, std::min(batch_, n_ - pos_)};
+  pos_ += d.count;
+  ++batches_;
+  return d;
+}
+
+void EpochSampler::skip(int64_t n) {
+  for (int64_t k = 0; k < n; ++k) (void)next();
+}
+
+BatchSampler::BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t seed, bool shuffle, bool drop_last)
+    : ds_(ds), seed_(seed), order_([&] {
+        DIVA_CHECK(batch_size >= 1, "BatchSampler: batch size must be >= 1, got ", batch_size);
+        DIVA_CHECK(ds.size() >= (drop_last ? batch_size : 1), "BatchSampler: dataset has ", ds.size(),
+                   " windows, fewer than one batch of ", batch_size);
+        return EpochSampler(ds.size(), batch_size, seed, shuffle, drop_last);
+      }()) {}
+
+void BatchSampler::next(Batch& b, const NormStats* norm) {
   // A per-batch augmentation seed from the sampler's seed and the batch count, so a
   // resumed run (skip) perturbs exactly as an uninterrupted one.
   uint64_t aug = 0;
-  if (ds_.options().augment.any()) aug = std::max<uint64_t>(1, (seed_ * 0xD1B54A32D192ED03ull) ^ uint64_t(batches_ + 1));
-  ds_.fill(order_.data() + pos_, n, b, norm, aug);
-  pos_ += n;
-  ++batches_;
-}
-
-void BatchSampler::skip(int64_t n) {
-  // Advances exactly as n calls of next() would, without filling any batch (resuming).
-  for (int64_t k = 0; k < n; ++k) {
-    const int64_t left = ds_.size() - pos_;
-    if (left <= 0 || (drop_last_ && left < batch_)) new_epoch();
-    pos_ += std::min(batch_, ds_.size() - pos_);
-    ++batches_;
-  }
+  if (ds_.options().augment.any())
+    aug = std::max<uint64_t>(1, (seed_ * 0xD1B54A32D192ED03ull) ^ uint64_t(order_.batches() + 1));
+  const EpochSampler::Draw d = order_.next();
+  ds_.fill(d.indices, d.count, b, norm, aug);
 }
 
 std::vector<Clip> load_split(const std::string& dir, const std::string& split) {

@@ -94,15 +94,20 @@ class WindowDataset {
   std::vector<WindowRef> windows_;
 };
 
-// Seeded epochs over a dataset: a fresh permutation per epoch (Fisher-Yates from
-// nn::Rng), so the order depends only on the seed and the epoch.
-class BatchSampler {
+// Seeded epochs over n items: a fresh permutation per epoch (Fisher-Yates from nn::Rng),
+// so the order depends only on the seed and the epoch. BatchSampler draws the training
+// windows with it, train_calibration the calibration sessions.
+class EpochSampler {
  public:
-  BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t seed, bool shuffle = true,
-               bool drop_last = true);
-  // Fills the next batch; starts a new epoch when the current one is exhausted.
-  void next(Batch& b, const NormStats* norm = nullptr);
-  // Advances past n batches without filling them (resuming a run at step n).
+  EpochSampler(int64_t n, int64_t batch_size, uint64_t seed, bool shuffle = true, bool drop_last = true);
+  // The items of the next batch (indices[0..count)); starts a new epoch when the current
+  // one is exhausted (drop_last: when fewer than a batch are left).
+  struct Draw {
+    const int64_t* indices;
+    int64_t count;
+  };
+  Draw next();
+  // Advances past n batches (resuming a run at step n): exactly as n calls of next().
   void skip(int64_t n);
   int64_t epoch() const { return epoch_; }
   int64_t batches() const { return batches_; }  // next() calls so far (and skipped)
@@ -110,12 +115,30 @@ class BatchSampler {
 
  private:
   void new_epoch();
-  const WindowDataset& ds_;
-  int64_t batch_;
+  int64_t n_, batch_;
   uint64_t seed_;
   bool shuffle_, drop_last_;
   int64_t epoch_ = -1, pos_ = 0, batches_ = 0;
   std::vector<int64_t> order_;
+};
+
+// Batches of a dataset's windows in EpochSampler's order.
+class BatchSampler {
+ public:
+  BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t seed, bool shuffle = true,
+               bool drop_last = true);
+  // Fills the next batch; starts a new epoch when the current one is exhausted.
+  void next(Batch& b, const NormStats* norm = nullptr);
+  // Advances past n batches without filling them (resuming a run at step n).
+  void skip(int64_t n) { order_.skip(n); }
+  int64_t epoch() const { return order_.epoch(); }
+  int64_t batches() const { return order_.batches(); }  // next() calls so far (and skipped)
+  int64_t batches_per_epoch() const { return order_.batches_per_epoch(); }
+
+ private:
+  const WindowDataset& ds_;
+  uint64_t seed_;
+  EpochSampler order_;
 };
 
 // Clips of one split ("train", "val", "test") of a dataset directory with manifest.tsv.

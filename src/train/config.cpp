@@ -9,12 +9,10 @@
 namespace diva::train {
 
 // Every key is read, written and checked the way its entry in the table says
-// (config_keys.cpp); the schedule's base rate and length come from optim.lr and train.steps.
+// (config_keys.cpp).
 TrainConfig TrainConfig::from_toml(const Toml& t) {
   TrainConfig c;
   for (const ConfigKey& k : config_keys()) k.read(t, c);
-  c.optim.schedule.base_lr = c.optim.lr;
-  c.optim.schedule.total_steps = c.train.steps;
   t.check_all_used();
   // The rules between keys (each key's own range was checked as it was read).
   for (const ConfigKey& k : config_keys())
@@ -29,6 +27,23 @@ data::FeatureOptions DataConfig::features() const {
   f.accel = accel;
   f.traj_fallback = traj_fallback;
   return f;
+}
+
+namespace {
+// A schedule's form with its base rate and length: the one place a rate enters a schedule.
+nn::LrSchedule with_rate(nn::LrSchedule form, double lr, int64_t steps) {
+  form.base_lr = lr;
+  form.total_steps = steps;
+  return form;
+}
+}  // namespace
+
+nn::LrSchedule TrainConfig::lr_schedule() const { return with_rate(optim.schedule, optim.lr, train.steps); }
+
+nn::LrSchedule CalibConfig::lr_schedule() const {
+  nn::LrSchedule cosine;
+  cosine.kind = nn::LrSchedule::Kind::Cosine;
+  return with_rate(cosine, lr, steps);
 }
 
 double CvaeConfig::rollout_prob(int64_t step) const {

@@ -64,7 +64,9 @@ struct OptimConfig {
   double lr = 1e-4;                // §3.8
   double weight_decay = 0;
   double clip_grad = 1.0;          // max global gradient norm; 0 disables
-  nn::LrSchedule schedule;         // base_lr filled from lr
+  // The schedule's form (kind, warm-up, step, floor); its base rate and length are lr and
+  // train.steps, filled by TrainConfig::lr_schedule() (and nowhere else).
+  nn::LrSchedule schedule;
 };
 
 struct TrainLoopConfig {
@@ -88,6 +90,8 @@ struct CalibConfig {
   int64_t steps = 2000;
   int64_t batch = 64;
   double lr = 1e-3;
+  // Cosine from lr to 0 over the steps.
+  nn::LrSchedule lr_schedule() const;
 };
 
 struct TrainConfig {
@@ -112,6 +116,9 @@ struct TrainConfig {
   std::string to_toml() const;
   // The checks from_toml makes, for a config built in code ("config: key '...' must be").
   void validate() const;
+  // The F-Model's learning rate of every step: optim.schedule with base rate optim.lr
+  // over train.steps steps.
+  nn::LrSchedule lr_schedule() const;
 };
 
 }  // namespace diva::train

@@ -21,6 +21,12 @@ std::string format_metric(double v) {
   return buf;
 }
 
+std::string format_number(const char* f, double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, f, v);
+  return buf;
+}
+
 void MetricAccumulator::begin_sequence(int seq) { hist_.erase(seq); }
 
 void MetricAccumulator::Sums::finish(Metrics& m) const {

@@ -26,6 +26,8 @@ namespace diva::train {
 // A metric value as printed in tables and logs: "%.2f", or "-" when it is undefined
 // (NaN: contact accuracy of a model that predicts no contacts).
 std::string format_metric(double v);
+// v through one printf conversion (f: e.g. "%.4f"), for log lines.
+std::string format_number(const char* f, double v);
 
 struct Metrics {
   double mppe = 0, mpre = 0, mjpe = 0, mjre = 0, mujpe = 0, mujre = 0, mljpe = 0, mljre = 0;

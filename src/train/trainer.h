@@ -13,6 +13,7 @@
 
 #include "data/windows.h"
 #include "train/config.h"
+#include "train/data_source.h"
 #include "train/metrics.h"
 
 namespace diva::train {
@@ -45,10 +46,6 @@ struct CalibSummary {
   std::string checkpoint;
 };
 CalibSummary train_calibration(const TrainConfig& cfg, const TrainerOptions& opt = {});
-
-// Makes sure the config's dataset exists (generating it when data.dir is empty) and
-// returns its folder.
-std::string ensure_dataset(const DataConfig& d, const std::function<void(const std::string&)>& log);
 
 // Scheduled sampling (cvae.prev_rollout): the previous lower body of the windows `chosen`
 // (indices into `batch`) becomes the model's own prediction of it. The model runs as at

@@ -93,7 +93,9 @@ TEST_CASE("config: defaults follow the paper, and the dump round-trips", "[confi
   CHECK(a.to_toml() == b.to_toml());
   CHECK(b.net.dim == 32);
   CHECK(b.optim.schedule.kind == nn::LrSchedule::Kind::Cosine);
-  CHECK(b.optim.schedule.total_steps == b.train.steps);
+  CHECK(b.lr_schedule().kind == nn::LrSchedule::Kind::Cosine);
+  CHECK(b.lr_schedule().total_steps == b.train.steps);
+  CHECK(b.lr_schedule().base_lr == b.optim.lr);
   // Command-line overrides.
   Toml o = Toml::parse(a.to_toml(), "dump");
   o.set_from_string("train.steps=12");

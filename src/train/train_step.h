@@ -1,0 +1,62 @@
+#pragma once
+// One optimisation step of the F-Model on a batch (§3.8): the batch's inputs and the CVAE
+// noise, scheduled sampling, the forward, Eq. 1, the backward, gradient clipping, the
+// schedule's learning rate and Adam. The noise stream is the run's (saved in its
+// checkpoints): every draw of a step comes from it, in a fixed order, so the same seed
+// gives the same steps.
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "data/windows.h"
+#include "model/loss.h"
+#include "model/networks.h"
+#include "nn/optim.h"
+#include "train/config.h"
+
+namespace diva::train {
+
+// The training inputs of a batch, both streams: features, previous lower body, ground
+// truth, the condition sources, and the CVAE noise (eps, the previous-lower keep mask,
+// the contact flips) drawn from `noise`, R_proj's stream first. The previous lower body
+// is the batch's own tensor (scheduled sampling overwrites it in place).
+model::FModelInputs training_inputs(const data::Batch& b, const TrainConfig& cfg, nn::Rng& noise);
+// Eq. 1's targets: the ground truth of `in` (training_inputs), the contacts and each
+// window's skeleton (B, 23, 3).
+model::LossTargets training_targets(const data::Batch& b, const model::FModelInputs& in, const nn::Tensor& offsets);
+
+struct StepResult {
+  double lr = 0, total = 0, grad_norm = 0;  // grad_norm: before clipping
+  std::vector<std::pair<std::string, double>> terms;  // Eq. 1's unweighted terms, in order
+};
+
+class TrainStep {
+ public:
+  // Adam (or AdamW) over net's parameters with the config's rate, decay and schedule.
+  // `last_checkpoint`: where the run keeps its last good checkpoint, named when a step
+  // diverges.
+  TrainStep(model::FModel& net, const data::WindowDataset& windows, const TrainConfig& cfg, nn::Rng& noise,
+            std::string last_checkpoint);
+
+  // The update with 0-based index `step` on `batch` (offsets: DataSource::offsets), the
+  // model in training mode. Scheduled sampling (cvae.prev_rollout) rewrites the batch's
+  // previous lower body of the windows it picks. A non-finite network output, loss term
+  // or gradient stops with an error naming it and the last good checkpoint.
+  StepResult run(data::Batch& batch, const nn::Tensor& offsets, int64_t step);
+
+  nn::Adam& adam() { return adam_; }
+  const nn::LrSchedule& schedule() const { return sched_; }
+
+ private:
+  [[noreturn]] void diverged(int64_t step, const std::string& what) const;
+  model::FModel& net_;
+  const data::WindowDataset& windows_;
+  TrainConfig cfg_;
+  nn::Rng& noise_;
+  std::string last_checkpoint_;
+  nn::Adam adam_;
+  nn::LrSchedule sched_;
+};
+
+}  // namespace diva::train

@@ -49,8 +49,10 @@ TrainLog::TrainLog(const TrainConfig& cfg, int64_t start_step, double seconds_be
   const std::string train_path = cfg.train.out_dir + "/train_log.csv", val_path = cfg.train.out_dir + "/val_log.csv";
   const bool resumed = start_step > 0;
   if (resumed) {
-    truncate_csv(train_path, start_step);      // rows of steps 1 .. start_step stay
-    truncate_csv(val_path, start_step + 1);    // so do validations at steps <= start_step
+    // The rows of steps 1 .. start_step and the validations at steps <= start_step stay
+    // (before the split, train_log.csv lost the row of step start_step).
+    truncate_csv(train_path, start_step + 1);
+    truncate_csv(val_path, start_step + 1);
   }
   train_csv_.open(train_path, resumed ? std::ios::app : std::ios::trunc);
   val_csv_.open(val_path, resumed ? std::ios::app : std::ios::trunc);

@@ -134,6 +134,17 @@ TEST_CASE("trainer: a resumed run equals an uninterrupted one bitwise", "[traine
     INFO("step " << 10 + i);
     CHECK(second.losses[i] == full.losses[10 + i]);
   }
+  // The resumed run's train_log.csv is the uninterrupted one's, every row (the resume
+  // step's included), but for the wall-clock seconds.
+  auto rows = [](const std::string& path) {
+    std::ifstream in(path);
+    std::vector<std::string> v;
+    for (std::string l; std::getline(in, l);) v.push_back(l.substr(0, l.rfind(',')));
+    return v;
+  };
+  const std::vector<std::string> want = rows(cfg.train.out_dir + "/train_log.csv");
+  CHECK(want.size() == 25);
+  CHECK(rows(part.train.out_dir + "/train_log.csv") == want);
 }
 
 TEST_CASE("trainer: a rolled-out previous lower body is what the online protocol feeds back", "[trainer][rollout]") {

@@ -11,7 +11,7 @@
 using namespace diva::data;
 using diva::test::error_of;
 
-TEST_CASE("sampler: every epoch is a seeded permutation; drop_last, skip and the seed", "[windows][sampler]") {
+TEST_CASE("sampler: every epoch is a seeded permutation, with drop_last, skip and the seed", "[windows][sampler]") {
   const int64_t n = 11, batch = 4;
   EpochSampler s(n, batch, 9), same(n, batch, 9), other(n, batch, 10);
   CHECK(s.batches_per_epoch() == 2);  // drop_last: 8 of the 11 items per epoch

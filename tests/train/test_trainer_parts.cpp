@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include "nn/checkpoint.h"
+#include "nn/gemm.h"
 #include "nn/tape.h"
 #include "train/checkpoints.h"
 #include "train/data_source.h"
@@ -43,6 +44,7 @@ TrainConfig ci_config(const std::string& dir) {
   t.set_from_string("train.out_dir=\"" + dir + "/run\"");
   t.set_from_string("data.gen_dir=\"" + dir + "/data\"");
   t.set_from_string("train.threads=1");
+  nn::set_num_threads(1);  // as train_fmodel sets it: the parts run on the caller's threads
   return TrainConfig::from_toml(t);
 }
 
@@ -122,7 +124,7 @@ TEST_CASE("parts: the data source is deterministic for a seed, and resumes its o
   CHECK(a.val_clips().size() == 1);
 }
 
-TEST_CASE("parts: a train step lowers the loss on a fixed batch; its inputs, lr and draws", "[trainer][parts]") {
+TEST_CASE("parts: a train step lowers the loss on a fixed batch: its inputs, lr and draws", "[trainer][parts]") {
   TrainConfig cfg = ci_config(tmp_dir("parts_step"));
   cfg.optim.schedule.kind = nn::LrSchedule::Kind::Cosine;
   cfg.optim.schedule.warmup_steps = 3;
@@ -337,7 +339,7 @@ TEST_CASE("parts: the validation hook is evaluate_online on the first validation
   CHECK(!ValidationHook(cfg, none, {}).due(30));
 }
 
-TEST_CASE("parts: the learning rate enters a schedule once; calibration's is nn::LrSchedule's cosine",
+TEST_CASE("parts: the learning rate enters a schedule once, calibration's is nn::LrSchedule's cosine",
           "[trainer][parts]") {
   TrainConfig cfg;  // built in code, not read from TOML
   cfg.optim.lr = 0.25;

@@ -16,6 +16,9 @@ void remove_stale_saves(const std::vector<std::string>& outputs, const std::func
       log("removed " + r + " (a temporary file left by an interrupted save)");
 }
 
+std::string last_checkpoint_path(const TrainConfig& cfg) { return cfg.train.out_dir + "/last.h5"; }
+std::string best_checkpoint_path(const TrainConfig& cfg) { return cfg.train.out_dir + "/best.h5"; }
+
 RunStart resume_run(const std::string& path, const TrainConfig& cfg, model::FModel& net, nn::Adam& adam,
                     nn::Rng& noise) {
   RunStart s;
@@ -51,8 +54,8 @@ CheckpointPolicy::CheckpointPolicy(const TrainConfig& cfg, const model::FModel& 
       mean_pose_(start.mean_pose),
       best_mjpe_(start.best_mjpe),
       fps_(fps),
-      last_(cfg.train.out_dir + "/last.h5"),
-      best_(cfg.train.out_dir + "/best.h5") {}
+      last_(last_checkpoint_path(cfg)),
+      best_(best_checkpoint_path(cfg)) {}
 
 void CheckpointPolicy::save(const std::string& path, int64_t step, double seconds) const {
   nn::CheckpointInfo info;

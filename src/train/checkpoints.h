@@ -21,6 +21,10 @@ namespace diva::train {
 // next start of the same run removes those of `outputs`, and logs each.
 void remove_stale_saves(const std::vector<std::string>& outputs, const std::function<void(const std::string&)>& log);
 
+// A run's checkpoints: <train.out_dir>/last.h5 and best.h5.
+std::string last_checkpoint_path(const TrainConfig& cfg);
+std::string best_checkpoint_path(const TrainConfig& cfg);
+
 // Where a run starts: step 0 of a fresh run, or a checkpoint's state.
 struct RunStart {
   int64_t step = 0;

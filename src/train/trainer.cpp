@@ -122,14 +122,14 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   nn::set_num_threads(cfg.train.threads);
   TrainSummary sum;
   fs::create_directories(cfg.train.out_dir);
-  remove_stale_saves({cfg.train.out_dir + "/last.h5", cfg.train.out_dir + "/best.h5"}, log);
+  remove_stale_saves({last_checkpoint_path(cfg), best_checkpoint_path(cfg)}, log);
   DataSource data(cfg, log);
   sum.data_dir = data.dir();
 
   nn::Rng init_rng(cfg.train.seed);
   model::FModel net(cfg.net, init_rng);
   nn::Rng noise(cfg.train.seed + 101);
-  TrainStep stepper(net, data.windows(), cfg, noise, cfg.train.out_dir + "/last.h5");
+  TrainStep stepper(net, data.windows(), cfg, noise, last_checkpoint_path(cfg));
   RunStart start;
   if (!opt.resume.empty()) {
     start = resume_run(opt.resume, cfg, net, stepper.adam(), noise);

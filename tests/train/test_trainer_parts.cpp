@@ -387,7 +387,7 @@ TEST_CASE("parts: train_fmodel is its parts composed, bit for bit", "[trainer][p
   nn::Rng init(cfg.train.seed);
   model::FModel net(cfg.net, init);
   nn::Rng noise(cfg.train.seed + 101);
-  TrainStep step(net, data.windows(), by_hand, noise, by_hand.train.out_dir + "/last.h5");
+  TrainStep step(net, data.windows(), by_hand, noise, last_checkpoint_path(by_hand));
   data.normalise(net);
   RunStart start;
   start.mean_pose = data.mean_pose();

@@ -10,12 +10,10 @@
 namespace diva::train {
 
 // Every key is read, written and checked the way its entry in the table says
-// (config_keys.cpp); the schedule's base rate and length come from optim.lr and train.steps.
+// (config_keys.cpp).
 TrainConfig TrainConfig::from_toml(const nn::Toml& t) {
   TrainConfig c;
   for (const ConfigKey& k : config_keys()) k.read(t, c);
-  c.optim.schedule.base_lr = c.optim.lr;
-  c.optim.schedule.total_steps = c.train.steps;
   t.check_all_used();
   // The rules between keys (each key's own range was checked as it was read).
   for (const ConfigKey& k : config_keys())
@@ -28,6 +26,23 @@ TrainConfig TrainConfig::load(const std::string& path) { return from_toml(nn::To
 TrainConfig TrainConfig::from_checkpoint(const h5::File& f) { return from_toml(model::stored_config(f)); }
 
 TrainConfig TrainConfig::from_checkpoint(const std::string& path) { return from_checkpoint(h5::File::open(path)); }
+
+namespace {
+// A schedule's form with its base rate and length: the one place a rate enters a schedule.
+nn::LrSchedule with_rate(nn::LrSchedule form, double lr, int64_t steps) {
+  form.base_lr = lr;
+  form.total_steps = steps;
+  return form;
+}
+}  // namespace
+
+nn::LrSchedule TrainConfig::lr_schedule() const { return with_rate(optim.schedule, optim.lr, train.steps); }
+
+nn::LrSchedule CalibConfig::lr_schedule() const {
+  nn::LrSchedule cosine;
+  cosine.kind = nn::LrSchedule::Kind::Cosine;
+  return with_rate(cosine, lr, steps);
+}
 
 double CvaeConfig::rollout_prob(int64_t step) const {
   if (prev_rollout_ramp <= 0 || step >= prev_rollout_ramp) return prev_rollout;

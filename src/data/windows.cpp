@@ -52,6 +52,11 @@ void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStat
   fill_refs(refs.data(), n, b, norm, augment_seed);
 }
 
+const FrameTable& WindowDataset::table(int clip) const {
+  DIVA_CHECK(clip >= 0 && clip < num_clips(), "WindowDataset::table: clip ", clip, " outside [0, ", num_clips(), ")");
+  return *tables_[size_t(clip)];
+}
+
 void WindowDataset::fill_refs(const WindowRef* refs, int64_t n, Batch& b, const NormStats* norm,
                               uint64_t augment_seed) const {
   DIVA_CHECK(n >= 1, "WindowDataset::fill_refs: empty batch");

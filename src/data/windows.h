@@ -71,6 +71,8 @@ class WindowDataset {
   const std::vector<std::string>& category_names() const { return category_names_; }
   double fps() const { return fps_; }
   const WindowOptions& options() const { return opt_; }
+  // A clip's per-frame table (its windows' source; e.g. for data::WindowInputs).
+  const FrameTable& table(int clip) const;
 
   // Fills `b` with the windows idx[0..n) (OpenMP over windows). Tensors are re-used when
   // `b` already has the right batch size. Applies `norm` to the inputs when non-empty.

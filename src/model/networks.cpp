@@ -1,13 +1,19 @@
 #include "model/networks.h"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
+#include <exception>
+#include <vector>
 
+#include "nn/ops/conv.h"
 #include "nn/ops/elementwise.h"
 #include "nn/ops/matmul.h"
 #include "nn/ops/reduce.h"
 #include "nn/ops/rotation.h"
 #include "nn/ops/shape.h"
+#include "nn/tape.h"
 
 namespace diva::model {
 
@@ -76,6 +82,35 @@ void check_btc(const Tensor& t, int64_t T, int64_t C, const char* who, const cha
   DIVA_CHECK(t.defined() && t.dim() == 3 && t.size(1) == T && t.size(2) == C, who, ": ", what, " ",
              t.defined() ? t.shape().str() : std::string("undefined"), " is not (B, ", T, ", ", C, ")");
 }
+// first() and second(), on two OpenMP threads (one each) when `two_threads`, else one after
+// the other; an exception from either is rethrown here. Each thread records nothing
+// (NoGrad and the tape are per thread), and products inside the region run serial.
+template <class F0, class F1>
+void run_pair(bool two_threads, F0&& first, F1&& second) {
+  if (!two_threads) {
+    first();
+    second();
+    return;
+  }
+  std::exception_ptr err[2];
+#pragma omp parallel num_threads(2)
+  {
+    const int i = omp_get_thread_num();
+    nn::NoGrad ng;
+    try {
+      if (i == 0) first();
+      if (i == 1 || omp_get_num_threads() == 1) second();
+    } catch (...) {
+      err[i] = std::current_exception();
+    }
+  }
+  for (auto& e : err)
+    if (e) std::rethrow_exception(e);
+}
+
+// Frames [T - 1, T) of a (B, T, C) tensor.
+Tensor last_frame(const Tensor& t) { return ops::slice(t, 1, t.size(1) - 1, t.size(1)); }
+
 }  // namespace
 
 ConvDecoder::ConvDecoder(int64_t in, int64_t hidden, int64_t out, int64_t kernel, Rng& rng)
@@ -96,6 +131,63 @@ Tensor ConvDecoder::forward(const Tensor& h) {
 std::pair<int64_t, int64_t> ConvDecoder::last_frame_rows(int64_t T) const {
   const int64_t K = conv1->options.kernel, P = conv1->options.padding, t = T - 1;
   return {std::max<int64_t>(0, t - P), std::min<int64_t>(T, t - P + K)};
+}
+
+// h: (B, R, d), the last R rows of T -> (B, 1, out)
+Tensor ConvDecoder::forward_last_frame(const Tensor& h, int64_t T) const {
+  const nn::Conv1d& c1 = *conv1;
+  const nn::Conv1d& c2 = *conv2;
+  const int64_t H = c1.options.out, K = c1.options.kernel, P = c1.options.padding, O = c2.options.out;
+  const int64_t d = c1.options.in;
+  DIVA_CHECK(h.defined() && h.dim() == 3 && h.size(2) == d && h.dtype() == nn::DType::F32,
+             "ConvDecoder::forward_last_frame: h ", h.defined() ? h.shape().str() : std::string("undefined"),
+             " is not float (B, R, ", d, ")");
+  DIVA_CHECK(c2.options.in == H && c2.options.kernel == 1, "ConvDecoder::forward_last_frame: conv2 is not 1x1 over ", H);
+  const int64_t B = h.size(0), R = h.size(1), row0 = T - R, t = T - 1;
+  const int64_t k0 = std::max<int64_t>(0, P - t), k1 = std::min<int64_t>(K, T - t + P);
+  DIVA_CHECK(row0 >= 0 && row0 <= t - P + k0, "ConvDecoder::forward_last_frame: ", R, " rows of a ", T,
+             "-frame window miss row ", t - P + k0, " (the last frame reads rows from ", last_frame_rows(T).first, ")");
+  const float* w1 = c1.weight.data<float>();  // (H, d, K)
+  const float* w2 = c2.weight.data<float>();  // (O, H, 1)
+  const float* b1 = c1.bias.defined() ? c1.bias.data<float>() : nullptr;
+  const float* b2 = c2.bias.defined() ? c2.bias.data<float>() : nullptr;
+  const float* rm = bn->running_mean.data<float>();
+  const float* rv = bn->running_var.data<float>();
+  const float* gamma = bn->weight.defined() ? bn->weight.data<float>() : nullptr;
+  const float* beta = bn->bias.defined() ? bn->bias.data<float>() : nullptr;
+  const double eps = bn->options.eps;
+  Tensor out = Tensor::empty({B, 1, O});
+  const float* hd = h.data<float>();
+  float* od = out.data<float>();
+  // One window at a time (a live frame's batch is 1; evaluate_online's windows on threads).
+#pragma omp parallel for schedule(static) if (B > 1 && !omp_in_parallel())
+  for (int64_t b = 0; b < B; ++b) {
+    // conv1 at the last frame, as conv1d computes it at inference: the window frame-major
+    // and zero-padded, read in place through the tap-major packed weight; else directly.
+    std::vector<float> xp(size_t((T + 2 * P) * d), 0.0f), conv(static_cast<size_t>(H)), act(static_cast<size_t>(H));
+    const float* hb = hd + b * R * d;
+    std::copy(hb, hb + R * d, xp.begin() + (row0 + P) * d);
+    if (!nn::ops::conv1d_packed_frames(c1.weight, xp.data(), T, P, t, t + 1, conv.data()))
+      for (int64_t o = 0; o < H; ++o) {
+        float s = 0;
+        for (int64_t k = k0; k < k1; ++k)
+          for (int64_t i = 0; i < d; ++i) s += w1[(o * d + i) * K + k] * xp[size_t((t + k) * d + i)];
+        conv[size_t(o)] = s;
+      }
+    for (int64_t o = 0; o < H; ++o) {
+      const double acc = double(conv[size_t(o)]) + (b1 ? double(b1[o]) : 0.0);
+      double y = (acc - double(rm[o])) / std::sqrt(double(rv[o]) + eps);
+      if (gamma) y = y * double(gamma[o]);
+      if (beta) y += double(beta[o]);
+      act[size_t(o)] = float(std::tanh(y));
+    }
+    for (int64_t c = 0; c < O; ++c) {
+      double acc = b2 ? double(b2[c]) : 0.0;
+      for (int64_t o = 0; o < H; ++o) acc += double(w2[c * H + o]) * double(act[size_t(o)]);
+      od[b * O + c] = float(acc);
+    }
+  }
+  return out;
 }
 
 UCModel::UCModel(const NetOptions& o, Rng& rng) : Module("UCModel") {
@@ -284,6 +376,40 @@ BModel::Out BModel::forward(const Tensor& x, const Tensor& p_proj, const Tensor&
   return {full, ops::sigmoid(contact_dec->forward(h))};
 }
 
+BModel::Out BModel::forward_last_frame(const Tensor& x, const Tensor& p_proj, const Tensor& p_traj, bool two_threads) {
+  const int64_t T = pos->max_len;
+  DIVA_CHECK(!is_training(), "BModel::forward_last_frame: inference only (eval mode)");
+  check_btc(x, T, kInputDim, "BModel", "input");
+  check_btc(p_proj, T, kCondDim, "BModel", "R_proj pose");
+  check_btc(p_traj, T, kCondDim, "BModel", "R_traj pose");
+  nn::NoGrad no_grad;
+  const Tensor tok = tokens(x, p_proj, p_traj);
+  if (form == BlendForm::Weights) {
+    // The decoder's last frame reads the last k/2 + 1 tokens (all T are the encoder's
+    // input); its 25 logits blend the streams' last frames.
+    const auto rw = weight_dec->last_frame_rows(T);
+    const Tensor h = encoder->forward_rows(tok, Tensor(), rw.first, T);
+    return mix_streams(weight_dec->forward_last_frame(h, T), last_frame(p_proj), last_frame(p_traj));
+  }
+  // The decoders read the first T rows, their last frame only those its kernel covers (15
+  // of 87 in the paper config).
+  const int64_t r0 = std::min(full_dec->last_frame_rows(T).first, contact_dec->last_frame_rows(T).first);
+  const Tensor h = encoder->forward_rows(tok, Tensor(), r0, T);
+  // The two decoders' last frames read their weights (3.8 MB each in the paper config)
+  // from memory: on two threads when asked, one each.
+  Out out;
+  run_pair(two_threads, [&] { out.full = full_dec->forward_last_frame(h, T); },
+           [&] { out.contact = contact_dec->forward_last_frame(h, T); });
+  if (form == BlendForm::Residual)  // as forward(): plus the mean of the streams' last frames
+    out.full = ops::add(out.full, ops::mul_scalar(ops::add(ops::slice(last_frame(p_proj), 2, 0, kFullDim),
+                                                           ops::slice(last_frame(p_traj), 2, 0, kFullDim)), 0.5));
+  for (int64_t i = 0; i < out.contact.numel(); ++i) {
+    float& c = out.contact.data<float>()[i];
+    c = float(1.0 / (1.0 + std::exp(-double(c))));
+  }
+  return out;
+}
+
 RegressionModel::RegressionModel(const NetOptions& o, Rng& rng) : Module("RegressionModel") {
   embed = register_module("embed", std::make_shared<nn::Linear>(nn::LinearOptions{kInputDim, o.dim, true}, rng));
   pos = register_module("pos", std::make_shared<nn::PositionalEncoding>(o.dim, o.frames));
@@ -296,6 +422,16 @@ RegressionModel::RegressionModel(const NetOptions& o, Rng& rng) : Module("Regres
 Tensor RegressionModel::forward(const Tensor& x, Rng* rng) {
   check_btc(x, pos->max_len, kInputDim, "RegressionModel", "input");
   Tensor h = encoder->forward(pos->forward(embed->forward(x)), Tensor(), rng);
+  return head2->forward(ops::linear_relu(h, head1->weight, head1->bias));
+}
+
+// x: (B, T, 81) -> (B, 1, 207)
+Tensor RegressionModel::forward_last_frame(const Tensor& x) {
+  const int64_t T = pos->max_len;
+  check_btc(x, T, kInputDim, "RegressionModel", "input");
+  DIVA_CHECK(!is_training(), "RegressionModel::forward_last_frame: inference only (eval mode)");
+  nn::NoGrad no_grad;
+  const Tensor h = encoder->forward_rows(pos->forward(embed->forward(x)), Tensor(), T - 1, T);
   return head2->forward(ops::linear_relu(h, head1->weight, head1->bias));
 }
 
@@ -459,6 +595,38 @@ FModelOut FModel::forward(const FModelInputs& in, Rng* rng) {
     out.contact = out.proj.contact;
   } else {  // R_traj alone, re-expressed in R_proj (Table 5)
     Tensor p = rotate_pose(out.traj.pose(), in.traj_to_proj);
+    out.full = ops::slice(p, 2, 0, kFullDim);
+    out.contact = ops::slice(p, 2, kFullDim, kCondDim);
+  }
+  return out;
+}
+
+FModelOut FModel::forward_last_frame(const FModelInputs& in, bool two_threads) {
+  DIVA_CHECK(!is_training(), "FModel::forward_last_frame: inference only (call eval() first)");
+  nn::NoGrad no_grad;
+  FModelOut out;
+  if (regress) {
+    out.full = regress->forward_last_frame(normalize_proj(in.proj.x));
+    return out;
+  }
+  if (avatarposer) return forward(in, nullptr);  // its forward reads and gives the last frame alone
+  PModelInputs pin = in.proj, tin = in.traj;
+  if (proj) pin.x = normalize_proj(in.proj.x);
+  if (traj) tin.x = normalize_traj(in.traj.x);
+  // The two P-Models share nothing until the B-Model (§3.7).
+  run_pair(two_threads && proj && traj, [&] { if (proj) out.proj = proj->forward(pin, nullptr); },
+           [&] { if (traj) out.traj = traj->forward(tin, nullptr); });
+  if (blend) {
+    const BModel::Out b = blend->forward_last_frame(pin.x, out.proj.pose(), rotate_pose(out.traj.pose(), in.traj_to_proj),
+                                                    two_threads);
+    out.full = b.full;
+    out.contact = b.contact;
+  } else if (proj) {  // R_proj alone (Table 5)
+    out.full = ops::concat({last_frame(out.proj.upper), last_frame(out.proj.lower)}, 2);
+    out.contact = last_frame(out.proj.contact);
+  } else {  // R_traj alone, re-expressed in R_proj (Table 5); the whole window, as forward()
+    // does (the product's rounding depends on its rows), then its last frame
+    const Tensor p = last_frame(rotate_pose(out.traj.pose(), in.traj_to_proj));
     out.full = ops::slice(p, 2, 0, kFullDim);
     out.contact = ops::slice(p, 2, kFullDim, kCondDim);
   }

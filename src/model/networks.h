@@ -90,6 +90,13 @@ class ConvDecoder : public nn::Module {
   // The input rows [first, last) of a T-frame window that the last output frame reads:
   // the last kernel / 2 + 1 frames (live inference computes only that frame).
   std::pair<int64_t, int64_t> last_frame_rows(int64_t T) const;
+  // The last output frame of forward() at inference, 1/T of its work (live inference
+  // returns only the newest frame): h (B, R, d) holds the last R rows of each T-frame
+  // window, R >= T - last_frame_rows(T).first -> (B, 1, out). BatchNorm uses its running
+  // statistics whatever the mode. conv1 is conv1d's own inference arithmetic for that frame
+  // (ops::conv1d_packed_frames); its bias, BatchNorm, tanh and conv2 are summed in double,
+  // so it equals forward()'s last frame within float rounding. Not recorded.
+  nn::Tensor forward_last_frame(const nn::Tensor& h, int64_t T) const;
   std::shared_ptr<nn::Conv1d> conv1, conv2;
   std::shared_ptr<nn::BatchNorm1d> bn;
 };
@@ -199,6 +206,14 @@ class BModel : public nn::Module {
   // (B, T', 209). Each segment's 9 values and each foot's contact probability are
   // w p_proj + (1 - w) p_traj with w = sigmoid(logit). Any T' (the runtime mixes 1 frame).
   static Out mix_streams(const nn::Tensor& logits, const nn::Tensor& p_proj, const nn::Tensor& p_traj);
+  // forward()'s last frame at inference (eval mode): full (B, 1, 207), contact (B, 1, 2).
+  // The encoder's last layer runs only for the rows the decoders' last frame reads
+  // (TransformerEncoder::forward_rows), the decoders only for that frame
+  // (ConvDecoder::forward_last_frame); the contacts' sigmoid is taken in double. Equal to
+  // forward()'s last frame within float rounding. `two_threads`: the Paper and Residual
+  // forms' two decoders on two OpenMP threads, one each.
+  Out forward_last_frame(const nn::Tensor& x, const nn::Tensor& p_proj, const nn::Tensor& p_traj,
+                         bool two_threads = false);
   static constexpr int64_t kWeights = kNumSegments + kContactDim;  // 25 logits per frame
   // Paper and Residual:
   std::shared_ptr<nn::Linear> embed_x, embed_proj, embed_traj;
@@ -218,6 +233,9 @@ class RegressionModel : public nn::Module {
  public:
   RegressionModel(const NetOptions& o, nn::Rng& rng);
   nn::Tensor forward(const nn::Tensor& x, nn::Rng* rng);
+  // forward()'s last frame at inference (eval mode), bit for bit: (B, 1, 207); the
+  // encoder's last layer and the head run for that frame alone.
+  nn::Tensor forward_last_frame(const nn::Tensor& x);
   std::shared_ptr<nn::Linear> embed, head1, head2;
   std::shared_ptr<nn::PositionalEncoding> pos;
   std::shared_ptr<nn::TransformerEncoder> encoder;
@@ -282,6 +300,23 @@ class FModel : public nn::Module {
   // The P-Models' outputs alone (no B-Model), e.g. for a rollout of the previous lower
   // body; the stream a single-stream model lacks stays undefined.
   void forward_streams(const FModelInputs& in, nn::Rng* rng, FModelOut& out);
+  // The online step (§4): the model at inference for the newest frame of each window, what
+  // diva::Tracker and train::evaluate_online read. Eval mode only (BatchNorm with running
+  // statistics, no dropout; z as in.proj / in.traj say: zero_z or noise.eps); records
+  // nothing. Returns what forward() does, but full and contact for the last frame alone:
+  //   proj, traj    the P-Models' outputs over the whole window, as forward()'s (the lower
+  //                 bodies are the next window's feedback, the last frames the per-stream
+  //                 metrics); undefined where not held
+  //   full          (B, 1, 207) in R_proj: forward()'s last frame, within float rounding
+  //                 (the B-Model's decoders sum in double: BModel::forward_last_frame);
+  //                 bit for bit for a single stream and the baselines
+  //   contact       (B, 1, 2); undefined for the baselines
+  //   ap_orient, ap_local   Arch::AvatarPoser, as forward()'s
+  // The B-Model's encoder runs its last layer for the rows its decoders' last frame reads.
+  // `two_threads`: the two P-Models, then the B-Model's two decoders, on two OpenMP
+  // threads, one each, products inside running serial (at batch 1 this beats splitting
+  // each small product; the numbers are the same either way).
+  FModelOut forward_last_frame(const FModelInputs& in, bool two_threads = false);
   // (x - mean) / std with a stream's stored statistics; x: (..., 81).
   nn::Tensor normalize_proj(const nn::Tensor& x) const;
   nn::Tensor normalize_traj(const nn::Tensor& x) const;

@@ -1,7 +1,5 @@
 #include "runtime/tracker.h"
 
-#include <omp.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -10,6 +8,7 @@
 #include <vector>
 
 #include "data/features.h"
+#include "data/online.h"
 #include "data/resample.h"
 #include "data/synth.h"
 #include "model/reconstruct.h"
@@ -17,12 +16,7 @@
 #include "nn/gemm.h"
 #include "nn/hdf5.h"
 #include "nn/kernels/kernels.h"
-#include "nn/ops/conv.h"
-#include "nn/ops/matmul.h"
-#include "nn/ops/shape.h"
 #include "nn/rng.h"
-#include "nn/tape.h"
-#include "train/evaluate.h"
 #include "train/model_io.h"
 #include "train/report.h"
 
@@ -77,89 +71,6 @@ bool usable(const DeviceSample& d) { return check_sample(d) == SampleCheck::kOk;
 // The dataset's average subject (§3.9: 173.77 cm; the generator's unit proportions).
 model::Offsets default_skeleton() { return data::make_subject("default", 1.7377, 1, 1, 1, 1, 1).offsets; }
 
-// The last frame of a ConvDecoder (Conv1d k, pad k/2 -> BatchNorm (eval) -> tanh ->
-// Conv1d 1): live inference returns only the newest frame of the B-Model, so this is 1/T
-// of the decoder's work. conv1 is conv1d's own inference arithmetic for that frame
-// (ops::conv1d_packed_frames); the rest is ConvDecoder::forward's in eval mode, summed in
-// double. h holds rows [row0, T) of the window (d values each), row0 at most
-// ConvDecoder::last_frame_rows' first.
-// The buffers one decoder_last_frame call works in: its Tracker's, one per decoder (the
-// two may run at once), kept for their capacity; every call writes them before reading.
-struct DecoderScratch {
-  std::vector<float> xp;    // the window, frame-major and zero-padded: (T + 2P) x d
-  std::vector<float> conv;  // conv1's H outputs at the last frame
-  std::vector<float> act;   // tanh(BatchNorm(conv1 + bias)): H values
-};
-
-void decoder_last_frame(const model::ConvDecoder& dec, const float* h, int64_t row0, int64_t T, int64_t d,
-                        DecoderScratch& ws, float* out) {
-  const nn::Conv1d& c1 = *dec.conv1;
-  const nn::Conv1d& c2 = *dec.conv2;
-  const nn::BatchNorm1d& bn = *dec.bn;
-  const int64_t H = c1.options.out, K = c1.options.kernel, P = c1.options.padding, O = c2.options.out;
-  DIVA_CHECK(c1.options.in == d && c2.options.in == H && c2.options.kernel == 1, "decoder_last_frame: shapes");
-  const float* w1 = c1.weight.data<float>();  // (H, d, K)
-  const float* w2 = c2.weight.data<float>();  // (O, H, 1)
-  const float* rm = bn.running_mean.data<float>();
-  const float* rv = bn.running_var.data<float>();
-  const int64_t t = T - 1, k0 = std::max<int64_t>(0, P - t), k1 = std::min<int64_t>(K, T - t + P);
-  DIVA_CHECK(row0 <= t - P + k0, "decoder_last_frame: rows from ", row0, " miss row ", t - P + k0);
-  // conv1 at the last frame, as conv1d computes it at inference: the window frame-major
-  // and zero-padded, read in place through the tap-major packed weight; else directly.
-  std::vector<float>& xp = ws.xp;
-  std::vector<float>& conv = ws.conv;
-  xp.assign(size_t((T + 2 * P) * d), 0.0f);
-  conv.resize(size_t(H));
-  std::copy(h, h + (T - row0) * d, xp.begin() + (row0 + P) * d);
-  if (!nn::ops::conv1d_packed_frames(c1.weight, xp.data(), T, P, t, t + 1, conv.data()))
-    for (int64_t o = 0; o < H; ++o) {
-      float s = 0;
-      for (int64_t k = k0; k < k1; ++k)
-        for (int64_t i = 0; i < d; ++i) s += w1[(o * d + i) * K + k] * xp[size_t((t + k) * d + i)];
-      conv[size_t(o)] = s;
-    }
-  ws.act.resize(size_t(H));
-  float* a = ws.act.data();
-  for (int64_t o = 0; o < H; ++o) {
-    const double acc = double(conv[size_t(o)]) + (c1.bias.defined() ? double(c1.bias.data<float>()[o]) : 0.0);
-    double y = (acc - double(rm[o])) / std::sqrt(double(rv[o]) + bn.options.eps);
-    if (bn.weight.defined()) y = y * double(bn.weight.data<float>()[o]);
-    if (bn.bias.defined()) y += double(bn.bias.data<float>()[o]);
-    a[o] = float(std::tanh(y));
-  }
-  for (int64_t c = 0; c < O; ++c) {
-    double acc = c2.bias.defined() ? double(c2.bias.data<float>()[c]) : 0.0;
-    for (int64_t o = 0; o < H; ++o) acc += double(w2[c * H + o]) * double(a[o]);
-    out[c] = float(acc);
-  }
-}
-
-// first() and second(), on two OpenMP threads (one each) when `two_threads`, else one after
-// the other; an exception from either is rethrown here. Each thread records nothing
-// (NoGrad and the tape are per thread), and products inside the region run serial.
-template <class F0, class F1>
-void run_pair(bool two_threads, F0&& first, F1&& second) {
-  if (!two_threads) {
-    first();
-    second();
-    return;
-  }
-  std::exception_ptr err[2];
-#pragma omp parallel num_threads(2)
-  {
-    const int i = omp_get_thread_num();
-    nn::NoGrad ng;
-    try {
-      if (i == 0) first();
-      if (i == 1 || omp_get_num_threads() == 1) second();
-    } catch (...) {
-      err[i] = std::current_exception();
-    }
-  }
-  for (auto& e : err)
-    if (e) std::rethrow_exception(e);
-}
-
 // The bounds keep one push's work bounded: at most fps x max_gap ticks (10^4) enter the
 // window, at most 64 of them run the network.
 void check_options(const TrackerOptions& o) {
@@ -175,13 +86,6 @@ void check_options(const TrackerOptions& o) {
 }  // namespace
 
 struct Tracker::Impl {
-  // The network's outputs of one tick: both P-Models (whole window, for the feedback)
-  // and the blended pose of the newest frame.
-  struct Forward {
-    model::PModelOut proj, traj;
-    float full[data::kFullDim];
-    float contact[2];
-  };
   TrackerOptions opt;
   std::string source;
   train::LoadedFModel lm;
@@ -206,17 +110,12 @@ struct Tracker::Impl {
   data::TrackerSample last_good;
 
   // Lower-body feedback (§3.5): the previous window's prediction and its frames.
-  std::vector<float> prev_proj = std::vector<float>(size_t(kWindow * kLowerDim), 0.f);
-  std::vector<float> prev_traj = std::vector<float>(size_t(kWindow * kLowerDim), 0.f);
-  data::WindowFrames prev_frames;
+  data::LowerFeedback prev;
   bool has_prev = false;
   nn::Rng zrng;
 
-  Tensor xp, xt, lp, lt, D;  // (1, T, 81) x2, (1, T, 72) x2, (1, 3, 3): reused every tick
-  // This Tracker's scratch for the decoders' last frames (full body, contacts): its own,
-  // so Trackers on other threads, or this one pushed from another thread, share nothing.
-  DecoderScratch dec_ws[2];
-  Forward fwd;               // the network's outputs of the newest tick
+  data::WindowInputs win;    // the newest window's network inputs (batch 1), reused every tick
+  model::FModelOut fwd;      // the network's outputs of the newest tick (model::FModel::forward_last_frame)
   std::unique_ptr<NetworkWindow> window;  // with opt.keep_window: its inputs and outputs
   TrackerPose pose;          // returned by reference
   bool has_pose = false;
@@ -240,11 +139,7 @@ struct Tracker::Impl {
     use_contacts = lm.config.cvae.use_contacts;
     features = lm.config.data.features();
     table = data::FrameTable(kRawWindow, opt.fps);
-    xp = Tensor::zeros({1, kWindow, kFeatureDim});
-    xt = Tensor::zeros({1, kWindow, kFeatureDim});
-    lp = Tensor::zeros({1, kWindow, kLowerDim});
-    lt = Tensor::zeros({1, kWindow, kLowerDim});
-    D = Tensor::zeros({1, 3, 3});
+    win.resize(1);
     set_skeleton(default_skeleton());
     reset();
   }
@@ -362,45 +257,21 @@ struct Tracker::Impl {
     model::FModel& m = *lm.model;
     if (real_frames == kRawWindow) has_prev = false;  // the protocol's first window (evaluate_online)
     const bool warm = real_frames < kRawWindow;
-    const data::WindowFrames wf = data::reference_frames(table, 0, features);
-    data::window_features(table, 0, wf.proj, xp.data<float>(), features);
-    data::window_features(table, 0, wf.traj, xt.data<float>(), features);
-    float* pp = lp.data<float>();
-    float* pt = lt.data<float>();
-    if (has_prev) {
-      train::reexpress_lower(prev_proj.data(), prev_frames.proj, wf.proj, pp, kWindow);
-      train::reexpress_lower(prev_traj.data(), prev_frames.traj, wf.traj, pt, kWindow);
-    } else {  // no history: as if all of it were dropped (§3.5)
-      std::fill(pp, pp + kWindow * kLowerDim, 0.f);
-      std::fill(pt, pt + kWindow * kLowerDim, 0.f);
-    }
-    const Mat3 M = data::traj_to_proj(wf);
-    for (int r = 0; r < 3; ++r)
-      for (int k = 0; k < 3; ++k) D.data<float>()[r * 3 + k] = float(M(r, k));
-
-    model::FModelInputs in;
-    in.proj.x = xp;
-    in.traj.x = xt;
-    in.proj.prev_lower = lp;
-    in.traj.prev_lower = lt;
-    in.proj.use_contacts = in.traj.use_contacts = use_contacts;
+    win.set(0, table, 0, features, has_prev ? &prev : nullptr);
     // Start-up windows are not the protocol's: they take the mean (z = 0) and draw nothing,
     // so seeded draws line up with evaluate_online's from the first real window on.
     const bool draw = opt.sample_z && !warm;
-    in.proj.zero_z = in.traj.zero_z = !draw;
-    if (draw) {
-      in.proj.noise.eps = nn::randn({1, m.options.latent}, zrng);
-      in.traj.noise.eps = nn::randn({1, m.options.latent}, zrng);
-    }
-    in.traj_to_proj = D;
-    forward(in, fwd);
+    const model::FModelInputs in = win.model_inputs(use_contacts, draw ? &zrng : nullptr, m.options.latent);
+    // The two P-Models, then the B-Model's two decoders, on two threads when asked (they
+    // share nothing, §3.7, so at batch 1 this beats splitting each small product); else
+    // threaded products.
+    fwd = m.forward_last_frame(in, opt.threads >= 2 && opt.parallel_streams);
     if (opt.keep_window) keep(tick_time, draw);
 
-    const Forward& out = fwd;
-    const float* full = out.full;
-    const float* cb = out.contact;
-    const float* lower_p = out.proj.lower.data<float>();
-    const float* lower_t = out.traj.lower.data<float>();
+    const float* full = fwd.full.data<float>();
+    const float* cb = fwd.contact.data<float>();
+    const float* lower_p = fwd.proj.lower.data<float>();
+    const float* lower_t = fwd.traj.lower.data<float>();
     auto finite = [](const float* p, int n) {
       for (int i = 0; i < n; ++i)
         if (!std::isfinite(p[i])) return false;
@@ -409,23 +280,19 @@ struct Tracker::Impl {
     if (!finite(full, data::kFullDim) || !finite(cb, 2) || !finite(lower_p, kWindow * kLowerDim) ||
         !finite(lower_t, kWindow * kLowerDim))
       return false;
-    const float* xl = xp.data<float>() + (kWindow - 1) * kFeatureDim;
-    const model::Pose pb = model::reconstruct_pose(full, Vec3(xl[0], xl[1], xl[2]), skeleton);
-    const Mat3 R = wf.proj.rotation();
+    const model::Pose pw = win.world_pose(0, full, skeleton);
     TrackerPose p;
     p.time = tick_time;
     for (int j = 0; j < model::kNumSegments; ++j) {
-      const Vec3 pos = R * pb.pos[size_t(j)] + wf.proj.origin;
-      const Quat q = model::matrix_to_quat(R * pb.rot[size_t(j)]);
+      const Vec3& pos = pw.pos[size_t(j)];
+      const Quat q = model::matrix_to_quat(pw.rot[size_t(j)]);
       for (int k = 0; k < 3; ++k) p.joint[j].position[k] = pos[k];
       for (int k = 0; k < 4; ++k) p.joint[j].rotation[k] = q[k];
       if (!finite3(p.joint[j].position) || !std::isfinite(q.sum())) return false;
     }
     p.contact[0] = cb[0];
     p.contact[1] = cb[1];
-    std::copy(lower_p, lower_p + kWindow * kLowerDim, prev_proj.begin());
-    std::copy(lower_t, lower_t + kWindow * kLowerDim, prev_traj.begin());
-    prev_frames = wf;
+    prev.keep(lower_p, lower_t, win.frames[0]);
     has_prev = true;
     p.status = warm ? uint32_t(kWarmingUp) : 0u;
     pose = p;
@@ -440,68 +307,17 @@ struct Tracker::Impl {
     if (!window) window = std::make_unique<NetworkWindow>();
     NetworkWindow& w = *window;
     auto copy = [](const Tensor& t, float* dst) { std::copy(t.data<float>(), t.data<float>() + t.numel(), dst); };
-    copy(xp, &w.x_proj[0][0]);
-    copy(xt, &w.x_traj[0][0]);
-    copy(lp, &w.prev_lower_proj[0][0]);
-    copy(lt, &w.prev_lower_traj[0][0]);
-    copy(D, &w.traj_to_proj[0][0]);
-    std::copy(fwd.full, fwd.full + data::kFullDim, w.full);
-    std::copy(fwd.contact, fwd.contact + 2, w.contact);
+    copy(win.x_proj, &w.x_proj[0][0]);
+    copy(win.x_traj, &w.x_traj[0][0]);
+    copy(win.prev_lower_proj, &w.prev_lower_proj[0][0]);
+    copy(win.prev_lower_traj, &w.prev_lower_traj[0][0]);
+    copy(win.traj_to_proj, &w.traj_to_proj[0][0]);
+    copy(fwd.full, w.full);
+    copy(fwd.contact, w.contact);
     copy(fwd.proj.lower, &w.lower_proj[0][0]);
     copy(fwd.traj.lower, &w.lower_traj[0][0]);
     w.sampled_z = sampled_z;
     w.time = tick_time;
-  }
-
-  // FModel::forward at inference, for the newest frame: the two P-Models (on two threads
-  // when asked: they share nothing until the B-Model, §3.7, so at batch 1 this beats
-  // splitting each small product), then the B-Model's encoder and the last frame of its
-  // decoders. Fills full (207) and contact (2) of the last frame.
-  void forward(const model::FModelInputs& in, Forward& out) {
-    model::FModel& m = *lm.model;
-    nn::NoGrad no_grad;
-    const int nt = opt.threads;
-    model::PModelInputs pin = in.proj, tin = in.traj;
-    pin.x = m.normalize_proj(in.proj.x);
-    tin.x = m.normalize_traj(in.traj.x);
-    const bool two = nt >= 2 && opt.parallel_streams;  // else threaded products
-    run_pair(two, [&] { out.proj = m.proj->forward(pin, nullptr); },
-             [&] { out.traj = m.traj->forward(tin, nullptr); });
-    model::BModel& b = *m.blend;
-    const Tensor proj_pose = out.proj.pose();
-    const Tensor traj_in_proj = model::rotate_pose(out.traj.pose(), in.traj_to_proj);
-    const Tensor tokens = b.tokens(pin.x, proj_pose, traj_in_proj);  // as BModel::forward
-    if (b.form == model::BlendForm::Weights) {
-      // The decoder's last frame reads the last k/2 + 1 tokens (all T are the encoder's
-      // input): the last encoder layer runs for those alone. Its 25 logits blend the
-      // streams' last frames through BModel::mix_streams itself.
-      const auto rw = b.weight_dec->last_frame_rows(kWindow);
-      const Tensor h = b.encoder->forward_rows(tokens, Tensor(), rw.first, rw.second);
-      Tensor logits = Tensor::empty({1, 1, model::BModel::kWeights});
-      decoder_last_frame(*b.weight_dec, h.data<float>(), rw.first, kWindow, h.size(2), dec_ws[0], logits.data<float>());
-      const model::BModel::Out mix = model::BModel::mix_streams(
-          logits, nn::ops::slice(proj_pose, 1, kWindow - 1, kWindow), nn::ops::slice(traj_in_proj, 1, kWindow - 1, kWindow));
-      std::copy_n(mix.full.data<float>(), model::kFullDim, out.full);
-      std::copy_n(mix.contact.data<float>(), 2, out.contact);
-      return;
-    }
-    // The decoders read the first T rows, and their last frame only the rows its kernel
-    // covers (15 of 87 in the paper config): the last encoder layer runs for those alone.
-    const auto rf = b.full_dec->last_frame_rows(kWindow), rc = b.contact_dec->last_frame_rows(kWindow);
-    const int64_t r0 = std::min(rf.first, rc.first), r1 = std::max(rf.second, rc.second);
-    const Tensor h = b.encoder->forward_rows(tokens, Tensor(), r0, r1);
-    const int64_t d = h.size(2);
-    // The two decoders' last frames read their weights (3.8 MB each in the paper config)
-    // from memory: on two threads when asked, one each.
-    const float* hr = h.data<float>();
-    run_pair(two, [&] { decoder_last_frame(*b.full_dec, hr, r0, kWindow, d, dec_ws[0], out.full); },
-             [&] { decoder_last_frame(*b.contact_dec, hr, r0, kWindow, d, dec_ws[1], out.contact); });
-    if (b.form == model::BlendForm::Residual) {  // as BModel::forward: plus the mean of the streams' last frames
-      const float* pp = proj_pose.data<float>() + (kWindow - 1) * model::kCondDim;
-      const float* pt = traj_in_proj.data<float>() + (kWindow - 1) * model::kCondDim;
-      for (int64_t k = 0; k < model::kFullDim; ++k) out.full[k] += (pp[k] + pt[k]) * 0.5f;
-    }
-    for (float& c : out.contact) c = float(1.0 / (1.0 + std::exp(-double(c))));
   }
 
   // The skeleton standing at the origin (no head seen), or under the head when there is one.

@@ -4,7 +4,7 @@
 #include <map>
 #include <memory>
 
-#include "nn/ops/shape.h"
+#include "data/online.h"
 #include "nn/tape.h"
 
 namespace diva::train {
@@ -17,21 +17,6 @@ using data::kWindow;
 using model::Vec3;
 using nn::Tensor;
 
-void reexpress_lower(const float* src, const data::RefFrame& from, const data::RefFrame& to, float* dst, int T) {
-  const model::Mat3 Rf = from.rotation();
-  for (int t = 0; t < T; ++t)
-    for (int j = 0; j < model::kNumLower; ++j) {
-      const float* s = src + (t * model::kNumLower + j) * 9;
-      float* d = dst + (t * model::kNumLower + j) * 9;
-      const Vec3 p = to.to_local(Rf * Vec3(s[0], s[1], s[2]) + from.origin);
-      for (int k = 0; k < 3; ++k) d[k] = float(p[k]);
-      for (int c = 0; c < 2; ++c) {
-        const Vec3 v = to.dir_to_local(Rf * Vec3(s[3 + 3 * c], s[4 + 3 * c], s[5 + 3 * c]));
-        for (int k = 0; k < 3; ++k) d[3 + 3 * c + k] = float(v[k]);
-      }
-    }
-}
-
 namespace {
 
 // Per-clip state of the slide.
@@ -41,12 +26,14 @@ struct Track {
   int64_t windows = 0;  // predicted frames
   model::Offsets skeleton;
   std::vector<int> category_map;  // clip-local -> global
-  std::vector<float> prev_proj, prev_traj;  // (T, 72) previous window's predicted lower body
-  data::WindowFrames prev_frames;
+  data::LowerFeedback prev;  // the previous window's predicted lower body
   bool has_prev = false;
 };
 
-void last_frame_full(const float* upper, const float* lower, float* full) {
+// Window a's last frame of a P-Model's output (B, T, ...): its full body (207).
+void last_frame_full(const model::PModelOut& p, int64_t a, float* full) {
+  const float* upper = p.upper.data<float>() + a * kWindow * kUpperDim;
+  const float* lower = p.lower.data<float>() + a * kWindow * kLowerDim;
   std::copy(upper + (kWindow - 1) * kUpperDim, upper + kWindow * kUpperDim, full);
   std::copy(lower + (kWindow - 1) * kLowerDim, lower + kWindow * kLowerDim, full + kUpperDim);
 }
@@ -91,8 +78,6 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       }
       tr.category_map.push_back(it->second);
     }
-    tr.prev_proj.assign(size_t(kWindow * kLowerDim), 0.f);
-    tr.prev_traj.assign(size_t(kWindow * kLowerDim), 0.f);
     DIVA_CHECK(fps == 0 || std::abs(fps - clips[c]->fps) < 1e-9, "evaluate_online: clips have different frame rates (",
                fps, " and ", clips[c]->fps, " Hz)");
     fps = clips[c]->fps;
@@ -109,106 +94,55 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   nn::NoGrad no_grad;
   model.eval();
   nn::Rng zrng(opt.seed);
-  const int64_t T = kWindow, latent = model.options.latent;
+  const int64_t T = kWindow;
   const bool has_proj = bool(model.proj), has_traj = bool(model.traj);  // the baselines have neither
   const bool world_input = model.options.arch == model::Arch::AvatarPoser;
   std::vector<float> gt_proj(size_t(T * kFullDim)), contacts(size_t(T * 2));
+  data::WindowInputs win;
   int done = 0;
   for (int64_t s = 0; s < longest; ++s) {
     std::vector<int> active;
     for (int c = 0; c < int(tracks.size()); ++c)
       if (s < tracks[size_t(c)].windows) active.push_back(c);
     const int64_t A = int64_t(active.size());
-    Tensor xp = Tensor::empty({A, T, kFeatureDim}), xt = Tensor::empty({A, T, kFeatureDim});
-    Tensor lp = Tensor::empty({A, T, kLowerDim}), lt = Tensor::empty({A, T, kLowerDim});
-    Tensor D = Tensor::empty({A, 3, 3});
-    Tensor xw = world_input ? Tensor::empty({A, T, data::kAvatarPoserDim}) : Tensor();
-    Tensor P = world_input ? Tensor::empty({A, 3, 3}) : Tensor();
+    win.resize(A, world_input);
     Tensor gc = opt.oracle_contacts ? Tensor::empty({A, T, 2}) : Tensor();
-    std::vector<data::WindowFrames> frames(static_cast<size_t>(A));
     for (int64_t a = 0; a < A; ++a) {
       Track& tr = tracks[size_t(active[size_t(a)])];
-      frames[size_t(a)] = data::reference_frames(*tr.table, s, opt.features);
-      const data::WindowFrames& wf = frames[size_t(a)];
-      data::window_features(*tr.table, s, wf.proj, xp.data<float>() + a * T * kFeatureDim, opt.features);
-      data::window_features(*tr.table, s, wf.traj, xt.data<float>() + a * T * kFeatureDim, opt.features);
+      win.set(a, *tr.table, s, opt.features, tr.has_prev && opt.feedback && !opt.oracle_history ? &tr.prev : nullptr);
       if (gc.defined()) data::window_contacts(*tr.table, s, gc.data<float>() + a * T * 2);
-      float* pp = lp.data<float>() + a * T * kLowerDim;
-      float* pt = lt.data<float>() + a * T * kLowerDim;
-      if (opt.oracle_history) {
-        data::window_targets(*tr.table, s, wf.proj, nullptr, pp);
-        data::window_targets(*tr.table, s, wf.traj, nullptr, pt);
-      } else if (tr.has_prev && opt.feedback) {
-        reexpress_lower(tr.prev_proj.data(), tr.prev_frames.proj, wf.proj, pp, int(T));
-        reexpress_lower(tr.prev_traj.data(), tr.prev_frames.traj, wf.traj, pt, int(T));
-      } else {  // no history at the start: as if all of it were dropped (§3.5)
-        std::fill(pp, pp + T * kLowerDim, 0.f);
-        std::fill(pt, pt + T * kLowerDim, 0.f);
-      }
-      const model::Mat3 M = data::traj_to_proj(wf);
-      for (int r = 0; r < 3; ++r)
-        for (int k = 0; k < 3; ++k) D.data<float>()[a * 9 + r * 3 + k] = float(M(r, k));
-      if (world_input) {
-        data::avatarposer_features(*tr.table, s, xw.data<float>() + a * T * data::kAvatarPoserDim);
-        const model::Mat3 R = wf.proj.rotation();
-        for (int r = 0; r < 3; ++r)
-          for (int k = 0; k < 3; ++k) P.data<float>()[a * 9 + r * 3 + k] = float(R(r, k));
+      if (opt.oracle_history) {  // the ground truth in place of the feedback
+        const data::WindowFrames& wf = win.frames[size_t(a)];
+        data::window_targets(*tr.table, s, wf.proj, nullptr, win.prev_lower_proj.data<float>() + a * T * kLowerDim);
+        data::window_targets(*tr.table, s, wf.traj, nullptr, win.prev_lower_traj.data<float>() + a * T * kLowerDim);
       }
     }
-    model::FModelInputs in;
-    in.proj.x = xp;
-    in.traj.x = xt;
-    in.proj.prev_lower = lp;
-    in.traj.prev_lower = lt;
-    in.proj.use_contacts = in.traj.use_contacts = opt.use_contacts;
+    model::FModelInputs in = win.model_inputs(opt.use_contacts, opt.sample_z ? &zrng : nullptr, model.options.latent);
     in.proj.oracle_contacts = in.traj.oracle_contacts = opt.oracle_contacts;
     in.proj.gt_contact = in.traj.gt_contact = gc;
-    in.proj.zero_z = in.traj.zero_z = !opt.sample_z;
-    if (opt.sample_z) {
-      in.proj.noise.eps = nn::randn({A, latent}, zrng);
-      in.traj.noise.eps = nn::randn({A, latent}, zrng);
-    }
-    in.traj_to_proj = D;
-    in.x_world = xw;
-    in.proj_to_world = P;
-    model::FModelOut out = model.forward(in, nullptr);
-    const int64_t To = out.full.size(1);  // T, or 1 for AvatarPoser (its last frame)
+    // The newest frame of each window: the B-Model's decoders run for it alone.
+    const model::FModelOut out = model.forward_last_frame(in);
 
     for (int64_t a = 0; a < A; ++a) {
       Track& tr = tracks[size_t(active[size_t(a)])];
-      const data::WindowFrames& wf = frames[size_t(a)];
+      const data::WindowFrames& wf = win.frames[size_t(a)];
       data::window_targets(*tr.table, s, wf.proj, gt_proj.data(), nullptr);
       if (!gc.defined()) data::window_contacts(*tr.table, s, contacts.data());
-      const float* last_x_proj = xp.data<float>() + (a * T + T - 1) * kFeatureDim;
-      const float* last_x_traj = xt.data<float>() + (a * T + T - 1) * kFeatureDim;
-      const Vec3 head_proj(last_x_proj[0], last_x_proj[1], last_x_proj[2]);
-      const Vec3 head_traj(last_x_traj[0], last_x_traj[1], last_x_traj[2]);
       const float* cg = (gc.defined() ? gc.data<float>() + a * T * 2 : contacts.data()) + (T - 1) * 2;
       const int local_cat = tr.table->category(s + T);
       const int cat = local_cat >= 0 && local_cat < int(tr.category_map.size()) ? tr.category_map[size_t(local_cat)] : -1;
       // Metrics compare world-space poses: position and rotation errors are the same in any
       // frame, but velocities and jitter must not difference across the per-window frames.
-      auto world = [](const model::Pose& p, const data::RefFrame& f) {
-        model::Pose w = p;
-        const model::Mat3 R = f.rotation();
-        for (int j = 0; j < model::kNumSegments; ++j) {
-          w.pos[size_t(j)] = R * p.pos[size_t(j)] + f.origin;
-          w.rot[size_t(j)] = R * p.rot[size_t(j)];
-        }
-        return w;
-      };
-      const model::Pose gt = world(model::pose_from_vector(gt_proj.data() + (T - 1) * kFullDim), wf.proj);
+      const model::Pose gt = data::pose_to_world(model::pose_from_vector(gt_proj.data() + (T - 1) * kFullDim), wf.proj);
       const int seq = active[size_t(a)];
 
-      const float* full = out.full.data<float>() + (a * To + To - 1) * kFullDim;
-      const float* cb = out.contact.defined() ? out.contact.data<float>() + (a * To + To - 1) * 2 : nullptr;
-      const model::Pose pb = world(model::reconstruct_pose(full, head_proj, tr.skeleton), wf.proj);
+      const float* full = out.full.data<float>() + a * kFullDim;
+      const float* cb = out.contact.defined() ? out.contact.data<float>() + a * 2 : nullptr;
+      const model::Pose pb = win.world_pose(a, full, tr.skeleton);
       res.blend.add(pb, gt, cb, cg, cat, seq);
       if (opt.on_frame) opt.on_frame(active[size_t(a)], s + T, pb, cb);
       ++res.frames;
-      if (!opt.mean_pose.empty())
-        res.baseline.add(world(model::reconstruct_pose(opt.mean_pose.data(), head_proj, tr.skeleton), wf.proj), gt,
-                         nullptr, cg, cat, seq);
+      if (!opt.mean_pose.empty()) res.baseline.add(win.world_pose(a, opt.mean_pose.data(), tr.skeleton), gt, nullptr, cg, cat, seq);
       if (s + 1 == tr.windows) {
         ++done;
         if (opt.on_clip_done) opt.on_clip_done(done, int(tracks.size()));
@@ -216,20 +150,17 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
       if (!has_proj && !has_traj) continue;
       float fp[kFullDim], ft[kFullDim];
       if (has_proj) {
-        last_frame_full(out.proj.upper.data<float>() + a * T * kUpperDim, out.proj.lower.data<float>() + a * T * kLowerDim, fp);
-        res.proj.add(world(model::reconstruct_pose(fp, head_proj, tr.skeleton), wf.proj), gt,
-                     out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
-        std::copy(out.proj.lower.data<float>() + a * T * kLowerDim, out.proj.lower.data<float>() + (a + 1) * T * kLowerDim,
-                  tr.prev_proj.begin());
+        last_frame_full(out.proj, a, fp);
+        res.proj.add(win.world_pose(a, fp, tr.skeleton), gt, out.proj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat,
+                     seq);
       }
       if (has_traj) {
-        last_frame_full(out.traj.upper.data<float>() + a * T * kUpperDim, out.traj.lower.data<float>() + a * T * kLowerDim, ft);
-        res.traj.add(world(model::reconstruct_pose(ft, head_traj, tr.skeleton), wf.traj), gt,
-                     out.traj.contact.data<float>() + (a * T + T - 1) * 2, cg, cat, seq);
-        std::copy(out.traj.lower.data<float>() + a * T * kLowerDim, out.traj.lower.data<float>() + (a + 1) * T * kLowerDim,
-                  tr.prev_traj.begin());
+        last_frame_full(out.traj, a, ft);
+        res.traj.add(win.world_pose(a, ft, tr.skeleton, true), gt, out.traj.contact.data<float>() + (a * T + T - 1) * 2,
+                     cg, cat, seq);
       }
-      tr.prev_frames = wf;
+      tr.prev.keep(has_proj ? out.proj.lower.data<float>() + a * T * kLowerDim : nullptr,
+                   has_traj ? out.traj.lower.data<float>() + a * T * kLowerDim : nullptr, wf);
       tr.has_prev = true;
     }
   }

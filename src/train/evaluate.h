@@ -3,7 +3,9 @@
 // the last frame of every 29-frame window, and feed the predicted lower body back as the
 // next window's previous-lower condition (re-expressed in the new window's frame). The
 // final pose of each frame is reconstructed from the tracked head, the predicted rotations
-// and the skeleton (§3.7). Clips run in lockstep, batched together.
+// and the skeleton (§3.7). Clips run in lockstep, batched together. The windows' inputs are
+// data::WindowInputs', the network's step model::FModel::forward_last_frame: both the
+// runtime's (diva::Tracker).
 #include <functional>
 #include <string>
 #include <vector>
@@ -59,8 +61,5 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
 // The mean of the last-frame full-body targets (R_proj) over the training windows: the
 // trivial baseline's pose, placed under the tracked head.
 std::vector<float> mean_last_frame_pose(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed);
-
-// Re-expresses T frames of lower body (8 x [p 3, c0 3, c1 3]) from frame `from` into `to`.
-void reexpress_lower(const float* src, const data::RefFrame& from, const data::RefFrame& to, float* dst, int T);
 
 }  // namespace diva::train

@@ -12,6 +12,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "data/online.h"
 #include "data/synth.h"
 #include "data/windows.h"
 #include "model/loss.h"
@@ -89,55 +90,34 @@ void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data:
                         const std::vector<int64_t>& chosen, const TrainConfig& cfg, nn::Rng& noise) {
   const int64_t T = data::kWindow, L = data::kLowerDim, n = int64_t(chosen.size());
   const int k = cfg.cvae.prev_rollout_windows;
-  // (n, T, 72) per stream: the latest prediction of each chosen window's rollout.
-  std::vector<float> prev[2] = {std::vector<float>(size_t(n * T * L), 0.f), std::vector<float>(size_t(n * T * L), 0.f)};
+  // The latest prediction of each chosen window's rollout; has: there is one.
+  std::vector<data::LowerFeedback> prev(static_cast<size_t>(n));
   std::vector<char> has(static_cast<size_t>(n), 0);
-  std::vector<data::WindowFrames> at(static_cast<size_t>(n));  // the frames of each one's latest prediction
   nn::NoGrad no_grad;
   net.eval();
-  data::Batch rb;
+  data::WindowInputs win;
   for (int r = k; r >= 1; --r) {  // window start - r
     std::vector<int64_t> act;
-    std::vector<data::WindowRef> refs;
-    for (int64_t c = 0; c < n; ++c) {
-      const int64_t s = batch.start[size_t(chosen[size_t(c)])] - r;
-      if (s < 0) continue;
-      act.push_back(c);
-      refs.push_back({batch.clip[size_t(chosen[size_t(c)])], s});
-    }
+    for (int64_t c = 0; c < n; ++c)
+      if (batch.start[size_t(chosen[size_t(c)])] - r >= 0) act.push_back(c);
     if (act.empty()) continue;
     const int64_t A = int64_t(act.size());
-    ds.fill_refs(refs.data(), A, rb);
-    model::FModelInputs in;
-    in.proj.x = rb.x_proj;
-    in.traj.x = rb.x_traj;
-    Tensor lp = Tensor::zeros({A, T, L}), lt = Tensor::zeros({A, T, L});
+    win.resize(A);
     for (int64_t a = 0; a < A; ++a) {
-      const int64_t c = act[size_t(a)];
-      if (!has[size_t(c)]) continue;  // the first window of the rollout: no history
-      reexpress_lower(prev[0].data() + c * T * L, at[size_t(c)].proj, rb.frames[size_t(a)].proj,
-                      lp.data<float>() + a * T * L, int(T));
-      reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, rb.frames[size_t(a)].traj,
-                      lt.data<float>() + a * T * L, int(T));
+      const int64_t c = act[size_t(a)], i = chosen[size_t(c)];
+      // The first window of the rollout has no history.
+      win.set(a, ds.table(batch.clip[size_t(i)]), batch.start[size_t(i)] - r, ds.options().features,
+              has[size_t(c)] ? &prev[size_t(c)] : nullptr);
     }
-    in.proj.prev_lower = lp;
-    in.traj.prev_lower = lt;
-    in.proj.use_contacts = in.traj.use_contacts = cfg.cvae.use_contacts;
-    in.proj.zero_z = in.traj.zero_z = !cfg.cvae.sample_z;
-    if (cfg.cvae.sample_z) {
-      in.proj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
-      in.traj.noise.eps = nn::randn({A, cfg.net.latent}, noise);
-    }
-    in.traj_to_proj = rb.traj_to_proj;
+    const model::FModelInputs in =
+        win.model_inputs(cfg.cvae.use_contacts, cfg.cvae.sample_z ? &noise : nullptr, cfg.net.latent);
     model::FModelOut out;
     net.forward_streams(in, nullptr, out);
     for (int64_t a = 0; a < A; ++a) {
       const int64_t c = act[size_t(a)];
-      if (out.proj.lower.defined())
-        std::copy_n(out.proj.lower.data<float>() + a * T * L, T * L, prev[0].begin() + c * T * L);
-      if (out.traj.lower.defined())
-        std::copy_n(out.traj.lower.data<float>() + a * T * L, T * L, prev[1].begin() + c * T * L);
-      at[size_t(c)] = rb.frames[size_t(a)];
+      prev[size_t(c)].keep(out.proj.lower.defined() ? out.proj.lower.data<float>() + a * T * L : nullptr,
+                           out.traj.lower.defined() ? out.traj.lower.data<float>() + a * T * L : nullptr,
+                           win.frames[size_t(a)]);
       has[size_t(c)] = 1;
     }
   }
@@ -145,12 +125,17 @@ void rollout_prev_lower(model::FModel& net, const data::WindowDataset& ds, data:
   for (int64_t c = 0; c < n; ++c) {
     const int64_t i = chosen[size_t(c)];
     const data::WindowFrames& to = batch.frames[size_t(i)];
-    if (!has[size_t(c)]) {  // the clip's first window: no history, as online
-      for (float* d : dst) std::fill_n(d + i * T * L, T * L, 0.f);
-      continue;
+    const data::LowerFeedback& p = prev[size_t(c)];
+    const std::vector<float>* src[2] = {&p.proj, &p.traj};
+    const data::RefFrame* from[2] = {&p.frames.proj, &p.frames.traj};
+    const data::RefFrame* into[2] = {&to.proj, &to.traj};
+    for (int s = 0; s < 2; ++s) {
+      if (!has[size_t(c)] || src[s]->empty()) {  // the clip's first window: no history, as online
+        std::fill_n(dst[s] + i * T * L, T * L, 0.f);
+        continue;
+      }
+      data::reexpress_lower(src[s]->data(), *from[s], *into[s], dst[s] + i * T * L, int(T));
     }
-    reexpress_lower(prev[0].data() + c * T * L, at[size_t(c)].proj, to.proj, dst[0] + i * T * L, int(T));
-    reexpress_lower(prev[1].data() + c * T * L, at[size_t(c)].traj, to.traj, dst[1] + i * T * L, int(T));
   }
 }
 

@@ -87,7 +87,8 @@ std::vector<RefFrame> reference(const data::Clip& clip, bool sample_z, uint64_t 
   return out;
 }
 
-// Largest differences of a tracker run to the reference over frames 29 .. end.
+// Largest differences of a tracker run to the reference over frames 29 .. end: positions,
+// the quaternions of the reference's rotations (the tracker returns those), contacts.
 struct Diff {
   double pos = 0, rot = 0, contact = 0;
 };
@@ -98,8 +99,8 @@ Diff compare(const std::vector<TrackerPose>& got, const std::vector<RefFrame>& r
       const JointTransform& g = got[t].joint[j];
       const model::Vec3& p = ref[t].world.pos[size_t(j)];
       for (int k = 0; k < 3; ++k) d.pos = std::max(d.pos, std::abs(g.position[k] - p[k]));
-      const model::Mat3 R = model::quat_to_matrix(model::Quat(g.rotation[0], g.rotation[1], g.rotation[2], g.rotation[3]));
-      d.rot = std::max(d.rot, (R - ref[t].world.rot[size_t(j)]).cwiseAbs().maxCoeff());
+      const model::Quat q = model::matrix_to_quat(ref[t].world.rot[size_t(j)]);
+      for (int k = 0; k < 4; ++k) d.rot = std::max(d.rot, std::abs(g.rotation[k] - q[k]));
     }
     for (int k = 0; k < 2; ++k) d.contact = std::max(d.contact, std::abs(got[t].contact[k] - double(ref[t].contact[k])));
   }
@@ -163,7 +164,7 @@ TEST_CASE("runtime: tracker-only frame tables give the training features bit for
   CHECK(compared == clip.frames - data::kRawWindow + 1);
 }
 
-TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seeded z, 1 and 2 threads)", "[runtime]") {
+TEST_CASE("runtime: push equals evaluate_online on the same clip, bit for bit (z = 0 and seeded z, 1 and 2 threads)", "[runtime]") {
   const data::Clip& clip = runtime_clip();
   const std::vector<TrackerFrame> frames = runtime::frames_from_clip(clip);
   // The variants are really built.
@@ -183,9 +184,11 @@ TEST_CASE("runtime: push equals evaluate_online on the same clip (z = 0 and seed
       const Diff d = compare(got, ref);
       INFO(ckpt << ", sample_z " << sample_z << " threads " << threads << ": max |dp| " << d.pos << " m, |dR| " << d.rot
                 << ", |dc| " << d.contact);
-      CHECK(d.pos < 1e-4);
-      CHECK(d.rot < 1e-4);
-      CHECK(d.contact < 1e-4);
+      // One model step (FModel::forward_last_frame) on one window's inputs
+      // (data::WindowInputs), then one reconstruction: the same numbers, bit for bit.
+      CHECK(d.pos == 0);
+      CHECK(d.rot == 0);
+      CHECK(d.contact == 0);
       for (size_t t = 0; t < got.size(); ++t) {
         REQUIRE(got[t].ticks == 1);
         REQUIRE(bool(got[t].status & kWarmingUp) == (t < size_t(data::kWindow)));

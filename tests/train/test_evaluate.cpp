@@ -38,25 +38,6 @@ TEST_CASE("evaluate: ground truth through the reconstruction scores (near) zero"
   CHECK(m.mjre < 0.05);   // degrees
 }
 
-TEST_CASE("evaluate: re-expressing a lower body between frames is exact and invertible", "[evaluate]") {
-  data::RefFrame a, b;
-  a.origin = model::Vec3(1.0, 0, -2.0);
-  a.yaw = 0.7;
-  b.origin = model::Vec3(-0.5, 0, 0.3);
-  b.yaw = -2.1;
-  std::vector<float> src(2 * 72), mid(2 * 72), back(2 * 72);
-  nn::Rng rng(1);
-  for (float& v : src) v = float(rng.normal());
-  reexpress_lower(src.data(), a, b, mid.data(), 2);
-  reexpress_lower(mid.data(), b, a, back.data(), 2);
-  for (size_t i = 0; i < src.size(); ++i) CHECK(back[i] == Approx(src[i]).margin(1e-5));
-  // A point: world = R_a p + o_a, and in b: R_b^T (world - o_b).
-  const model::Vec3 p(src[0], src[1], src[2]);
-  const model::Vec3 w = model::rot_y(a.yaw) * p + a.origin;
-  const model::Vec3 q = model::rot_y(b.yaw).transpose() * (w - b.origin);
-  for (int k = 0; k < 3; ++k) CHECK(mid[size_t(k)] == Approx(q[k]).margin(1e-5));
-}
-
 TEST_CASE("evaluate: the baseline arch, oracle contacts and the acceleration source", "[evaluate][baseline]") {
   nn::Rng rng(4);
   data::Subject subj = data::sample_subject("s01", rng);

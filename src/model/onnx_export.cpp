@@ -39,7 +39,7 @@ Value conv_decoder(Ctx& c, const ConvDecoder& dec, const std::string& name, cons
 
 // The newest frame of ConvDecoder::forward: h (B, T - h0, d) holds rows [h0, T) of the
 // window -> (B, out). The folded conv at that frame is one product of the rows its kernel
-// reads, flattened, with the taps they meet (the runtime's decoder_last_frame).
+// reads, flattened, with the taps they meet (as ConvDecoder::forward_last_frame).
 Value conv_decoder_last_frame(Ctx& c, const ConvDecoder& dec, const std::string& name, const Value& h, int64_t h0) {
   const onnx::FoldedConv f = onnx::fold_batch_norm(*dec.conv1, *dec.bn);
   const auto [r0, r1] = dec.last_frame_rows(c.T);

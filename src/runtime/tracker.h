@@ -19,7 +19,8 @@
 //   it, so the very first push returns a pose; poses are flagged kWarmingUp until the
 //   window holds 30 real frames. At that frame the lower-body feedback restarts from zero,
 //   as the online protocol's first window does, so from then on push() returns what
-//   train::evaluate_online (divaeval) returns for the same clip.
+//   train::evaluate_online (divaeval) returns for the same clip, bit for bit (both run
+//   data::WindowInputs and model::FModel::forward_last_frame).
 // - A tracker sample that is missing (valid = 0), non-finite, beyond physical bounds
 //   (|p| > 1 km, |a| > 1000 m/s^2; every component is compared before any norm is formed,
 //   so nothing overflows), or whose quaternion is more than 5 % from unit length (zero,

@@ -172,6 +172,11 @@ struct EvalPath {
 const std::vector<EvalPath> kPaths = {
     // No Rng: eval mode draws nothing (dropout would throw).
     {"FModel::forward", true, [](FModel& m, const FModelInputs& in) { return result_of(m.forward(in, nullptr)); }},
+    // The one online step (the runtime's and evaluate_online's), float32 only.
+    {"FModel::forward_last_frame", false,
+     [](FModel& m, const FModelInputs& in) { return result_of(m.forward_last_frame(in)); }},
+    {"FModel::forward_last_frame (two threads)", false,
+     [](FModel& m, const FModelInputs& in) { return result_of(m.forward_last_frame(in, true)); }},
 };
 
 struct Worst {

@@ -44,7 +44,9 @@ Tensor rand(const nn::Shape& s, uint64_t seed, double scale = 1.0, double shift 
 // BatchNorm statistics and affine parameters away from their defaults (mean 0, var 1,
 // weight 1, bias 0), so that using the wrong ones shows.
 void randomize_batch_norms(nn::Module& m, uint64_t seed) {
-  for (auto& [name, t] : m.state()) {
+  for (auto& entry : m.state()) {
+    const std::string& name = entry.first;  // not a structured binding: C++17 lambdas cannot capture one
+    auto& t = entry.second;
     const auto ends = [&](const std::string& s) {
       return name.size() > s.size() && name.compare(name.size() - s.size(), s.size(), s) == 0;
     };

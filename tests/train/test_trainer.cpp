@@ -17,10 +17,13 @@
 #include "nn/checkpoint.h"
 #include "nn/tape.h"
 #include "support/helpers.h"
+#include "train_helpers.h"
 #include "train/evaluate.h"
 #include "train/trainer.h"
 
+using diva::test::ci_config;
 using diva::test::error_of;
+using diva::test::tmp_dir;
 
 using namespace diva;
 using namespace diva::train;
@@ -28,20 +31,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string tmp_dir(const std::string& name) {
-  fs::path p = fs::temp_directory_path() / "diva_train_tests" / name;
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p.string();
-}
-
-TrainConfig ci_config(const std::string& dir) {
-  nn::Toml t = nn::Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
-  t.set_from_string("train.out_dir=\"" + dir + "/run\"");
-  t.set_from_string("data.gen_dir=\"" + dir + "/data\"");
-  t.set_from_string("train.threads=1");
-  return TrainConfig::from_toml(t);
-}
 
 TrainerOptions quiet() {
   TrainerOptions o;

@@ -23,8 +23,11 @@
 #include "train/trainer.h"
 #include "train/validation.h"
 #include "support/helpers.h"
+#include "train_helpers.h"
 
+using diva::test::ci_config;
 using diva::test::error_of;
+using diva::test::tmp_dir;
 
 using namespace diva;
 using namespace diva::train;
@@ -32,21 +35,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string tmp_dir(const std::string& name) {
-  fs::path p = fs::temp_directory_path() / "diva_train_tests" / name;
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p.string();
-}
-
-TrainConfig ci_config(const std::string& dir) {
-  nn::Toml t = nn::Toml::load(std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml");
-  t.set_from_string("train.out_dir=\"" + dir + "/run\"");
-  t.set_from_string("data.gen_dir=\"" + dir + "/data\"");
-  t.set_from_string("train.threads=1");
-  nn::set_num_threads(1);  // as train_fmodel sets it: the parts run on the caller's threads
-  return TrainConfig::from_toml(t);
-}
 
 const LogFn quiet = [](const std::string&) {};
 

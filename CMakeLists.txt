@@ -224,6 +224,17 @@ if(DIVA_BUILD_TESTS)
       endif()
     endif()
   endforeach()
+  # Version-1 checkpoints rewritten in the HDF5 1.8 format (h5repack -L, what the refusal
+  # of 1.6-format files advises) load, and a version-1 clip so rewritten is refused by its
+  # version: tests/nn/test_optim_checkpoint.cpp, tests/data/test_clip_io.cpp.
+  find_program(DIVA_H5REPACK h5repack)
+  if(DIVA_H5REPACK AND NOT CMAKE_CROSSCOMPILING)
+    foreach(t test_nn test_data)
+      if(TARGET ${t})
+        target_compile_definitions(${t} PRIVATE DIVA_H5REPACK="${DIVA_H5REPACK}")
+      endif()
+    endforeach()
+  endif()
 endif()
 
 # The runtime needs no trainer: no src/runtime file includes "train/...", and the runtime's

@@ -13,6 +13,9 @@ pkgs=(build-essential cmake libeigen3-dev libhdf5-dev libcli11-dev catch2
 # libdivatrack's tests (cmake/DivaLibrary.cmake): its ctypes binding, the installed
 # example's pkg-config line.
 pkgs+=(python3 pkgconf)
+# h5repack (hdf5-tools): the test that a version-1 checkpoint, rewritten in the 1.8
+# format as the refusal message advises, loads (tests/nn/test_optim_checkpoint.cpp).
+pkgs+=(hdf5-tools)
 # bench_hwy (issue 15: our kernel tables against Google Highway; built only where found).
 pkgs+=(libhwy-dev)
 # The fuzz build (scripts/fuzz.sh, scripts/ci/fuzz_smoke.sh): clang's libFuzzer and OpenMP.

@@ -53,9 +53,6 @@ int64_t check_checkpoint_format(const h5::File& f) {
   const int64_t v = f.attr_int("/", "format_version");
   DIVA_CHECK(v >= kCheckpointOldestReadable && v <= kCheckpointVersion, f.path(), ": checkpoint format version ", v,
              ", this build reads versions ", kCheckpointOldestReadable, " to ", kCheckpointVersion);
-  DIVA_CHECK(v < 2 || f.superblock_version() >= 2, f.path(), ": checkpoint format version ", v,
-             " is written in HDF5's 1.8 format (checksummed metadata), but the file has superblock version ",
-             f.superblock_version(), " (not written by save_checkpoint)");
   return v;
 }
 

@@ -17,9 +17,10 @@ namespace diva::nn {
 constexpr const char* kCheckpointFormat = "divatrack-checkpoint";
 // Versions (docs/FORMAT.md, "Versions"); the newest is written, all listed are read, with
 // the same checks (h5::File's, and every value finite), others refused naming the version.
-//   1  HDF5 1.6 file format (no metadata checksums); models/ ships version-1 files.
-//   2  HDF5 1.8 file format: superblock 2 and object headers with checksums (a file that
-//      says version 2 without them is refused). Same datasets and attributes as 1.
+//   1  written in the HDF5 1.6 file format (no metadata checksums), which h5::File::open
+//      refuses before libhdf5 parses it; the same file rewritten in the 1.8 format
+//      (`h5repack -L`) is read. Same datasets and attributes as 2.
+//   2  HDF5 1.8 file format: superblock 2 and object headers with checksums.
 // A new version adds a line here and a case to check_checkpoint_format / load_checkpoint.
 constexpr int64_t kCheckpointVersion = 2;
 constexpr int64_t kCheckpointOldestReadable = 1;

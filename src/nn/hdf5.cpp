@@ -183,6 +183,19 @@ int check_superblock(const unsigned char* b, size_t n, const std::string& name, 
   return version;
 }
 
+// Files from users must have checksummed metadata (superblock 2 or 3, the HDF5 1.8 format
+// and later): libhdf5 parses a 1.6-format file's object headers and symbol tables without
+// any check, and a damaged one can make it read past its buffers (fuzz/known/), before any
+// check of ours could look. So such a file is refused before libhdf5 opens it.
+void check_checksummed(int superblock, const std::string& name) {
+  DIVA_CHECK(superblock >= 2, name, ": HDF5 superblock version ", superblock,
+             ", the HDF5 1.6 file format, whose metadata has no checksums (DivaTrack's version-1 checkpoints and "
+             "clips were written so): refused before libhdf5 opens it, since libhdf5 can read past its buffers on "
+             "a damaged file of this kind (docs/FORMAT.md, \"Reading files from strangers\"). A checkpoint you "
+             "trust can be rewritten in the 1.8 format with `h5repack -L FILE NEW` (Debian's hdf5-tools); a "
+             "version-1 clip must be made again");
+}
+
 // Resolves a path one link at a time: every link must exist and be a hard link. Returns
 // false at the first missing one (an intermediate that is not a group counts as missing).
 bool resolve(hid_t file, const std::string& path, const std::string& name) {
@@ -241,6 +254,7 @@ File File::open_file(const std::string& path, Mode mode) {
                " bytes: truncated, or the superblock is unreadable)");
   }
   const int sb = check_superblock(head, sizeof head, path, "an HDF5 file");
+  if (mode == Mode::Strict) check_checksummed(sb, path);
   DIVA_CHECK(H5Fis_hdf5(path.c_str()) > 0, path, ": not an HDF5 file (or truncated: the superblock is unreadable)");
   hid_t id = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   DIVA_CHECK(id >= 0, path, ": cannot open HDF5 file (truncated or corrupt?)");
@@ -254,6 +268,7 @@ File File::open_image(const void* data, size_t size, const std::string& name) {
   quiet_hdf5();
   DIVA_CHECK(data != nullptr, name, ": not an HDF5 file image (no data)");
   const int sb = check_superblock(static_cast<const unsigned char*>(data), size, name, "an HDF5 file image");
+  check_checksummed(sb, name);
   Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
   DIVA_CHECK(fapl >= 0, name, ": cannot create a file-access property list");
   // Core driver without a backing store: nothing touches the disk; the library copies the

@@ -9,8 +9,9 @@
 // Files from strangers (docs/FORMAT.md, "Reading files from strangers"). A model or clip
 // may come from anyone, so reading checks everything it can before libhdf5 touches the
 // part of the file concerned, and bounds everything it allocates:
-// - before opening: the HDF5 signature at byte 0, a known superblock version, 8-byte
-//   offsets and lengths;
+// - before opening: the HDF5 signature at byte 0, superblock version 2 or 3 (metadata
+//   with checksums; the 1.6 format's unchecked headers are refused), 8-byte offsets and
+//   lengths;
 // - links: every name is resolved one hard link at a time (soft and external links are
 //   refused), and a walk over a group (datasets()) visits each object once, so a link
 //   cycle is an error instead of a hang;
@@ -50,15 +51,17 @@ class File {
  public:
   // Creates (truncating) a file for writing.
   static File create(const std::string& path);
-  // Opens an existing file read-only; a missing, truncated or non-HDF5 file is a clear error.
+  // Opens an existing file read-only; a missing, truncated or non-HDF5 file is a clear
+  // error, and so is one in the HDF5 1.6 format (superblock 0 or 1, no checksums).
   static File open(const std::string& path);
   // Opens, read-only, an HDF5 file held in memory (a checkpoint compiled into a binary,
   // say) through HDF5's core driver; the image is copied, so `data` may go away after the
   // call. `name` stands for the path in messages. A buffer that is not an HDF5 file is a
   // clear error.
   static File open_image(const void* data, size_t size, const std::string& name);
-  // A fixture of this project's tests, written by h5py (tools/): as open(), but chunked
-  // and deflate/shuffle-filtered datasets are read too. Not for files from users.
+  // A fixture of this project's tests, written by h5py (tools/): as open(), but the 1.6
+  // format (h5py's default) and chunked, deflate/shuffle-filtered datasets are read too.
+  // Not for files from users.
   static File open_fixture(const std::string& path);
   File(File&&) noexcept;
   File& operator=(File&&) noexcept;

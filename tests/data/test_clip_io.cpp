@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -277,13 +278,23 @@ TEST_CASE("clip io: validation of in-memory clips", "[clip]") {
 }
 
 // Issue 18: version 1 stored names as variable-length strings, read through libhdf5's
-// global heap, where fuzzed files crashed the library (divadata inspect exited 139).
-// Such a file is refused by its version attribute, before any string is read.
-TEST_CASE("clip io: a version-1 clip (variable-length strings) is refused, naming the version", "[clip]") {
+// global heap, where fuzzed files crashed the library (divadata inspect exited 139), in
+// the HDF5 1.6 format, whose unchecked metadata libhdf5 misreads when damaged. Such a file
+// is refused before libhdf5 opens it; rewritten in the 1.8 format, by its version
+// attribute, before any string is read.
+TEST_CASE("clip io: a version-1 clip (1.6 format, variable-length strings) is refused, naming why", "[clip]") {
   const std::string v1 = std::string(DIVA_SOURCE_DIR) + "/fuzz/corpus/clip/v1_clip.h5";  // the v1 writer's output
   REQUIRE(fs::exists(v1));
   const std::string e = diva::test::error_of([&] { read_clip(v1); });
   CHECK(e.find(v1) != std::string::npos);
-  CHECK(e.find("format version 1") != std::string::npos);
-  CHECK(e.find("variable-length strings") != std::string::npos);
+  CHECK(e.find("superblock version 0") != std::string::npos);
+  CHECK(e.find("version-1 clip must be made again") != std::string::npos);
+#ifdef DIVA_H5REPACK
+  const std::string repacked = tmp_path("v1_clip_repacked.h5");
+  fs::remove(repacked);
+  REQUIRE(std::system((std::string(DIVA_H5REPACK) + " -L '" + v1 + "' '" + repacked + "'").c_str()) == 0);
+  const std::string e2 = diva::test::error_of([&] { read_clip(repacked); });
+  CHECK(e2.find("format version 1") != std::string::npos);
+  CHECK(e2.find("variable-length strings") != std::string::npos);
+#endif
 }

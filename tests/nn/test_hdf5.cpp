@@ -109,11 +109,23 @@ TEST_CASE("hdf5: atomic write leaves the old file when the writer fails", "[hdf5
 // Files from strangers (issue 18): everything below is refused before libhdf5 reads the
 // data concerned, with a message naming the file and the object.
 namespace {
-// A file made with the raw C API, for the shapes our writer never makes.
+// A file made with the raw C API, for the shapes our writer never makes (in the 1.8
+// format: a 1.6-format file is refused at open, before any of these checks).
+hid_t v18_fapl() {
+  const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+  H5Pset_libver_bounds(fapl, H5F_LIBVER_V18, H5F_LIBVER_V18);
+  return fapl;
+}
 struct RawFile {
+  hid_t fapl = v18_fapl();
   hid_t id;
-  explicit RawFile(const std::string& p) : id(H5Fcreate(p.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT)) {}
-  ~RawFile() { H5Fclose(id); }
+  explicit RawFile(const std::string& p) : id(H5Fcreate(p.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl)) {}
+  RawFile(const RawFile&) = delete;
+  RawFile& operator=(const RawFile&) = delete;
+  ~RawFile() {
+    H5Fclose(id);
+    H5Pclose(fapl);
+  }
   void floats(const char* name, hsize_t n, hid_t dcpl = H5P_DEFAULT, bool write = true) {
     hid_t space = H5Screate_simple(1, &n, nullptr);
     hid_t ds = H5Dcreate2(id, name, H5T_IEEE_F32LE, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
@@ -240,7 +252,7 @@ TEST_CASE("hdf5: NaN and Inf values, shapes past the schema and array attributes
   CHECK(error_of([&] { f.attr_string("/", "triple"); }).find("is not fixed-length strings") != std::string::npos);
 }
 
-TEST_CASE("hdf5: unknown superblocks are refused before libhdf5 opens the file", "[hdf5]") {
+TEST_CASE("hdf5: unknown and unchecksummed superblocks are refused before libhdf5 opens the file", "[hdf5]") {
   const std::string p = tmp_path("sb.h5");
   {
     h5::File f = h5::File::create(p);
@@ -258,6 +270,25 @@ TEST_CASE("hdf5: unknown superblocks are refused before libhdf5 opens the file",
   CHECK(patched(8, 7).find("superblock version 7 is unknown") != std::string::npos);
   CHECK(patched(9, 4).find("4-byte offsets") != std::string::npos);
   CHECK(patched(1, 'X').find("without the HDF5 signature") != std::string::npos);
+  // The HDF5 1.6 format (libhdf5's default: superblock 0, no metadata checksums) too, from
+  // a file and from an image; the fixture reader (tests only) takes it.
+  const std::string old = tmp_path("sb0.h5");
+  {
+    const hid_t id = H5Fcreate(old.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    REQUIRE(id >= 0);
+    H5Fclose(id);
+  }
+  std::ifstream old_in(old, std::ios::binary);
+  const std::vector<char> old_bytes((std::istreambuf_iterator<char>(old_in)), std::istreambuf_iterator<char>());
+  REQUIRE(old_bytes.size() > 8);
+  CHECK(old_bytes[8] == 0);
+  for (const std::string& e : {error_of([&] { h5::File::open(old); }),
+                               error_of([&] { h5::File::open_image(old_bytes.data(), old_bytes.size(), "img"); })}) {
+    INFO(e);
+    CHECK(e.find("superblock version 0, the HDF5 1.6 file format, whose metadata has no checksums") !=
+          std::string::npos);
+  }
+  CHECK(h5::File::open_fixture(old).superblock_version() == 0);
 }
 
 TEST_CASE("hdf5: stale temporaries of dead processes are removed, live ones kept", "[hdf5]") {

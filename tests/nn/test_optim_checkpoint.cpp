@@ -4,8 +4,10 @@
 #include <hdf5.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 
 #include "nn/checkpoint.h"
 #include "nn/nn.h"
@@ -248,9 +250,12 @@ TEST_CASE("checkpoint: a hard-link cycle or a shared dataset is an error, not a 
   }
 }
 
-// Version 1 (HDF5 1.6 format, what models/ ships) is read with the same checks; version 2
-// must have checksummed metadata; other versions are refused naming the version.
-TEST_CASE("checkpoint: version-1 files load with the same checks, unchecksummed version 2 is refused", "[checkpoint]") {
+// Version 1 was written in the HDF5 1.6 format, whose metadata has no checksums: such a
+// file is refused before libhdf5 opens it (a damaged one made libhdf5 read past a heap
+// buffer, fuzz/known/overflow-attribute-message.h5), in a message that says how to keep a
+// trusted one. Rewritten in the 1.8 format (`h5repack -L`, as the message says), it loads
+// with the same checks and saves as version 2 with the same values.
+TEST_CASE("checkpoint: version-1 files are refused before libhdf5 opens them, and load once rewritten", "[checkpoint]") {
   const std::string v1 = std::string(DIVA_SOURCE_DIR) + "/fuzz/corpus/checkpoint/v1_linear_adam.h5";  // the v1 writer's
   auto linear = [] {
     Rng rng(9);
@@ -259,17 +264,38 @@ TEST_CASE("checkpoint: version-1 files load with the same checks, unchecksummed 
     return Linear(lo, rng);
   };
   Linear lin = linear();
+  const Linear untouched = linear();
+  for (const std::string& e : {error_of([&] { h5::File::open(v1); }), error_of([&] { load_checkpoint(v1, lin); })}) {
+    INFO(e);
+    CHECK(e.find(v1) != std::string::npos);
+    CHECK(e.find("superblock version 0") != std::string::npos);
+    CHECK(e.find("no checksums") != std::string::npos);
+    CHECK(e.find("h5repack -L") != std::string::npos);
+  }
+  CHECK(std::equal(lin.weight.data<float>(), lin.weight.data<float>() + 6, untouched.weight.data<float>()));
+  {  // the same bytes as an in-memory image (the embedded-weights path): the same refusal
+    std::ifstream in(v1, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string e = error_of([&] { h5::File::open_image(bytes.data(), bytes.size(), "image.h5"); });
+    CHECK(e.find("image.h5: HDF5 superblock version 0") != std::string::npos);
+  }
+  // The fixture reader still takes h5py's default format (tests only).
+  CHECK(h5::File::open_fixture(v1).superblock_version() == 0);
+#ifdef DIVA_H5REPACK
+  const std::string repacked = tmp("v1_repacked.h5");
+  std::filesystem::remove(repacked);
+  REQUIRE(std::system((std::string(DIVA_H5REPACK) + " -L '" + v1 + "' '" + repacked + "'").c_str()) == 0);
   Adam adam(lin.named_parameters(), {});
   {
-    h5::File f = h5::File::open(v1);
-    CHECK(f.superblock_version() == 0);
+    h5::File f = h5::File::open(repacked);
+    CHECK(f.superblock_version() >= 2);
     CHECK(check_checkpoint_format(f) == 1);
   }
-  const CheckpointInfo info = load_checkpoint(v1, lin, &adam);
+  const CheckpointInfo info = load_checkpoint(repacked, lin, &adam);
   CHECK(info.step == 3);
   CHECK(info.has_rng);
   CHECK(adam.step_count() == 0);
-  // Saved again, it is version 2 with a checksummed superblock, and the same values.
+  CHECK(!std::equal(lin.weight.data<float>(), lin.weight.data<float>() + 6, untouched.weight.data<float>()));
   const std::string v2 = tmp("v1_resaved.h5");
   save_checkpoint(v2, lin, &adam, info);
   {
@@ -280,18 +306,7 @@ TEST_CASE("checkpoint: version-1 files load with the same checks, unchecksummed 
   Linear back = linear();
   load_checkpoint(v2, back);
   CHECK(std::equal(lin.weight.data<float>(), lin.weight.data<float>() + 6, back.weight.data<float>()));
-  // A version-1 file that claims version 2 has no checksums: refused.
-  const std::string fake = tmp("v1_claims_v2.h5");
-  std::filesystem::copy_file(v1, fake, std::filesystem::copy_options::overwrite_existing);
-  {
-    const hid_t f = H5Fopen(fake.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
-    const hid_t a = H5Aopen(f, "format_version", H5P_DEFAULT);
-    const int64_t two = 2;
-    H5Awrite(a, H5T_NATIVE_INT64, &two);
-    H5Aclose(a);
-    H5Fclose(f);
-  }
-  const std::string e = error_of([&] { load_checkpoint(fake, lin); });
-  CHECK(e.find("format version 2 is written in HDF5's 1.8 format") != std::string::npos);
-  CHECK(e.find("superblock version 0") != std::string::npos);
+#else
+  WARN("h5repack not found when configured (scripts/deps.sh installs hdf5-tools): the rewrite path is not tested");
+#endif
 }

@@ -40,3 +40,27 @@ TEST_CASE("known files: every fuzzing reproducer is refused by every reader, wit
   }
   CHECK(files > 0);
 }
+
+// Those refused before libhdf5 opens them (fuzz/known/README.md, last column "yes"): the
+// message is our own check of the superblock, from every reader.
+TEST_CASE("known files: the 1.6-format reproducer is refused before libhdf5 opens it", "[hdf5][fuzz]") {
+  const std::string p = std::string(DIVA_SOURCE_DIR) + "/fuzz/known/overflow-attribute-message.h5";
+  std::ifstream in(p, std::ios::binary);
+  const std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  REQUIRE(!bytes.empty());
+  auto message = [](const auto& f) {
+    try {
+      f();
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  for (const std::string& e : {message([&] { data::read_clip(p); }), message([&] { model::load_fmodel(p); }),
+                               message([&] { model::load_calib(p); }),
+                               message([&] { Tracker::from_memory(bytes.data(), bytes.size()); })}) {
+    INFO(e);
+    CHECK(e.find("HDF5 superblock version 0") != std::string::npos);
+    CHECK(e.find("refused before libhdf5 opens it") != std::string::npos);
+  }
+}

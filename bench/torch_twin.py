@@ -13,33 +13,15 @@ Usage: torch_twin.py [--threads 1,2] [--batch 256] [--steps 20] [--frames 2000]
                      [--mode train,frame]
 """
 import argparse
-import ctypes
+import os
 import statistics
+import sys
 import time
 
 import torch
 
-
-def blas_info():
-    """Names the BLAS library mapped into this process and, for OpenBLAS, its kernels."""
-    libs = set()
-    with open("/proc/self/maps") as f:
-        for line in f:
-            path = line.split()[-1]
-            if "blas" in path and ".so" in path:
-                libs.add(path)
-    info = ", ".join(sorted(libs)) or "no BLAS library mapped"
-    for path in sorted(libs):
-        try:
-            lib = ctypes.CDLL(path)
-            lib.openblas_get_corename.restype = ctypes.c_char_p
-            lib.openblas_get_config.restype = ctypes.c_char_p
-            info += " | %s, core %s" % (lib.openblas_get_config().decode(),
-                                        lib.openblas_get_corename().decode())
-            break
-        except (OSError, AttributeError):
-            continue
-    return info
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from torch_fmodel import blas_info  # noqa: E402  (the same BLAS report as every bench script)
 
 
 def percentile(v, q):

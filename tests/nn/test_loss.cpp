@@ -13,13 +13,9 @@ using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
+using diva::test::vec64;
 using diva::test::uniform64;
 using V = std::vector<Tensor>;
-
-namespace {
-Tensor vec64(std::vector<double> v, const Shape& s) { return Tensor::from_vector(v, s); }
-
-}  // namespace
 
 TEST_CASE("l1 and mse: hand-computed means, weights and masks", "[loss]") {
   Tensor p = vec64({1, 2, 3, 4}, {2, 2}), t = vec64({0, 4, 3, 5}, {2, 2});

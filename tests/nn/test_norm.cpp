@@ -12,13 +12,9 @@ using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
+using diva::test::vec64;
 using diva::test::uniform64;
 using V = std::vector<Tensor>;
-
-namespace {
-Tensor vec64(std::vector<double> v, const Shape& s) { return Tensor::from_vector(v, s); }
-
-}  // namespace
 
 TEST_CASE("layer_norm: hand-computed values with and without the affine part", "[norm]") {
   Tensor x = vec64({1, 2, 3, 4, 10, 10, 10, 10}, {2, 4});

@@ -13,11 +13,10 @@ using diva::test::error_of;
 
 using namespace diva::nn;
 using diva::test::rand64;
+using diva::test::vec64;
 using V = std::vector<Tensor>;
 
 namespace {
-Tensor vec64(std::vector<double> v, const Shape& s) { return Tensor::from_vector(v, s); }
-
 double det3(const Tensor& R, int64_t n) {
   auto m = [&](int i, int j) { return R.get(n * 9 + i * 3 + j); };
   return m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0)) +

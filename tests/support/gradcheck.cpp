@@ -7,6 +7,8 @@ namespace diva::test {
 
 using nn::Tensor;
 
+Tensor vec64(const std::vector<double>& values, const nn::Shape& shape) { return Tensor::from_vector(values, shape); }
+
 Tensor rand64(const nn::Shape& shape, uint64_t seed, double scale) {
   nn::Rng rng(seed);
   Tensor t = nn::randn(shape, rng, nn::DType::F64, scale);

@@ -33,6 +33,8 @@ using Fn = std::function<nn::Tensor(const std::vector<nn::Tensor>&)>;
 GradCheckResult gradcheck(const std::string& name, const Fn& f, const std::vector<nn::Tensor>& inputs,
                           const GradCheckOptions& opt = {});
 
+// A float64 tensor of the given values (row-major), no gradient.
+nn::Tensor vec64(const std::vector<double>& values, const nn::Shape& shape);
 // Random float64 tensor with entries N(0, scale^2), requires_grad set.
 nn::Tensor rand64(const nn::Shape& shape, uint64_t seed, double scale = 1.0);
 // Entries uniform in [lo, hi], requires_grad set.

@@ -31,7 +31,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-
 TrainerOptions quiet() {
   TrainerOptions o;
   o.log = [](const std::string&) {};

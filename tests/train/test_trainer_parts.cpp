@@ -35,7 +35,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-
 const LogFn quiet = [](const std::string&) {};
 
 bool bitwise_equal(const nn::Tensor& a, const nn::Tensor& b) {

@@ -122,6 +122,21 @@ endif()
 if(DIVA_HAVE_train)
   diva_library(diva_train train ${_deps})
   list(APPEND _deps diva_train)
+  # Data-parallel training (src/train/dist.cpp; issue 16): MPI where it is found. Without
+  # it divatrain trains in one process, as before. Not in the fuzz or cross builds.
+  option(DIVA_MPI "Data-parallel divatrain over MPI (mpirun), where MPI is found" ON)
+  set(DIVA_HAVE_MPI OFF)
+  if(DIVA_MPI AND NOT DIVA_FUZZ AND NOT CMAKE_CROSSCOMPILING)
+    find_package(MPI COMPONENTS C QUIET)
+    if(MPI_C_FOUND)
+      set(DIVA_HAVE_MPI ON)
+      target_link_libraries(diva_train PRIVATE MPI::MPI_C)
+      set_source_files_properties(${DIVA_ROOT}/src/train/dist.cpp PROPERTIES COMPILE_DEFINITIONS DIVA_HAVE_MPI)
+      message(STATUS "MPI: ${MPI_C_LIBRARIES} (mpiexec ${MPIEXEC_EXECUTABLE})")
+    else()
+      message(STATUS "MPI: not found (apt-get install libopenmpi-dev openmpi-bin); divatrain trains in one process")
+    endif()
+  endif()
 endif()
 # The real-time runtime (diva::Tracker, its C API): src/runtime/tracker.h and diva_c.h. It
 # links the layers below the trainer only (nn, model, data; issue 17): an application that
@@ -258,6 +273,18 @@ if(DIVA_BUILD_TESTS)
     COMMAND bash ${DIVA_ROOT}/scripts/ablations.sh --mini --threads 1 --out ${DIVA_BUILD_ROOT}/ablations)
   set_tests_properties(ablations_mini PROPERTIES ENVIRONMENT "DIVA_BIN=${DIVA_BUILD_ROOT}"
     PASS_REGULAR_EXPRESSION "ablations: all tables printed" FAIL_REGULAR_EXPRESSION "missing|divaeval failed|divatrain: error|awk: ")
+endif()
+
+# The data-parallel checks (scripts/mpi_check.sh; issue 16): bitwise-equal weights for 1, 2
+# and 4 ranks, resume across rank counts, SIGINT to one rank, a killed rank.
+if(DIVA_BUILD_TESTS AND DIVA_HAVE_MPI AND TARGET divatrain)
+  foreach(_check equal resume signal killed)
+    add_test(NAME mpi_${_check}
+      COMMAND bash ${DIVA_ROOT}/scripts/mpi_check.sh --build ${DIVA_BUILD_ROOT} --out ${DIVA_BUILD_ROOT}/mpi_check_${_check}
+              ${_check})
+    set_tests_properties(mpi_${_check} PROPERTIES TIMEOUT 300 RUN_SERIAL ON
+      PASS_REGULAR_EXPRESSION "mpi_check: ${_check} ok" FAIL_REGULAR_EXPRESSION "mpi_check: FAIL")
+  endforeach()
 endif()
 
 # The headset-perturbation study's miniature (scripts/augment_study.sh --mini): both

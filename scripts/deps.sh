@@ -16,6 +16,8 @@ pkgs+=(python3 pkgconf)
 # h5repack (hdf5-tools): the test that a version-1 checkpoint, rewritten in the 1.8
 # format as the refusal message advises, loads (tests/nn/test_optim_checkpoint.cpp).
 pkgs+=(hdf5-tools)
+# Data-parallel training (issue 16): divatrain under mpirun, ctest mpi_* (scripts/mpi_check.sh).
+pkgs+=(libopenmpi-dev openmpi-bin)
 # bench_hwy (issue 15: our kernel tables against Google Highway; built only where found).
 pkgs+=(libhwy-dev)
 # The fuzz build (scripts/fuzz.sh, scripts/ci/fuzz_smoke.sh): clang's libFuzzer and OpenMP.

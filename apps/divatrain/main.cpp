@@ -1,5 +1,6 @@
 // divatrain: training front end. Parsing and printing only; the work is library calls.
 //   divatrain train --config configs/quick.toml [--data DIR] [--out DIR] [--resume [CKPT]] [--set key=value ...]
+//   mpirun -np 4 divatrain train --config C --set train.chunk=32   (data parallel, docs/DISTRIBUTED.md)
 //   divatrain calib --config configs/quick.toml
 //   divatrain export CKPT model.onnx
 //   divatrain demo
@@ -9,12 +10,14 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 #include <string>
 
 #include "nn/error.h"
 #include "nn/gemm.h"
 #include "train/config_keys.h"
 #include "train/copy_task.h"
+#include "train/dist.h"
 #include "train/html_report.h"
 #include "train/onnx_file.h"
 #include "train/trainer.h"
@@ -51,13 +54,18 @@ train::TrainConfig load_config(const std::string& path, const std::vector<std::s
   return train::TrainConfig::from_toml(t);
 }
 
-int run_train(const train::TrainConfig& cfg, const std::string& resume, bool report) {
+int run_train(const train::TrainConfig& cfg, const std::string& resume, bool report, const train::dist::World& world) {
   train::install_stop_handlers();
   train::TrainerOptions opt;
   opt.resume = resume;
-  std::printf("divatrain: config '%s', %ld steps of batch %ld, output in %s\n", cfg.model.name.c_str(), long(cfg.train.steps),
-              long(cfg.train.batch), cfg.train.out_dir.c_str());
+  opt.world = &world;
+  if (world.rank() == 0)
+    std::printf("divatrain: config '%s', %ld steps of batch %ld, output in %s\n", cfg.model.name.c_str(),
+                long(cfg.train.steps), long(cfg.train.batch), cfg.train.out_dir.c_str());
   train::TrainSummary s = train::train_fmodel(cfg, opt);
+  if (world.rank() != 0) return s.interrupted ? 130 : 0;  // rank 0 reports
+  if (world.distributed())
+    std::printf("data parallel: %d ranks; %.2f s of the steps in collectives (rank 0)\n", world.size(), s.comm_seconds);
   if (!s.term_names.empty() && !s.first_terms.empty()) {
     std::printf("\nloss terms, first vs last log window:\n");
     for (size_t i = 0; i < s.term_names.size(); ++i)
@@ -167,25 +175,30 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   }
+  // Training joins the MPI job when mpirun or srun started it. An error on one rank ends
+  // every rank (World::abort), never leaving the others waiting.
+  std::optional<train::dist::World> world;
+  if (tr->parsed()) world.emplace();
+  auto fail = [&](const char* what) {
+    if (world && world->distributed()) world->abort(what);
+    std::fprintf(stderr, "divatrain: error: %s\n", what);
+    return 1;
+  };
   try {
     if (d->parsed()) return run_demo(demo);
     if (ke->parsed()) return run_kernels(names_only);
     if (cd->parsed()) return std::fputs(train::config_doc().c_str(), stdout) < 0 ? 1 : 0;
     if (ex->parsed()) return run_export(ex_ckpt, ex_out);
     const train::TrainConfig cfg = load_config(config, sets, data, out, threads);
-    if (tr->parsed()) return run_train(cfg, resume, !no_report);
+    if (tr->parsed()) return run_train(cfg, resume, !no_report, *world);
     if (ca->parsed()) return run_calib(cfg);
     if (da->parsed()) {
       const std::string dir = train::ensure_dataset(cfg.data, [](const std::string& l) { std::printf("%s\n", l.c_str()); });
       std::printf("dataset: %s\n", dir.c_str());
       return 0;
     }
-  } catch (const diva::Error& e) {
-    std::fprintf(stderr, "divatrain: error: %s\n", e.what());
-    return 1;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "divatrain: error: %s\n", e.what());
-    return 1;
+  } catch (const std::exception& e) {  // diva::Error among them
+    return fail(e.what());
   }
   return 0;
 }

@@ -42,14 +42,15 @@ void ensure(nn::Tensor& t, const nn::Shape& shape) {
 }
 }  // namespace
 
-void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm, uint64_t augment_seed) const {
+void WindowDataset::fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm, uint64_t augment_seed,
+                         int64_t first) const {
   DIVA_CHECK(n >= 1, "WindowDataset::fill: empty batch");
   std::vector<WindowRef> refs(static_cast<size_t>(n));
   for (int64_t i = 0; i < n; ++i) {
     DIVA_CHECK(idx[i] >= 0 && idx[i] < size(), "WindowDataset::fill: window ", idx[i], " outside [0, ", size(), ")");
     refs[size_t(i)] = windows_[size_t(idx[i])];
   }
-  fill_refs(refs.data(), n, b, norm, augment_seed);
+  fill_refs(refs.data(), n, b, norm, augment_seed, first);
 }
 
 const FrameTable& WindowDataset::table(int clip) const {
@@ -58,7 +59,7 @@ const FrameTable& WindowDataset::table(int clip) const {
 }
 
 void WindowDataset::fill_refs(const WindowRef* refs, int64_t n, Batch& b, const NormStats* norm,
-                              uint64_t augment_seed) const {
+                              uint64_t augment_seed, int64_t first) const {
   DIVA_CHECK(n >= 1, "WindowDataset::fill_refs: empty batch");
   for (int64_t i = 0; i < n; ++i) {
     const WindowRef& w = refs[i];
@@ -103,7 +104,7 @@ void WindowDataset::fill_refs(const WindowRef* refs, int64_t n, Batch& b, const 
     std::unique_ptr<FrameTable> own;
     if (augment) {
       own = std::make_unique<FrameTable>(clean, w.start, kRawWindow);
-      nn::Rng rng(augment_seed ^ (0x9E3779B97F4A7C15ull * uint64_t(i + 1)));
+      nn::Rng rng(augment_seed ^ (0x9E3779B97F4A7C15ull * uint64_t(first + i + 1)));
       perturb_trackers(clean, w.start, kRawWindow, opt_.augment, rng, *own, 0);
     }
     const FrameTable& ft = own ? *own : clean;
@@ -249,14 +250,26 @@ BatchSampler::BatchSampler(const WindowDataset& ds, int64_t batch_size, uint64_t
         return EpochSampler(ds.size(), batch_size, seed, shuffle, drop_last);
       }()) {}
 
-void BatchSampler::next(Batch& b, const NormStats* norm) {
+BatchSampler::BatchDraw BatchSampler::draw() {
   // A per-batch augmentation seed from the sampler's seed and the batch count, so a
   // resumed run (skip) perturbs exactly as an uninterrupted one.
-  uint64_t aug = 0;
+  BatchDraw out;
   if (ds_.options().augment.any())
-    aug = std::max<uint64_t>(1, (seed_ * 0xD1B54A32D192ED03ull) ^ uint64_t(order_.batches() + 1));
+    out.augment_seed = std::max<uint64_t>(1, (seed_ * 0xD1B54A32D192ED03ull) ^ uint64_t(order_.batches() + 1));
   const EpochSampler::Draw d = order_.next();
-  ds_.fill(d.indices, d.count, b, norm, aug);
+  out.indices.assign(d.indices, d.indices + d.count);
+  return out;
+}
+
+void BatchSampler::fill(const BatchDraw& d, int64_t first, int64_t n, Batch& b, const NormStats* norm) const {
+  DIVA_CHECK(first >= 0 && n >= 1 && first + n <= int64_t(d.indices.size()), "BatchSampler::fill: windows [", first,
+             ", ", first + n, ") of a batch of ", d.indices.size());
+  ds_.fill(d.indices.data() + first, n, b, norm, d.augment_seed, first);
+}
+
+void BatchSampler::next(Batch& b, const NormStats* norm) {
+  const BatchDraw d = draw();
+  fill(d, 0, int64_t(d.indices.size()), b, norm);
 }
 
 std::vector<Clip> load_split(const std::string& dir, const std::string& split) {

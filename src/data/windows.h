@@ -77,12 +77,15 @@ class WindowDataset {
   // Fills `b` with the windows idx[0..n) (OpenMP over windows). Tensors are re-used when
   // `b` already has the right batch size. Applies `norm` to the inputs when non-empty.
   // A nonzero `augment_seed` perturbs the inputs by options().augment, window i of the
-  // batch with Rng(augment_seed, i): the same for any thread count.
-  void fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm = nullptr, uint64_t augment_seed = 0) const;
+  // batch with Rng(augment_seed, first + i): the same for any thread count, and for any
+  // split of a batch into parts filled apart (`first`: the part's first position in the
+  // whole batch).
+  void fill(const int64_t* idx, int64_t n, Batch& b, const NormStats* norm = nullptr, uint64_t augment_seed = 0,
+            int64_t first = 0) const;
   // The same for windows given by clip and first raw frame (any start, not only those on
   // the stride; e.g. the windows before a batch's, for a rollout).
   void fill_refs(const WindowRef* refs, int64_t n, Batch& b, const NormStats* norm = nullptr,
-                 uint64_t augment_seed = 0) const;
+                 uint64_t augment_seed = 0, int64_t first = 0) const;
   // Mean and std of the inputs over up to max_windows windows drawn with `seed`.
   NormStats compute_stats(int64_t max_windows = 20000, uint64_t seed = 0) const;
 
@@ -131,6 +134,15 @@ class BatchSampler {
                bool drop_last = true);
   // Fills the next batch; starts a new epoch when the current one is exhausted.
   void next(Batch& b, const NormStats* norm = nullptr);
+  // The next batch's windows and augmentation seed without filling it (next() is draw()
+  // then fill(d, 0, its size)); a data-parallel step fills only its chunks of it.
+  struct BatchDraw {
+    std::vector<int64_t> indices;
+    uint64_t augment_seed = 0;
+  };
+  BatchDraw draw();
+  // Windows [first, first + n) of a drawn batch, augmented as in the whole batch.
+  void fill(const BatchDraw& d, int64_t first, int64_t n, Batch& b, const NormStats* norm = nullptr) const;
   // Advances past n batches without filling them (resuming a run at step n).
   void skip(int64_t n) { order_.skip(n); }
   int64_t epoch() const { return order_.epoch(); }

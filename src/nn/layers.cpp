@@ -36,9 +36,41 @@ BatchNorm1d::BatchNorm1d(const BatchNorm1dOptions& o) : Module("BatchNorm1d"), o
 }
 
 Tensor BatchNorm1d::forward(const Tensor& x) {
+  if (is_training() && defer) {
+    // momentum 1: the op leaves exactly this batch's mean and unbiased variance in them.
+    Tensor mean = Tensor::zeros({options.channels}, running_mean.dtype());
+    Tensor var = Tensor::ones({options.channels}, running_var.dtype());
+    Tensor y = ops::batch_norm(x, weight, bias, mean, var, true, 1.0, options.eps);
+    deferred.push_back(double(x.numel() / options.channels));  // values per channel
+    for (int64_t c = 0; c < options.channels; ++c) deferred.push_back(mean.get(c));
+    for (int64_t c = 0; c < options.channels; ++c) deferred.push_back(var.get(c));
+    return y;
+  }
   if (is_training()) num_batches_tracked.set(0, num_batches_tracked.get(0) + 1);
   return ops::batch_norm(x, weight, bias, running_mean, running_var, is_training(), options.momentum,
                          options.eps);
+}
+
+void BatchNorm1d::update_running_from_chunks(const double* rows, int64_t K, size_t stride) {
+  DIVA_CHECK(K >= 1, "BatchNorm1d::update_running_from_chunks: no chunk");
+  const int64_t C = options.channels;
+  const double m = options.momentum, n = rows[0], Kd = double(K);
+  for (int64_t c = 0; c < C; ++c) {
+    auto mean_of = [&](int64_t k) { return rows[size_t(k) * stride + 1 + size_t(c)]; };
+    auto var_of = [&](int64_t k) { return rows[size_t(k) * stride + 1 + size_t(C + c)]; };
+    double mu = 0;
+    for (int64_t k = 0; k < K; ++k) mu += mean_of(k);
+    mu /= Kd;
+    double v = 0;  // the batch's biased variance: the chunks' (biased) plus their means' spread
+    for (int64_t k = 0; k < K; ++k) {
+      const double d = mean_of(k) - mu;
+      v += var_of(k) * (n - 1) / n + d * d;
+    }
+    v /= Kd;
+    running_mean.set(c, (1 - m) * running_mean.get(c) + m * mu);
+    running_var.set(c, (1 - m) * running_var.get(c) + m * v * (Kd * n) / (Kd * n - 1));
+  }
+  num_batches_tracked.set(0, num_batches_tracked.get(0) + 1);
 }
 
 Tensor Dropout::forward(const Tensor& x, Rng* rng) const {

@@ -1,6 +1,8 @@
 #pragma once
 // Basic layers as Modules, each with an options struct and PyTorch's parameter names and
 // default initialisation, so PyTorch state dicts map onto ours name for name.
+#include <vector>
+
 #include "nn/module.h"
 
 namespace diva::nn {
@@ -42,6 +44,18 @@ class BatchNorm1d : public Module {
  public:
   explicit BatchNorm1d(const BatchNorm1dOptions& o);
   Tensor forward(const Tensor& x);
+  // A step over several chunks of a batch (train.chunk): with `defer` set, each training
+  // forward normalises by its own chunk's statistics (ghost batch norm) and, instead of
+  // updating the running ones, appends to `deferred` the count of values per channel, then
+  // the chunk's mean and unbiased variance (C values each, as the update would use them);
+  // the step gathers every chunk's and updates the running statistics once, as one
+  // forward over the whole batch would.
+  bool defer = false;
+  std::vector<double> deferred;
+  // The one running-statistics update of a batch from its K equal chunks' deferred rows
+  // (row k at rows + k stride: n, C means, C variances): running = (1 - momentum) running
+  // + momentum x the batch's mean and unbiased variance, and one more tracked batch.
+  void update_running_from_chunks(const double* rows, int64_t K, size_t stride);
   Tensor weight, bias, running_mean, running_var, num_batches_tracked;
   BatchNorm1dOptions options;
 };

@@ -69,7 +69,12 @@ struct TrainLoopConfig {
   int64_t steps = 60000;       // §3.8
   int64_t batch = 256;         // §3.8
   uint64_t seed = 1;
-  int threads = 0;             // 0: OMP_NUM_THREADS / all cores
+  int threads = 0;             // 0: OMP_NUM_THREADS / all cores (over the ranks of a node)
+  // Windows per gradient chunk: the batch's forward and backward run chunk by chunk, each
+  // with its own noise and BatchNorm statistics, and the gradients are summed in a fixed
+  // tree, so that any number of ranks gives the same weights (train/dist.h). 0: the whole
+  // batch at once (one process only).
+  int64_t chunk = 0;
   int64_t log_every = 50;
   int64_t val_every = 1000;
   int64_t checkpoint_every = 1000;

@@ -115,7 +115,19 @@ std::vector<Key> make_keys() {
       Key::integer("train.steps", FIELD(train.steps), 1, kI64Max, "optimizer steps (§3.8)"),
       Key::integer("train.batch", FIELD(train.batch), 1, kI64Max, "windows per step (§3.8)"),
       Key::integer("train.seed", FIELD(train.seed), 0, kI64Max, "seeds weights, data order, CVAE noise and dropout"),
-      Key::integer("train.threads", FIELD(train.threads), 0, kIntMax, "threads; 0 = OMP_NUM_THREADS or all cores"),
+      Key::integer("train.threads", FIELD(train.threads), 0, kIntMax,
+                   "threads (per rank); 0 = OMP_NUM_THREADS or all cores (shared by the ranks of a node)"),
+      with_rule(Key::integer("train.chunk", FIELD(train.chunk), 0, kI64Max,
+                             "windows per gradient chunk: the step runs chunk by chunk (BatchNorm over each chunk, "
+                             "noise per chunk) and sums the gradients in a fixed tree, the same for any number of "
+                             "MPI ranks; needed under mpirun. 0 = the whole batch at once"),
+                "0, or a divisor of train.batch that leaves a power of two of chunks",
+                [](const TrainConfig& c) {
+                  if (c.train.chunk == 0) return true;
+                  if (c.train.batch % c.train.chunk != 0) return false;
+                  const int64_t k = c.train.batch / c.train.chunk;
+                  return (k & (k - 1)) == 0;
+                }),
       Key::integer("train.log_every", FIELD(train.log_every), 1, kI64Max,
                    "console line with every term every N steps (the CSV gets every step)"),
       Key::integer("train.val_every", FIELD(train.val_every), 1, kI64Max,

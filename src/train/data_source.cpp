@@ -84,6 +84,12 @@ void DataSource::start_at(int64_t step) {
 
 void DataSource::next(data::Batch& b) { sampler_->next(b); }
 
+data::BatchSampler::BatchDraw DataSource::draw() { return sampler_->draw(); }
+
+void DataSource::fill(const data::BatchSampler::BatchDraw& d, int64_t first, int64_t n, data::Batch& b) const {
+  sampler_->fill(d, first, n, b);
+}
+
 nn::Tensor DataSource::offsets(const data::Batch& b) const {
   nn::Tensor t = nn::Tensor::empty({b.size, model::kNumSegments, 3});
   for (int64_t i = 0; i < b.size; ++i) {

@@ -42,6 +42,10 @@ class DataSource {
   void start_at(int64_t step);
   // The next training batch (augmented when [augment] asks for it).
   void next(data::Batch& b);
+  // The same in two parts, for a step over chunks (train.chunk): the next batch's windows,
+  // then windows [first, first + n) of it, filled as next() fills them.
+  data::BatchSampler::BatchDraw draw();
+  void fill(const data::BatchSampler::BatchDraw& d, int64_t first, int64_t n, data::Batch& b) const;
   // (B, 23, 3): the skeleton of each window's clip, for the loss's forward kinematics.
   nn::Tensor offsets(const data::Batch& b) const;
 

@@ -1,5 +1,6 @@
 #include "train/train_step.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <sstream>
@@ -91,25 +92,40 @@ void TrainStep::diverged(int64_t step, const std::string& what) const {
             std::filesystem::exists(last_checkpoint_) ? ": " + last_checkpoint_ : std::string(" (none written yet)"));
 }
 
-StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t step) {
-  model::FModelInputs in = training_inputs(batch, cfg_, noise_);
-  const double p_roll = cfg_.cvae.rollout_prob(step);
-  if (p_roll > 0) {
-    std::vector<int64_t> chosen;
-    for (int64_t i = 0; i < batch.size; ++i)
-      if (noise_.uniform() < p_roll) chosen.push_back(i);
-    if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise_);
-    net_.train();
-  }
-  const model::LossTargets tg = training_targets(batch, in, offsets);
+namespace {
 
-  adam_.zero_grad();
-  const model::FModelOut fo = net_.forward(in, &noise_);
-  auto is = [](double x) {
-    std::ostringstream s;
-    s << " is " << x;
-    return s.str();
-  };
+std::string is(double x) {
+  std::ostringstream s;
+  s << " is " << x;
+  return s.str();
+}
+
+// Every BatchNorm1d of a module tree, in registration order.
+void batch_norms(nn::Module& m, std::vector<nn::BatchNorm1d*>& out) {
+  if (auto* bn = dynamic_cast<nn::BatchNorm1d*>(&m)) out.push_back(bn);
+  for (const auto& [name, child] : m.named_children()) batch_norms(*child, out);
+}
+
+bool power_of_two(int64_t v) { return v > 0 && (v & (v - 1)) == 0; }
+
+}  // namespace
+
+ChunkShare ChunkShare::of(const TrainConfig& cfg, const dist::World& world) {
+  ChunkShare s;
+  const int64_t B = cfg.train.batch, C = cfg.train.chunk, N = world.size();
+  DIVA_CHECK(C > 0, "train.chunk is 0: a run over ", N, " MPI ranks needs train.chunk > 0 (windows per gradient chunk)");
+  DIVA_CHECK(B % C == 0 && power_of_two(B / C), "train.chunk = ", C, " must divide train.batch = ", B,
+             " into a power of two of chunks");
+  s.chunk = C;
+  s.chunks = B / C;
+  DIVA_CHECK(power_of_two(N) && s.chunks % N == 0, "a run over ", N, " MPI ranks: the ranks must be a power of two that divides the ",
+             s.chunks, " chunks of a batch (train.batch ", B, " / train.chunk ", C, ")");
+  s.count = s.chunks / N;
+  s.first = world.rank() * s.count;
+  return s;
+}
+
+void TrainStep::check_outputs(const model::FModelOut& fo, int64_t step) const {
   // Outputs first: a non-finite probability would otherwise fail inside the BCE check.
   for (const auto& [term, t] : {std::pair{"contact_proj", fo.proj.contact}, {"contact_traj", fo.traj.contact},
                                 {"contact_blend", fo.contact}, {"full", fo.full}, {"upper_proj", fo.proj.upper},
@@ -120,14 +136,9 @@ StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t ste
     for (int64_t i = 0; i < t.numel(); ++i)
       if (!std::isfinite(d[i])) diverged(step, std::string("the network output feeding loss term '") + term + "'" + is(d[i]));
   }
-  const model::LossTerms L = model::fmodel_loss(fo, tg, cfg_.loss);
-  StepResult r;
-  for (const auto& [n, v] : L.terms) {
-    const double x = v.item();
-    if (!std::isfinite(x)) diverged(step, "loss term '" + n + "'" + is(x));
-    r.terms.emplace_back(n, x);
-  }
-  nn::backward(L.total);
+}
+
+void TrainStep::update(StepResult& r, int64_t step) {
   const auto named = net_.named_parameters();
   r.grad_norm = cfg_.optim.clip_grad > 0 ? nn::clip_grad_norm(named, cfg_.optim.clip_grad) : nn::grad_norm(named);
   if (!std::isfinite(r.grad_norm)) {
@@ -142,7 +153,171 @@ StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t ste
   r.lr = sched_.at(step);
   adam_.set_lr(r.lr);
   adam_.step();
+}
+
+StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t step) {
+  model::FModelInputs in = training_inputs(batch, cfg_, noise_);
+  const double p_roll = cfg_.cvae.rollout_prob(step);
+  if (p_roll > 0) {
+    std::vector<int64_t> chosen;
+    for (int64_t i = 0; i < batch.size; ++i)
+      if (noise_.uniform() < p_roll) chosen.push_back(i);
+    if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise_);
+    net_.train();
+  }
+  const model::LossTargets tg = training_targets(batch, in, offsets);
+
+  adam_.zero_grad();
+  const model::FModelOut fo = net_.forward(in, &noise_);
+  check_outputs(fo, step);
+  const model::LossTerms L = model::fmodel_loss(fo, tg, cfg_.loss);
+  StepResult r;
+  for (const auto& [n, v] : L.terms) {
+    const double x = v.item();
+    if (!std::isfinite(x)) diverged(step, "loss term '" + n + "'" + is(x));
+    r.terms.emplace_back(n, x);
+  }
+  nn::backward(L.total);
+  update(r, step);
   r.total = L.total.item();
+  return r;
+}
+
+// Per chunk: its inputs, noise and rollout, the forward (BatchNorm on the chunk's own
+// statistics, kept for later), Eq. 1 on the chunk (the mean over its windows) and the
+// backward; the gradient goes into a TreeSum. Then, across the ranks: the gradient sums
+// (tree_allreduce) and one row per chunk of loss terms and BatchNorm statistics
+// (allgather, combined in chunk order). The batch's gradient is the mean of the chunks'
+// (the loss of Eq. 1 is a mean over windows, all chunks have the same size).
+StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dist::World& world) {
+  const ChunkShare share = ChunkShare::of(cfg_, world);
+  const auto named = net_.named_parameters();
+  int64_t P = 0;
+  for (const auto& [n, p] : named) {
+    DIVA_CHECK(p.dtype() == nn::DType::F32, "run_chunked: parameter '", n, "' is not float32");
+    P += p.numel();
+  }
+  std::vector<nn::BatchNorm1d*> bns;
+  batch_norms(net_, bns);
+  struct Deferral {  // the BatchNorms defer their running statistics for this step only
+    explicit Deferral(const std::vector<nn::BatchNorm1d*>& b) : bns(b) { set(true); }
+    ~Deferral() { set(false); }
+    void set(bool on) {
+      for (nn::BatchNorm1d* bn : bns) {
+        bn->defer = on;
+        bn->deferred.clear();
+      }
+    }
+    const std::vector<nn::BatchNorm1d*>& bns;
+  } deferral(bns);
+  // Every rank draws the same base from the run's stream: chunk k's noise is the same on
+  // whichever rank computes it, and the stream (saved in checkpoints) moves on by one.
+  const uint64_t base = noise_.next_u64();
+  const double p_roll = cfg_.cvae.rollout_prob(step);
+  dist::TreeSum grads(P);
+  std::vector<float> flat(static_cast<size_t>(P));
+  std::vector<char> has_grad(named.size(), 0);
+  std::vector<double> rows;  // per local chunk: its terms, then each BatchNorm's mean and var
+  std::vector<std::string> names;
+  data::Batch batch;
+  Tensor offsets;
+  for (int64_t c = 0; c < share.count; ++c) {
+    const int64_t k = share.first + c;
+    nn::Rng noise(base ^ (0x9E3779B97F4A7C15ull * uint64_t(k + 1)));
+    fill(k * share.chunk, share.chunk, batch, offsets);
+    model::FModelInputs in = training_inputs(batch, cfg_, noise);
+    if (p_roll > 0) {
+      std::vector<int64_t> chosen;
+      for (int64_t i = 0; i < batch.size; ++i)
+        if (noise.uniform() < p_roll) chosen.push_back(i);
+      if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise);
+      net_.train();
+    }
+    const model::LossTargets tg = training_targets(batch, in, offsets);
+    adam_.zero_grad();
+    const model::FModelOut fo = net_.forward(in, &noise);
+    check_outputs(fo, step);
+    const model::LossTerms L = model::fmodel_loss(fo, tg, cfg_.loss);
+    names.clear();
+    for (const auto& [n, v] : L.terms) {
+      const double x = v.item();
+      if (!std::isfinite(x)) diverged(step, "loss term '" + n + "' of chunk " + std::to_string(k) + is(x));
+      names.push_back(n);
+      rows.push_back(x);
+    }
+    rows.push_back(L.total.item());
+    nn::backward(L.total);
+    int64_t o = 0;
+    for (size_t i = 0; i < named.size(); ++i) {
+      const Tensor& p = named[i].second;
+      const Tensor g = p.grad();
+      if (g.defined()) {
+        has_grad[i] = 1;
+        std::copy_n(g.data<float>(), p.numel(), flat.data() + o);
+      } else {
+        std::fill_n(flat.data() + o, p.numel(), 0.f);
+      }
+      o += p.numel();
+    }
+    grads.push(flat.data());
+  }
+  // One row per chunk: its loss terms and total, then each BatchNorm's statistics.
+  const size_t nterms = names.size() + 1;
+  std::vector<size_t> width;
+  size_t bn_total = 0;
+  for (nn::BatchNorm1d* bn : bns) {
+    const size_t w = size_t(2 * bn->options.channels + 1);
+    DIVA_CHECK(bn->deferred.empty() || bn->deferred.size() == w * size_t(share.count), "run_chunked: a BatchNorm ran ",
+               double(bn->deferred.size()) / double(w), " times in ", share.count, " chunks");
+    width.push_back(bn->deferred.empty() ? 0 : w);
+    bn_total += width.back();
+  }
+  std::vector<double> local;
+  for (int64_t c = 0; c < share.count; ++c) {
+    local.insert(local.end(), rows.begin() + long(size_t(c) * nterms), rows.begin() + long(size_t(c + 1) * nterms));
+    for (size_t b = 0; b < bns.size(); ++b)
+      local.insert(local.end(), bns[b]->deferred.begin() + long(size_t(c) * width[b]),
+                   bns[b]->deferred.begin() + long(size_t(c + 1) * width[b]));
+  }
+  deferral.set(false);
+  std::vector<float> sum = grads.take();
+  world.tree_allreduce(sum.data(), P);
+  const std::vector<double> all = world.allgather(local.data(), int64_t(local.size()));
+  const size_t row = nterms + bn_total;
+  const double K = double(share.chunks);
+
+  StepResult r;
+  for (size_t t = 0; t < nterms; ++t) {
+    double v = 0;
+    for (int64_t k = 0; k < share.chunks; ++k) v += all[size_t(k) * row + t];
+    if (t + 1 < nterms)
+      r.terms.emplace_back(names[t], v / K);
+    else
+      r.total = v / K;
+  }
+  // BatchNorm: one running-statistics update from every chunk's statistics.
+  size_t col = nterms;
+  for (size_t b = 0; b < bns.size(); ++b) {
+    if (width[b] == 0) continue;
+    bns[b]->update_running_from_chunks(all.data() + col, share.chunks, row);
+    col += width[b];
+  }
+  // The mean gradient of the chunks, where any chunk had one (a structural property).
+  const float scale = float(1.0 / K);  // K a power of two: exact
+  int64_t o = 0;
+  for (size_t i = 0; i < named.size(); ++i) {
+    const Tensor& p = named[i].second;
+    if (has_grad[i]) {
+      Tensor g = Tensor::empty(p.shape());
+      float* d = g.data<float>();
+      for (int64_t j = 0; j < p.numel(); ++j) d[j] = sum[size_t(o + j)] * scale;
+      Tensor pp = p;
+      pp.set_grad(g);
+    }
+    o += p.numel();
+  }
+  update(r, step);
+  r.comm_seconds = world.take_comm_seconds();
   return r;
 }
 

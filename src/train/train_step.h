@@ -5,6 +5,7 @@
 // checkpoints): every draw of a step comes from it, in a fixed order, so the same seed
 // gives the same steps.
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -12,8 +13,10 @@
 #include "data/windows.h"
 #include "model/loss.h"
 #include "model/networks.h"
+#include "nn/layers.h"
 #include "nn/optim.h"
 #include "train/config.h"
+#include "train/dist.h"
 
 namespace diva::train {
 
@@ -29,7 +32,21 @@ model::LossTargets training_targets(const data::Batch& b, const model::FModelInp
 struct StepResult {
   double lr = 0, total = 0, grad_norm = 0;  // grad_norm: before clipping
   std::vector<std::pair<std::string, double>> terms;  // Eq. 1's unweighted terms, in order
+  double comm_seconds = 0;  // in the ranks' collectives (a chunked step over MPI)
 };
+
+// The chunks of each batch this process computes (train.chunk > 0): chunk k is windows
+// [k chunk, (k + 1) chunk) of the batch; rank r of N has chunks [first, first + count).
+struct ChunkShare {
+  int64_t chunk = 0, chunks = 1, first = 0, count = 1;
+  // train.batch / train.chunk chunks over `world`'s ranks: a power of two of chunks (the
+  // config's rule) over a power of two of ranks that divides it.
+  static ChunkShare of(const TrainConfig& cfg, const dist::World& world);
+};
+
+// Fills `b` with windows [first, first + n) of the step's batch and `offsets` with their
+// skeletons (DataSource::fill, DataSource::offsets).
+using ChunkFill = std::function<void(int64_t first, int64_t n, data::Batch& b, nn::Tensor& offsets)>;
 
 class TrainStep {
  public:
@@ -44,12 +61,22 @@ class TrainStep {
   // previous lower body of the windows it picks. A non-finite network output, loss term
   // or gradient stops with an error naming it and the last good checkpoint.
   StepResult run(data::Batch& batch, const nn::Tensor& offsets, int64_t step);
+  // The same update over chunks (train.chunk > 0): this process runs its share of the
+  // batch's chunks, each filled by `fill`, with its own noise stream (from the run's,
+  // keyed by the step and the chunk index) and its own BatchNorm statistics; the chunks'
+  // gradients, loss terms and BatchNorm statistics of every rank are combined in the fixed
+  // order of dist::World, so the update is bitwise the same for any number of ranks.
+  StepResult run_chunked(const ChunkFill& fill, int64_t step, const dist::World& world);
 
   nn::Adam& adam() { return adam_; }
   const nn::LrSchedule& schedule() const { return sched_; }
 
  private:
   [[noreturn]] void diverged(int64_t step, const std::string& what) const;
+  // Stops the step when an output feeding the loss or a loss term is not finite.
+  void check_outputs(const model::FModelOut& fo, int64_t step) const;
+  // Clipping, the schedule's rate and Adam on the gradients now in the parameters.
+  void update(StepResult& r, int64_t step);
   model::FModel& net_;
   const data::WindowDataset& windows_;
   TrainConfig cfg_;

@@ -6,6 +6,7 @@
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 
 #include "data/online.h"
 #include "model/networks.h"
@@ -97,17 +98,38 @@ void install_stop_handlers() {
 void request_stop() { g_stop.store(true); }
 bool stop_requested() { return g_stop.load(); }
 
+namespace {
+
+// Threads per process: train.threads, or (0) the cores shared by the ranks of this node.
+int threads_per_rank(const TrainConfig& cfg, const dist::World* world) {
+  if (cfg.train.threads > 0 || !world || !world->distributed()) return cfg.train.threads;
+  const int cores = nn::num_threads();
+  return std::max(1, cores / std::max(1, world->local_size()));
+}
+
+}  // namespace
+
 // The parts in order: data, model and noise stream, the step (with Adam), where the run
 // starts, then the checkpoint policy, the logs and the validation; each step is run, logged,
-// validated and checkpointed as they say.
+// validated and checkpointed as they say. In a data-parallel run every rank has all of
+// them but the outputs: rank 0 alone makes the data, logs, validates and checkpoints.
 TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
-  const LogFn log = opt.log ? opt.log : print_line;
+  const dist::World one(false);
+  const dist::World& world = opt.world ? *opt.world : one;
+  const bool lead = world.rank() == 0, chunked = cfg.train.chunk > 0;
+  const LogFn log = !lead ? LogFn([](const std::string&) {}) : opt.log ? opt.log : LogFn(print_line);
   g_stop.store(false);
   cfg.validate();
-  nn::set_num_threads(cfg.train.threads);
+  nn::set_num_threads(threads_per_rank(cfg, &world));
   TrainSummary sum;
-  fs::create_directories(cfg.train.out_dir);
-  remove_stale_saves({last_checkpoint_path(cfg), best_checkpoint_path(cfg)}, log);
+  sum.ranks = world.size();
+  if (world.distributed()) (void)ChunkShare::of(cfg, world);  // a clear error before any work
+  if (lead) {
+    fs::create_directories(cfg.train.out_dir);
+    remove_stale_saves({last_checkpoint_path(cfg), best_checkpoint_path(cfg)}, log);
+    ensure_dataset(cfg.data, log);  // generated once, by rank 0
+  }
+  world.barrier();
   DataSource data(cfg, log);
   sum.data_dir = data.dir();
 
@@ -124,47 +146,70 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     start.mean_pose = data.mean_pose();
   }
   log("model: " + nn::blas_info() + "\n" + net.summary(2));
+  if (world.distributed())
+    log("data parallel: " + std::to_string(world.size()) + " ranks (" + dist::World::library() + "), " +
+        std::to_string(nn::num_threads()) + " threads each, " + std::to_string(cfg.train.batch / cfg.train.chunk) +
+        " chunks of " + std::to_string(cfg.train.chunk) + " windows per batch");
   data.start_at(start.step);
   CheckpointPolicy checkpoints(cfg, net, stepper.adam(), noise, start, data.windows().fps());
-  TrainLog tlog(cfg, start.step, start.seconds, log, opt.progress);
+  std::optional<TrainLog> tlog;
+  if (lead) tlog.emplace(cfg, start.step, start.seconds, log, opt.progress);
   const ValidationHook validation(cfg, data.val_clips(), start.mean_pose);
 
   data::Batch batch;
+  data::BatchSampler::BatchDraw draw;
+  const ChunkFill fill = [&](int64_t first, int64_t n, data::Batch& b, Tensor& offsets) {
+    data.fill(draw, first, n, b);
+    offsets = data.offsets(b);
+  };
   int64_t step = sum.start_step = start.step;
   net.train();
   while (step < cfg.train.steps) {
-    if (g_stop.load() || (opt.stop_after >= 0 && step - sum.start_step >= opt.stop_after)) {
+    bool stop = g_stop.load() || (opt.stop_after >= 0 && step - sum.start_step >= opt.stop_after);
+    if (world.distributed()) stop = world.max(stop ? 1 : 0) != 0;  // a signal to any rank stops them all
+    if (stop) {
       sum.interrupted = true;
       break;
     }
-    data.next(batch);
-    const StepResult r = stepper.run(batch, data.offsets(batch), step);
+    StepResult r;
+    if (chunked) {
+      draw = data.draw();
+      r = stepper.run_chunked(fill, step, world);
+    } else {
+      data.next(batch);
+      r = stepper.run(batch, data.offsets(batch), step);
+    }
     ++step;
     sum.losses.push_back(r.total);
-    tlog.step(step, r);
+    sum.comm_seconds += r.comm_seconds;
+    if (!lead) continue;
+    tlog->step(step, r);
     if (validation.due(step)) {
       const Validation v = validation.run(net);
-      tlog.exclude(v.seconds);
-      tlog.validation(step, v.val, v.baseline);
+      tlog->exclude(v.seconds);
+      tlog->validation(step, v.val, v.baseline);
       sum.has_val = true;
       sum.val = v.val;
       sum.baseline = v.baseline;
-      if (checkpoints.after_validation(step, v.val.mjpe, tlog.seconds())) {
+      if (checkpoints.after_validation(step, v.val.mjpe, tlog->seconds())) {
         sum.best_val = v.val;
         sum.best_checkpoint = checkpoints.best_path();
       }
     }
-    if (checkpoints.after_step(step, tlog.seconds())) sum.last_checkpoint = checkpoints.last_path();
+    if (checkpoints.after_step(step, tlog->seconds())) sum.last_checkpoint = checkpoints.last_path();
   }
-  if (sum.interrupted) {
-    checkpoints.write_last(step, tlog.seconds());
+  if (sum.interrupted && lead) {
+    checkpoints.write_last(step, tlog->seconds());
     sum.last_checkpoint = checkpoints.last_path();
     log("stopped at step " + std::to_string(step) + "; checkpoint written: " + sum.last_checkpoint +
         " (continue with --resume " + sum.last_checkpoint + ")");
   }
-  sum.term_names = tlog.term_names();
-  sum.first_terms = tlog.first_terms();
-  sum.last_terms = tlog.last_terms();
+  world.barrier();  // the checkpoint is complete before any rank returns
+  if (lead) {
+    sum.term_names = tlog->term_names();
+    sum.first_terms = tlog->first_terms();
+    sum.last_terms = tlog->last_terms();
+  }
   sum.end_step = step;
   return sum;
 }

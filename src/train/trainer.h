@@ -14,11 +14,16 @@
 #include "data/windows.h"
 #include "train/config.h"
 #include "train/data_source.h"
+#include "train/dist.h"
 #include "train/metrics.h"
 
 namespace diva::train {
 
 struct TrainerOptions {
+  // The ranks of a data-parallel run (mpirun; train/dist.h); nullptr: this process alone.
+  // Every rank runs train_fmodel with the same config; rank 0 alone logs, validates and
+  // writes the checkpoints and the logs.
+  const dist::World* world = nullptr;
   std::string resume;       // checkpoint to resume from; empty: start fresh
   int64_t stop_after = -1;  // stop (with a checkpoint, like Ctrl-C) after this many steps
   std::function<void(const std::string&)> log;  // one line per call; default: stdout
@@ -34,6 +39,8 @@ struct TrainSummary {
   bool has_val = false;
   Metrics val, best_val, baseline;
   std::string last_checkpoint, best_checkpoint, data_dir;
+  int ranks = 1;
+  double comm_seconds = 0;  // in the ranks' collectives, this process's steps together
 };
 
 TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt = {});

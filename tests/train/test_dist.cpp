@@ -1,0 +1,176 @@
+// The single-process parts of data-parallel training (issue 16): the fixed summation
+// tree, the chunk shares, BatchNorm over chunks, and a chunked run's determinism and
+// resume. The multi-rank checks (bitwise equality for 1, 2 and 4 ranks, resume across
+// rank counts, a signal to one rank, a killed rank) run under mpirun:
+// scripts/mpi_check.sh, ctest mpi_*.
+#include <catch2/catch.hpp>
+
+#include <filesystem>
+
+#include "nn/layers.h"
+#include "nn/ops/norm.h"
+#include "nn/ops/shape.h"
+#include "support/helpers.h"
+#include "train/dist.h"
+#include "train/train_step.h"
+#include "train/trainer.h"
+#include "train_helpers.h"
+
+using diva::test::ci_config;
+using diva::test::error_of;
+using diva::test::tmp_dir;
+
+using namespace diva;
+using namespace diva::train;
+
+namespace {
+
+std::vector<float> random_vector(int64_t n, nn::Rng& rng) {
+  std::vector<float> v(static_cast<size_t>(n));
+  for (float& x : v) x = float(rng.normal() * std::pow(10.0, rng.uniform(-3, 3)));
+  return v;
+}
+
+TrainerOptions quiet() {
+  TrainerOptions o;
+  o.log = [](const std::string&) {};
+  o.progress = false;
+  return o;
+}
+
+}  // namespace
+
+TEST_CASE("dist: TreeSum is the complete binary tree over its pushes, bitwise", "[dist]") {
+  nn::Rng rng(3);
+  const int64_t n = 257;
+  std::vector<std::vector<float>> v;
+  for (int i = 0; i < 8; ++i) v.push_back(random_vector(n, rng));
+  dist::TreeSum t(n);
+  for (const auto& x : v) t.push(x.data());
+  const std::vector<float> got = t.take();
+  int64_t differs_from_sequential = 0;
+  for (int64_t j = 0; j < n; ++j) {
+    auto at = [&](int i) { return v[size_t(i)][size_t(j)]; };
+    const float want = ((at(0) + at(1)) + (at(2) + at(3))) + ((at(4) + at(5)) + (at(6) + at(7)));
+    REQUIRE(got[size_t(j)] == want);
+    float seq = 0;
+    for (int i = 0; i < 8; ++i) seq += at(i);
+    differs_from_sequential += seq != want;
+  }
+  // The association matters (values over six decades): the test would see another tree.
+  CHECK(differs_from_sequential > 0);
+  // Two subtrees of four, summed apart and then together, give the same: what the ranks do.
+  dist::TreeSum a(n), b(n);
+  for (int i = 0; i < 4; ++i) a.push(v[size_t(i)].data());
+  for (int i = 4; i < 8; ++i) b.push(v[size_t(i)].data());
+  const std::vector<float> sa = a.take(), sb = b.take();
+  for (int64_t j = 0; j < n; ++j) REQUIRE(sa[size_t(j)] + sb[size_t(j)] == got[size_t(j)]);
+  // A count that is not a power of two has no complete tree.
+  dist::TreeSum c(n);
+  for (int i = 0; i < 3; ++i) c.push(v[size_t(i)].data());
+  CHECK(error_of([&] { c.take(); }).find("3 vectors pushed") != std::string::npos);
+}
+
+TEST_CASE("dist: a world of one process", "[dist]") {
+  const dist::World w(false);
+  CHECK(w.rank() == 0);
+  CHECK(w.size() == 1);
+  CHECK_FALSE(w.distributed());
+  std::vector<float> x = {1.5f, -2.f, 3.f};
+  w.tree_allreduce(x.data(), 3);
+  CHECK(x == std::vector<float>{1.5f, -2.f, 3.f});
+  const double d[2] = {4, 5};
+  CHECK(w.allgather(d, 2) == std::vector<double>{4, 5});
+  CHECK(w.max(7) == 7);
+  CHECK(error_of([&] { w.abort("x"); }).find("outside an MPI job") != std::string::npos);
+}
+
+TEST_CASE("dist: the chunks of a batch and the config's rule for train.chunk", "[dist]") {
+  const dist::World w(false);
+  TrainConfig cfg = ci_config(tmp_dir("dist_share"));
+  cfg.train.batch = 16;
+  cfg.train.chunk = 4;
+  const ChunkShare s = ChunkShare::of(cfg, w);
+  CHECK(s.chunk == 4);
+  CHECK(s.chunks == 4);
+  CHECK(s.first == 0);
+  CHECK(s.count == 4);
+  cfg.train.chunk = 0;
+  CHECK(error_of([&] { ChunkShare::of(cfg, w); }).find("train.chunk > 0") != std::string::npos);
+  for (int64_t bad : {3, 6}) {  // no divisor; 16 / 6 is not whole, 16 / 3 neither
+    cfg.train.chunk = bad;
+    CHECK(error_of([&] { cfg.validate(); }).find("0, or a divisor of train.batch that leaves a power of two of chunks, got " + std::to_string(bad)) !=
+          std::string::npos);
+  }
+  cfg.train.batch = 24;
+  cfg.train.chunk = 8;  // 3 chunks: not a power of two
+  CHECK(error_of([&] { cfg.validate(); }).find("train.chunk") != std::string::npos);
+}
+
+TEST_CASE("dist: BatchNorm over chunks: each chunk's statistics, one running update for the batch", "[dist]") {
+  const int64_t B = 8, C = 3, L = 5, K = 4;
+  nn::Rng rng(11);
+  nn::Tensor x = nn::randn({B, C, L}, rng);
+  for (int64_t i = 0; i < x.numel(); ++i) x.set(i, x.get(i) * (1 + i % 3) + double(i % 7) * 0.1);
+  nn::BatchNorm1d whole(nn::BatchNorm1dOptions{C}), chunked(nn::BatchNorm1dOptions{C});
+  whole.train();
+  chunked.train();
+  (void)whole.forward(x);
+  chunked.defer = true;
+  for (int64_t k = 0; k < K; ++k) {
+    const nn::Tensor part = nn::ops::slice(x, 0, k * (B / K), (k + 1) * (B / K));
+    const nn::Tensor y = chunked.forward(part);
+    // The chunk is normalised by its own statistics (ghost batch norm).
+    const nn::Tensor own = nn::ops::batch_norm(part, chunked.weight, chunked.bias, nn::Tensor(), nn::Tensor(), true);
+    for (int64_t i = 0; i < y.numel(); ++i) REQUIRE(y.get(i) == own.get(i));
+  }
+  // Deferred: the running statistics are untouched until the update.
+  CHECK(chunked.running_mean.get(0) == 0.0);
+  CHECK(chunked.num_batches_tracked.get(0) == 0.0);
+  REQUIRE(chunked.deferred.size() == size_t(K * (2 * C + 1)));
+  chunked.update_running_from_chunks(chunked.deferred.data(), K, size_t(2 * C + 1));
+  CHECK(chunked.num_batches_tracked.get(0) == whole.num_batches_tracked.get(0));
+  for (int64_t c = 0; c < C; ++c) {
+    CHECK(chunked.running_mean.get(c) == Approx(whole.running_mean.get(c)).epsilon(1e-5));
+    CHECK(chunked.running_var.get(c) == Approx(whole.running_var.get(c)).epsilon(1e-5));
+  }
+}
+
+TEST_CASE("dist: a chunked run is deterministic, resumes bitwise, and its loss falls", "[dist][trainer]") {
+  const std::string dir = tmp_dir("dist_chunked");
+  TrainConfig cfg = ci_config(dir);
+  cfg.train.chunk = 4;  // 4 chunks of the batch of 16
+  cfg.train.steps = 24;
+  cfg.train.val_every = 1000;
+  cfg.cvae.prev_rollout = 0.5;  // rollouts draw from each chunk's stream
+  cfg.augment.imu_noise = 0.5;  // augmentation keyed by the window's place in the batch
+  const TrainSummary full = train_fmodel(cfg, quiet());
+  REQUIRE(full.losses.size() == 24);
+  double first = 0, last = 0;
+  for (int i = 0; i < 4; ++i) first += full.losses[size_t(i)], last += full.losses[size_t(20 + i)];
+  CHECK(last < first);
+
+  TrainConfig again = cfg;
+  again.train.out_dir = dir + "/again";
+  const TrainSummary same = train_fmodel(again, quiet());
+  CHECK(same.losses == full.losses);
+
+  TrainConfig part = cfg;
+  part.train.out_dir = dir + "/part";
+  TrainerOptions o = quiet();
+  o.stop_after = 9;
+  REQUIRE(train_fmodel(part, o).losses.size() == 9);
+  TrainerOptions r = quiet();
+  r.resume = part.train.out_dir + "/last.h5";
+  const TrainSummary rest = train_fmodel(part, r);
+  REQUIRE(rest.losses.size() == 15);
+  for (size_t i = 0; i < 15; ++i) {
+    INFO("step " << 9 + i);
+    CHECK(rest.losses[i] == full.losses[9 + i]);
+  }
+  // A checkpoint of another chunk size is another trajectory: refused.
+  TrainConfig other = part;
+  other.train.chunk = 8;
+  other.train.steps = 30;
+  CHECK(error_of([&] { train_fmodel(other, r); }).find("gradient chunk") != std::string::npos);
+}

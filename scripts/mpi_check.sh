@@ -6,7 +6,8 @@
 #
 #   equal   the weights, buffers and Adam moments of 1 process and of mpirun -np 2 and 4 are
 #           bitwise the same (h5diff of /model and /optim), with scheduled sampling, dropout,
-#           the CVAE noise and tracker augmentation on
+#           the CVAE noise and tracker augmentation on, the gradients reduced after the
+#           backward or in buckets during it
 #   resume  a run stopped after 6 steps on 2 ranks and resumed on 1 (and on 4) ends with
 #           the uninterrupted run's weights
 #   signal  SIGINT to rank 1 alone: every rank stops at the same step, rank 0 writes the
@@ -91,11 +92,16 @@ train ref 0 $ref_steps
 for c in "${checks[@]}"; do
   case "$c" in
     equal)
-      train np2 2 $ref_steps
-      train np4 4 $ref_steps
+      # Gradients reduced after the backward (bucket_mb 0), in one bucket overlapping it
+      # (the default 4 MB holds the whole ci model), and in buckets of 2 kB (many).
+      train np2 2 $ref_steps --set train.bucket_mb=0
+      train np2o 2 $ref_steps
+      train np4 4 $ref_steps --set train.bucket_mb=0.002
       same ref np2
+      same ref np2o
       same ref np4
       grep -q "data parallel: 4 ranks" "$out/np4.log" || fail "np4: no 'data parallel: 4 ranks' line in its log"
+      grep -q "buckets of 0.002 MB during the backward" "$out/np4.log" || fail "np4: its log does not say it overlapped"
       ;;
     resume)
       train part 2 6

@@ -65,7 +65,9 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume, bool rep
   train::TrainSummary s = train::train_fmodel(cfg, opt);
   if (world.rank() != 0) return s.interrupted ? 130 : 0;  // rank 0 reports
   if (world.distributed())
-    std::printf("data parallel: %d ranks; %.2f s of the steps in collectives (rank 0)\n", world.size(), s.comm_seconds);
+    std::printf("data parallel: %d ranks; rank 0 spent %.2f s in collectives, %.2f s of it waited for (the rest "
+                "overlapped the backward)\n",
+                world.size(), s.comm_seconds, s.exposed_seconds);
   if (!s.term_names.empty() && !s.first_terms.empty()) {
     std::printf("\nloss terms, first vs last log window:\n");
     for (size_t i = 0; i < s.term_names.size(); ++i)

@@ -121,7 +121,7 @@ void BackwardCtx::add(int i, const Tensor& g) {
   tape_->accumulate(in_slots_[i], g, op_, node_index_, i);
 }
 
-void Tape::backward(const Tensor& loss) {
+void Tape::backward(const Tensor& loss, const std::function<void(const TensorImpl*)>& on_leaf_ready) {
   DIVA_CHECK(loss.defined() && loss.numel() == 1, "backward: the loss must be a single value, got ",
              loss.defined() ? loss.shape().str() : std::string("undefined"));
   TensorImpl* li = loss.impl();
@@ -131,38 +131,61 @@ void Tape::backward(const Tensor& loss) {
   Slot& ls = slots_[li->tape_slot];
   ls.grad = Tensor::ones(loss.shape(), loss.dtype());
   ls.owned = true;
-  for (size_t n = nodes_.size(); n-- > 0;) {
-    Node& node = nodes_[n];
-    Slot& out = slots_[node.out_slot];
-    if (!out.grad.defined()) continue;  // does not reach the loss
-    Tensor gout = out.grad;
-    BackwardCtx ctx;
-    ctx.tape_ = this;
-    ctx.gout_ = &gout;
-    ctx.in_slots_ = node.in_slots.data();
-    ctx.in_shapes_ = node.in_shapes.data();
-    ctx.n_in_ = int(node.in_slots.size());
-    ctx.op_ = node.op;
-    ctx.node_index_ = n;
-    try {
-      node.fn(ctx);
-    } catch (const Error& e) {
-      clear();
-      throw Error(std::string("in backward of ") + node.op + " #" + std::to_string(n) + ": " +
-                  e.what());
-    }
-    slots_[node.out_slot].grad = Tensor();  // free as we go
-    node.fn = nullptr;                      // drops saved activations
+  // A leaf's gradient is final once the walk has passed the first node that uses it.
+  std::vector<std::vector<int64_t>> ready_after;
+  std::vector<char> delivered;
+  if (on_leaf_ready) {
+    ready_after.resize(nodes_.size());
+    delivered.assign(slots_.size(), 0);
+    std::vector<char> seen(slots_.size(), 0);
+    for (size_t n = 0; n < nodes_.size(); ++n)
+      for (int64_t s : nodes_[n].in_slots)
+        if (s >= 0 && slots_[size_t(s)].leaf && !seen[size_t(s)]) {
+          seen[size_t(s)] = 1;
+          ready_after[n].push_back(s);
+        }
   }
-  for (Slot& s : slots_) {
-    if (!s.leaf || !s.grad.defined()) continue;
+  auto deliver = [&](Slot& s) {
+    if (!s.grad.defined()) return;
     TensorImpl* leaf = s.leaf.get();
     if (!leaf->grad.defined()) {
       leaf->grad = s.owned ? s.grad : s.grad.clone();
     } else {
       ops::add_(leaf->grad, s.grad);
     }
+  };
+  for (size_t n = nodes_.size(); n-- > 0;) {
+    Node& node = nodes_[n];
+    Slot& out = slots_[node.out_slot];
+    if (out.grad.defined()) {  // else it does not reach the loss
+      Tensor gout = out.grad;
+      BackwardCtx ctx;
+      ctx.tape_ = this;
+      ctx.gout_ = &gout;
+      ctx.in_slots_ = node.in_slots.data();
+      ctx.in_shapes_ = node.in_shapes.data();
+      ctx.n_in_ = int(node.in_slots.size());
+      ctx.op_ = node.op;
+      ctx.node_index_ = n;
+      try {
+        node.fn(ctx);
+      } catch (const Error& e) {
+        clear();
+        throw Error(std::string("in backward of ") + node.op + " #" + std::to_string(n) + ": " +
+                    e.what());
+      }
+      slots_[node.out_slot].grad = Tensor();  // free as we go
+    }
+    node.fn = nullptr;  // drops saved activations
+    if (!on_leaf_ready) continue;
+    for (int64_t s : ready_after[n]) {
+      deliver(slots_[size_t(s)]);
+      delivered[size_t(s)] = 1;
+      on_leaf_ready(slots_[size_t(s)].leaf.get());
+    }
   }
+  for (size_t i = 0; i < slots_.size(); ++i)
+    if (slots_[i].leaf && (delivered.empty() || !delivered[i])) deliver(slots_[i]);
   clear();
 }
 
@@ -183,6 +206,8 @@ std::string Tape::dump() const {
   return os.str();
 }
 
-void backward(const Tensor& loss) { Tape::current().backward(loss); }
+void backward(const Tensor& loss, const std::function<void(const TensorImpl*)>& on_leaf_ready) {
+  Tape::current().backward(loss, on_leaf_ready);
+}
 
 }  // namespace diva::nn

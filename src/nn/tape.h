@@ -55,7 +55,11 @@ class Tape {
   void record(const char* op, const std::vector<Tensor>& inputs, Tensor& out, BackwardFn fn);
 
   // Backpropagates from a one-element loss, fills leaf gradients, then clears the tape.
-  void backward(const Tensor& loss);
+  // on_leaf_ready (optional): called for each leaf as soon as its gradient is final (the
+  // walk has passed the first node that used it), with its Tensor::grad() already set
+  // (undefined when it does not reach the loss), while the walk goes on: what a
+  // data-parallel step reduces early, overlapping the rest of the backward (train/dist.h).
+  void backward(const Tensor& loss, const std::function<void(const TensorImpl*)>& on_leaf_ready = {});
   // Drops every node and gradient (also done by backward()).
   void clear();
 
@@ -104,7 +108,7 @@ class NoGrad {
   bool prev_;
 };
 
-// Convenience: Tape::current().backward(loss).
-void backward(const Tensor& loss);
+// Convenience: Tape::current().backward(loss, on_leaf_ready).
+void backward(const Tensor& loss, const std::function<void(const TensorImpl*)>& on_leaf_ready = {});
 
 }  // namespace diva::nn

@@ -75,6 +75,10 @@ struct TrainLoopConfig {
   // tree, so that any number of ranks gives the same weights (train/dist.h). 0: the whole
   // batch at once (one process only).
   int64_t chunk = 0;
+  // MB of gradients per bucket that a data-parallel step reduces while its last chunk's
+  // backward pass goes on; 0: the whole gradient after the backward. (The weights are
+  // the same either way.)
+  double bucket_mb = 4;
   int64_t log_every = 50;
   int64_t val_every = 1000;
   int64_t checkpoint_every = 1000;

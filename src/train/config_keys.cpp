@@ -128,6 +128,9 @@ std::vector<Key> make_keys() {
                   const int64_t k = c.train.batch / c.train.chunk;
                   return (k & (k - 1)) == 0;
                 }),
+      Key::number("train.bucket_mb", FIELD(train.bucket_mb), Range::at_least(0),
+                  "MB of gradients per bucket reduced across MPI ranks while the backward pass goes on "
+                  "(as PyTorch DDP); 0 = the whole gradient after it. The weights are the same either way"),
       Key::integer("train.log_every", FIELD(train.log_every), 1, kI64Max,
                    "console line with every term every N steps (the CSV gets every step)"),
       Key::integer("train.val_every", FIELD(train.val_every), 1, kI64Max,

@@ -1,6 +1,10 @@
 #include "train/dist.h"
 
 #include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
 #include <climits>
 #include <cstdio>
 #include <cstdlib>
@@ -61,9 +65,12 @@ std::string World::library() {
 World::World(bool join) {
   if (!join || !launched_by_mpi()) return;
 #ifdef DIVA_HAVE_MPI
+  // SERIALIZED: a Reducer's thread makes the calls while the backward pass runs; OpenMP's
+  // threads never call MPI.
   int provided = 0;
-  MPI_Init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided);  // OpenMP threads never call MPI
+  MPI_Init_thread(nullptr, nullptr, MPI_THREAD_SERIALIZED, &provided);
   joined_ = true;
+  overlap_ = provided >= MPI_THREAD_SERIALIZED;
   MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
   MPI_Comm_size(MPI_COMM_WORLD, &size_);
   MPI_Comm node;
@@ -192,12 +199,92 @@ void TreeSum::push(const float* v) {
   ++count_;
 }
 
+void TreeSum::finish_range(const float* last, int64_t lo, int64_t hi, float* out) const {
+  DIVA_CHECK(power_of_two(count_ + 1), "TreeSum: ", count_ + 1, " vectors; the complete tree needs a power of two");
+  DIVA_CHECK(0 <= lo && lo <= hi && hi <= n_, "TreeSum::finish_range: [", lo, ", ", hi, ") outside [0, ", n_, ")");
+  for (int64_t i = lo; i < hi; ++i) {
+    float carry = last[i];
+    for (const std::vector<float>& left : level_) carry = left[size_t(i)] + carry;  // every level is held
+    out[i] = carry;
+  }
+}
+
+void TreeSum::reset() {
+  level_.clear();
+  count_ = 0;
+}
+
 std::vector<float> TreeSum::take() {
   DIVA_CHECK(power_of_two(count_), "TreeSum: ", count_, " vectors pushed; the complete tree needs a power of two");
   std::vector<float> out = std::move(level_.back());
   level_.clear();
   count_ = 0;
   return out;
+}
+
+struct Reducer::State {
+  std::mutex m;
+  std::condition_variable cv;
+  std::deque<std::pair<int64_t, int64_t>> queue;
+  int64_t pending = 0;  // handed over and not yet reduced
+  bool stop = false;
+  std::thread thread;
+};
+
+Reducer::Reducer(const World& world, float* x) : world_(world), x_(x), st_(std::make_unique<State>()) {
+  if (world_.distributed() && world_.can_overlap()) st_->thread = std::thread([this] { run(); });
+}
+
+Reducer::~Reducer() {
+  finish();
+  if (st_->thread.joinable()) {
+    {
+      std::lock_guard<std::mutex> lock(st_->m);
+      st_->stop = true;
+    }
+    st_->cv.notify_all();
+    st_->thread.join();
+  }
+}
+
+void Reducer::add(int64_t lo, int64_t hi) {
+  if (!st_->thread.joinable()) {
+    const auto t0 = std::chrono::steady_clock::now();
+    world_.tree_allreduce(x_ + lo, hi - lo);
+    busy_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return;
+  }
+  {
+    std::lock_guard<std::mutex> lock(st_->m);
+    st_->queue.emplace_back(lo, hi);
+    ++st_->pending;
+  }
+  st_->cv.notify_all();
+}
+
+double Reducer::finish() {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::unique_lock<std::mutex> lock(st_->m);
+  st_->cv.wait(lock, [&] { return st_->pending == 0; });
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void Reducer::run() {
+  std::unique_lock<std::mutex> lock(st_->m);
+  for (;;) {
+    st_->cv.wait(lock, [&] { return st_->stop || !st_->queue.empty(); });
+    if (st_->queue.empty()) return;  // stop
+    const auto [lo, hi] = st_->queue.front();
+    st_->queue.pop_front();
+    lock.unlock();
+    const auto t0 = std::chrono::steady_clock::now();
+    world_.tree_allreduce(x_ + lo, hi - lo);
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    lock.lock();
+    busy_ += dt;
+    --st_->pending;
+    st_->cv.notify_all();
+  }
 }
 
 }  // namespace diva::train::dist

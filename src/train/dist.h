@@ -14,6 +14,7 @@
 //
 // A build without MPI (DIVA_MPI=OFF or no MPI found) has only the world of one process.
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -55,11 +56,39 @@ class World {
   // Seconds spent in tree_allreduce, allgather and max since the last call (the step's
   // communication time, for the log and the scaling benchmark).
   double take_comm_seconds() const;
+  // Whether a second thread may make the MPI calls while this one computes (the MPI
+  // library gave MPI_THREAD_SERIALIZED or more): Reducer's overlap.
+  bool can_overlap() const { return overlap_; }
 
  private:
   int rank_ = 0, size_ = 1, local_size_ = 1;
-  bool joined_ = false;
+  bool joined_ = false, overlap_ = false;
   mutable double comm_seconds_ = 0;
+};
+
+// Ranges of one vector summed across the ranks (World::tree_allreduce) on a thread of its
+// own, in the order they are handed over, while the calling thread goes on: a step hands
+// over each bucket of gradients as the backward pass finishes it (as PyTorch's DDP does).
+// Between the first add() and finish() the calling thread makes no MPI call. In a world of
+// one, or without can_overlap(), add() reduces at once.
+class Reducer {
+ public:
+  Reducer(const World& world, float* x);
+  ~Reducer();  // finish()
+  Reducer(const Reducer&) = delete;
+  Reducer& operator=(const Reducer&) = delete;
+  void add(int64_t lo, int64_t hi);  // x[lo, hi)
+  // Waits until every range handed over is reduced; the seconds the caller waited.
+  double finish();
+  double busy_seconds() const { return busy_; }  // in the reductions (their thread's time)
+
+ private:
+  void run();
+  const World& world_;
+  float* x_;
+  struct State;
+  std::unique_ptr<State> st_;
+  double busy_ = 0;
 };
 
 // The pairwise sum of 2^k vectors of n floats, pushed in order: the complete binary tree
@@ -71,6 +100,11 @@ class TreeSum {
   int64_t count() const { return count_; }
   // The sum (count() a power of two, at least 1); the pushes start again after it.
   std::vector<float> take();
+  // Elements [lo, hi) of the sum that pushing `last` would complete (count() + 1 a power
+  // of two) into out[lo, hi), without pushing it: the same values take() would give, a
+  // range at a time (a bucket whose gradients are final). reset() when all are done.
+  void finish_range(const float* last, int64_t lo, int64_t hi, float* out) const;
+  void reset();
 
  private:
   int64_t n_, count_ = 0;

@@ -1,9 +1,11 @@
 #include "train/train_step.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <sstream>
+#include <unordered_map>
 
 #include "nn/ops/shape.h"
 #include "nn/tape.h"
@@ -210,13 +212,48 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
     }
     const std::vector<nn::BatchNorm1d*>& bns;
   } deferral(bns);
+  // The parameters' places in the flat gradient, and its buckets (train.bucket_mb, from
+  // the last parameter back: the order the backward pass finishes them in), which the
+  // last chunk's backward hands to the Reducer one by one, in a fixed order.
+  std::vector<int64_t> offset(named.size() + 1, 0);
+  std::unordered_map<const nn::TensorImpl*, size_t> index_of;
+  for (size_t i = 0; i < named.size(); ++i) {
+    offset[i + 1] = offset[i] + named[i].second.numel();
+    index_of[named[i].second.impl()] = i;
+  }
+  const bool overlap = world.distributed() && cfg_.train.bucket_mb > 0;
+  std::vector<size_t> bucket_of(named.size());
+  std::vector<std::pair<size_t, size_t>> buckets;  // parameter ranges [lo, hi)
+  {
+    const double cap = cfg_.train.bucket_mb * 1e6 / sizeof(float);
+    size_t hi = named.size();
+    for (size_t i = named.size(); i-- > 0;) {
+      if (double(offset[hi] - offset[i]) >= cap || i == 0) {
+        buckets.emplace_back(i, hi);
+        hi = i;
+      }
+    }
+    for (size_t b = 0; b < buckets.size(); ++b)
+      for (size_t i = buckets[b].first; i < buckets[b].second; ++i) bucket_of[i] = b;
+  }
   // Every rank draws the same base from the run's stream: chunk k's noise is the same on
   // whichever rank computes it, and the stream (saved in checkpoints) moves on by one.
   const uint64_t base = noise_.next_u64();
   const double p_roll = cfg_.cvae.rollout_prob(step);
   dist::TreeSum grads(P);
-  std::vector<float> flat(static_cast<size_t>(P));
+  std::vector<float> flat(static_cast<size_t>(P)), sum(static_cast<size_t>(P));
+  dist::Reducer reducer(world, sum.data());
   std::vector<char> has_grad(named.size(), 0);
+  auto copy_grad = [&](size_t i) {
+    const Tensor& p = named[i].second;
+    const Tensor g = p.grad();
+    if (g.defined()) {
+      has_grad[i] = 1;
+      std::copy_n(g.data<float>(), p.numel(), flat.data() + offset[i]);
+    } else {
+      std::fill_n(flat.data() + offset[i], p.numel(), 0.f);
+    }
+  };
   std::vector<double> rows;  // per local chunk: its terms, then each BatchNorm's mean and var
   std::vector<std::string> names;
   data::Batch batch;
@@ -246,20 +283,35 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
       rows.push_back(x);
     }
     rows.push_back(L.total.item());
-    nn::backward(L.total);
-    int64_t o = 0;
-    for (size_t i = 0; i < named.size(); ++i) {
-      const Tensor& p = named[i].second;
-      const Tensor g = p.grad();
-      if (g.defined()) {
-        has_grad[i] = 1;
-        std::copy_n(g.data<float>(), p.numel(), flat.data() + o);
-      } else {
-        std::fill_n(flat.data() + o, p.numel(), 0.f);
-      }
-      o += p.numel();
+    if (c + 1 < share.count || !overlap) {
+      nn::backward(L.total);
+      for (size_t i = 0; i < named.size(); ++i) copy_grad(i);
+      grads.push(flat.data());
+      continue;
     }
-    grads.push(flat.data());
+    // The last chunk: each bucket, once its gradients are final, is summed over this
+    // rank's chunks and handed over while the backward pass goes on.
+    std::vector<int64_t> missing(buckets.size());
+    for (size_t b = 0; b < buckets.size(); ++b) missing[b] = int64_t(buckets[b].second - buckets[b].first);
+    std::vector<char> done(named.size(), 0);
+    size_t next = 0;
+    auto ready = [&](size_t i) {
+      done[i] = 1;
+      copy_grad(i);
+      if (--missing[bucket_of[i]] > 0) return;
+      for (; next < buckets.size() && missing[next] == 0; ++next) {
+        const int64_t lo = offset[buckets[next].first], hi = offset[buckets[next].second];
+        grads.finish_range(flat.data(), lo, hi, sum.data());
+        reducer.add(lo, hi);
+      }
+    };
+    nn::backward(L.total, [&](const nn::TensorImpl* t) {
+      const auto it = index_of.find(t);
+      if (it != index_of.end() && !done[it->second]) ready(it->second);
+    });
+    for (size_t i = named.size(); i-- > 0;)
+      if (!done[i]) ready(i);  // not on the tape: no gradient from this chunk
+    grads.reset();
   }
   // One row per chunk: its loss terms and total, then each BatchNorm's statistics.
   const size_t nterms = names.size() + 1;
@@ -280,9 +332,15 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
                    bns[b]->deferred.begin() + long(size_t(c + 1) * width[b]));
   }
   deferral.set(false);
-  std::vector<float> sum = grads.take();
-  world.tree_allreduce(sum.data(), P);
+  const auto t0 = std::chrono::steady_clock::now();
+  if (!overlap) {
+    const std::vector<float> local_sum = grads.take();
+    std::copy(local_sum.begin(), local_sum.end(), sum.begin());
+    world.tree_allreduce(sum.data(), P);
+  }
+  reducer.finish();
   const std::vector<double> all = world.allgather(local.data(), int64_t(local.size()));
+  const double exposed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const size_t row = nterms + bn_total;
   const double K = double(share.chunks);
 
@@ -318,6 +376,7 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
   }
   update(r, step);
   r.comm_seconds = world.take_comm_seconds();
+  r.exposed_seconds = world.distributed() ? exposed : 0;
   return r;
 }
 

@@ -32,7 +32,9 @@ model::LossTargets training_targets(const data::Batch& b, const model::FModelInp
 struct StepResult {
   double lr = 0, total = 0, grad_norm = 0;  // grad_norm: before clipping
   std::vector<std::pair<std::string, double>> terms;  // Eq. 1's unweighted terms, in order
-  double comm_seconds = 0;  // in the ranks' collectives (a chunked step over MPI)
+  // A chunked step over MPI: seconds in the ranks' collectives (on any thread), and the part
+  // of them the step waited for (not hidden behind the backward pass).
+  double comm_seconds = 0, exposed_seconds = 0;
 };
 
 // The chunks of each batch this process computes (train.chunk > 0): chunk k is windows

@@ -149,7 +149,10 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   if (world.distributed())
     log("data parallel: " + std::to_string(world.size()) + " ranks (" + dist::World::library() + "), " +
         std::to_string(nn::num_threads()) + " threads each, " + std::to_string(cfg.train.batch / cfg.train.chunk) +
-        " chunks of " + std::to_string(cfg.train.chunk) + " windows per batch");
+        " chunks of " + std::to_string(cfg.train.chunk) + " windows per batch, " +
+        (cfg.train.bucket_mb > 0 && world.can_overlap()
+             ? "gradients reduced in buckets of " + format_number("%g", cfg.train.bucket_mb) + " MB during the backward"
+             : std::string("gradients reduced after the backward")));
   data.start_at(start.step);
   CheckpointPolicy checkpoints(cfg, net, stepper.adam(), noise, start, data.windows().fps());
   std::optional<TrainLog> tlog;
@@ -182,6 +185,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     ++step;
     sum.losses.push_back(r.total);
     sum.comm_seconds += r.comm_seconds;
+    sum.exposed_seconds += r.exposed_seconds;
     if (!lead) continue;
     tlog->step(step, r);
     if (validation.due(step)) {

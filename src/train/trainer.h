@@ -40,7 +40,9 @@ struct TrainSummary {
   Metrics val, best_val, baseline;
   std::string last_checkpoint, best_checkpoint, data_dir;
   int ranks = 1;
-  double comm_seconds = 0;  // in the ranks' collectives, this process's steps together
+  // In the ranks' collectives, this process's steps together, and the part of it the
+  // steps waited for (the rest overlapped the backward pass).
+  double comm_seconds = 0, exposed_seconds = 0;
 };
 
 TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt = {});

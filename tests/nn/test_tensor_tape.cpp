@@ -84,6 +84,46 @@ TEST_CASE("tape: gradients accumulate over uses and across backward calls", "[ta
   CHECK(x.grad().to_vector() == std::vector<double>{4, 8, 12});
 }
 
+TEST_CASE("tape: each leaf is reported once, as soon as its gradient is final", "[tape]") {
+  // loss = sum((a * x) * b + c * 0): a and x are used first, b later, c in a branch that
+  // reaches the loss with a zero gradient; u is used by nothing that reaches the loss.
+  auto leaf = [](std::vector<double> v) {
+    Tensor t = Tensor::from_vector(v, {int64_t(v.size())});
+    t.set_requires_grad(true);
+    return t;
+  };
+  Tensor x = leaf({1, 2}), a = leaf({3, 4}), b = leaf({5, 6}), c = leaf({7, 8}), u = leaf({1, 1});
+  Tensor unused = u * 2.0;  // one statement per node: C++ leaves the order inside one open
+  Tensor ax = a * x;
+  Tensor axb = ax * b;
+  Tensor c0 = c * 0.0;
+  Tensor loss = ops::sum(axb + c0);
+  std::vector<std::pair<const TensorImpl*, std::vector<double>>> seen;
+  backward(loss, [&](const TensorImpl* t) {
+    for (const Tensor* p : {&x, &a, &b, &c, &u})
+      if (p->impl() == t) seen.emplace_back(t, p->grad().defined() ? p->grad().to_vector() : std::vector<double>{});
+  });
+  (void)unused;
+  REQUIRE(seen.size() == 5);  // every leaf of the tape once, u too (no gradient)
+  auto when = [&](const Tensor& t) {
+    for (size_t i = 0; i < seen.size(); ++i)
+      if (seen[i].first == t.impl()) return int(i);
+    return -1;
+  };
+  // c's and b's last uses come after a's and x's first one: they are final earlier.
+  CHECK(when(c) < when(a));
+  CHECK(when(b) < when(a));
+  CHECK(when(b) < when(x));
+  // The gradient handed over is the final one.
+  CHECK(seen[size_t(when(x))].second == std::vector<double>{15, 24});
+  CHECK(seen[size_t(when(a))].second == std::vector<double>{5, 12});
+  CHECK(seen[size_t(when(b))].second == std::vector<double>{3, 8});
+  CHECK(seen[size_t(when(c))].second == std::vector<double>{0, 0});
+  CHECK(seen[size_t(when(u))].second.empty());
+  CHECK(x.grad().to_vector() == std::vector<double>{15, 24});  // not added twice
+  CHECK(!u.grad().defined());
+}
+
 TEST_CASE("tape: backward needs a scalar loss that depends on a leaf", "[tape]") {
   Tensor x = Tensor::ones({2}, DType::F64);
   x.set_requires_grad(true);

@@ -47,12 +47,15 @@ std::string ensure_dataset(const DataConfig& d, const LogFn& log) {
   return dir;
 }
 
-DataSource::DataSource(const TrainConfig& cfg, const LogFn& log) : cfg_(cfg), dir_(ensure_dataset(cfg.data, log)) {
+DataSource::DataSource(const TrainConfig& cfg, const LogFn& log, bool validation)
+    : cfg_(cfg), dir_(ensure_dataset(cfg.data, log)) {
   train_ = data::load_split(dir_, "train");
-  try {
-    val_ = data::load_split(dir_, "val");
-  } catch (const Error&) {
-    log("data: no validation split; validation is skipped");
+  if (validation) {
+    try {
+      val_ = data::load_split(dir_, "val");
+    } catch (const Error&) {
+      log("data: no validation split; validation is skipped");
+    }
   }
   data::WindowOptions wo;
   wo.stride = cfg.data.stride;

@@ -23,10 +23,11 @@ std::string ensure_dataset(const DataConfig& d, const LogFn& log);
 
 class DataSource {
  public:
-  // Loads the training split (and the validation split, when there is one; otherwise the
-  // log says validation is skipped) and cuts the training windows; the batch order starts
-  // at step 0.
-  DataSource(const TrainConfig& cfg, const LogFn& log);
+  // Loads the training split (and, with `validation`, the validation split when there is
+  // one; otherwise the log says validation is skipped) and cuts the training windows; the
+  // batch order starts at step 0. (Ranks other than 0 of a data-parallel run do not
+  // validate.)
+  DataSource(const TrainConfig& cfg, const LogFn& log, bool validation = true);
 
   const std::string& dir() const { return dir_; }
   const data::WindowDataset& windows() const { return *ds_; }

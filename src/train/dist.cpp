@@ -6,6 +6,7 @@
 #include <mutex>
 #include <thread>
 #include <climits>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 
@@ -101,7 +102,7 @@ void World::tree_allreduce(float* x, int64_t n) const {
     DIVA_CHECK(c <= INT_MAX, "tree_allreduce: a message of ", c, " floats is beyond MPI's int count");
     return int(c);
   };
-  std::vector<float> recv;
+  std::vector<float>& recv = scratch_;  // kept: a fresh buffer per call costs its page faults
   std::vector<std::pair<int, int>> ranges;  // the segment range before each halving
   int lo = 0, hi = N;
   // Reduce-scatter by recursive halving: step d adds the partial sums of r and r ^ d, each
@@ -186,16 +187,28 @@ double World::take_comm_seconds() const {
 }
 
 void TreeSum::push(const float* v) {
-  std::vector<float> carry(v, v + n_);
-  size_t l = 0;
-  for (; l < level_.size() && !level_[l].empty(); ++l) {
-    const std::vector<float>& left = level_[l];
-    for (int64_t i = 0; i < n_; ++i) carry[size_t(i)] = left[size_t(i)] + carry[size_t(i)];
-    level_[l].clear();
-    level_[l].shrink_to_fit();
+  // Level l holds the sum of 2^l vectors when held; the carry moves up through the held
+  // levels (the older partial sum on the left), in the buffers already there.
+  size_t carry = SIZE_MAX;  // the level whose buffer holds the carry, once there is one
+  for (size_t l = 0;; ++l) {
+    if (l == level_.size()) {
+      level_.emplace_back();
+      held_.push_back(0);
+    }
+    if (!held_[l]) {
+      if (carry == SIZE_MAX)
+        level_[l].assign(v, v + n_);
+      else
+        std::swap(level_[l], level_[carry]);
+      held_[l] = 1;
+      break;
+    }
+    float* lv = level_[l].data();
+    const float* c = carry == SIZE_MAX ? v : level_[carry].data();
+    for (int64_t i = 0; i < n_; ++i) lv[i] = lv[i] + c[i];
+    held_[l] = 0;
+    carry = l;
   }
-  if (l == level_.size()) level_.emplace_back();
-  level_[l] = std::move(carry);
   ++count_;
 }
 
@@ -204,22 +217,23 @@ void TreeSum::finish_range(const float* last, int64_t lo, int64_t hi, float* out
   DIVA_CHECK(0 <= lo && lo <= hi && hi <= n_, "TreeSum::finish_range: [", lo, ", ", hi, ") outside [0, ", n_, ")");
   for (int64_t i = lo; i < hi; ++i) {
     float carry = last[i];
-    for (const std::vector<float>& left : level_) carry = left[size_t(i)] + carry;  // every level is held
+    for (size_t l = 0; l < level_.size(); ++l)
+      if (held_[l]) carry = level_[l][size_t(i)] + carry;  // every level below the top is held
     out[i] = carry;
   }
 }
 
 void TreeSum::reset() {
-  level_.clear();
+  std::fill(held_.begin(), held_.end(), 0);
   count_ = 0;
 }
 
-std::vector<float> TreeSum::take() {
+const std::vector<float>& TreeSum::take() {
   DIVA_CHECK(power_of_two(count_), "TreeSum: ", count_, " vectors pushed; the complete tree needs a power of two");
-  std::vector<float> out = std::move(level_.back());
-  level_.clear();
-  count_ = 0;
-  return out;
+  size_t top = 0;
+  while ((int64_t(1) << top) < count_) ++top;
+  reset();
+  return level_[top];
 }
 
 struct Reducer::State {

@@ -64,6 +64,7 @@ class World {
   int rank_ = 0, size_ = 1, local_size_ = 1;
   bool joined_ = false, overlap_ = false;
   mutable double comm_seconds_ = 0;
+  mutable std::vector<float> scratch_;  // tree_allreduce's receive buffer
 };
 
 // Ranges of one vector summed across the ranks (World::tree_allreduce) on a thread of its
@@ -98,8 +99,10 @@ class TreeSum {
   explicit TreeSum(int64_t n) : n_(n) {}
   void push(const float* v);
   int64_t count() const { return count_; }
-  // The sum (count() a power of two, at least 1); the pushes start again after it.
-  std::vector<float> take();
+  int64_t size() const { return n_; }
+  // The sum (count() a power of two, at least 1); the pushes start again after it (the
+  // buffers are kept: the reference is good until the next push).
+  const std::vector<float>& take();
   // Elements [lo, hi) of the sum that pushing `last` would complete (count() + 1 a power
   // of two) into out[lo, hi), without pushing it: the same values take() would give, a
   // range at a time (a bucket whose gradients are final). reset() when all are done.
@@ -108,7 +111,8 @@ class TreeSum {
 
  private:
   int64_t n_, count_ = 0;
-  std::vector<std::vector<float>> level_;  // level_[l]: the sum of 2^l vectors, or empty
+  std::vector<std::vector<float>> level_;  // level_[l]: the sum of 2^l vectors when held_[l]
+  std::vector<char> held_;
 };
 
 }  // namespace diva::train::dist

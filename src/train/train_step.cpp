@@ -240,8 +240,13 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
   // whichever rank computes it, and the stream (saved in checkpoints) moves on by one.
   const uint64_t base = noise_.next_u64();
   const double p_roll = cfg_.cvae.rollout_prob(step);
-  dist::TreeSum grads(P);
-  std::vector<float> flat(static_cast<size_t>(P)), sum(static_cast<size_t>(P));
+  if (!tree_ || tree_->size() != P) tree_.emplace(P);
+  dist::TreeSum& grads = *tree_;
+  grads.reset();
+  std::vector<float>& flat = flat_;
+  std::vector<float>& sum = sum_;
+  flat.resize(size_t(P));
+  sum.resize(size_t(P));
   dist::Reducer reducer(world, sum.data());
   std::vector<char> has_grad(named.size(), 0);
   auto copy_grad = [&](size_t i) {
@@ -334,7 +339,7 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
   deferral.set(false);
   const auto t0 = std::chrono::steady_clock::now();
   if (!overlap) {
-    const std::vector<float> local_sum = grads.take();
+    const std::vector<float>& local_sum = grads.take();
     std::copy(local_sum.begin(), local_sum.end(), sum.begin());
     world.tree_allreduce(sum.data(), P);
   }

@@ -6,6 +6,7 @@
 // gives the same steps.
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -86,6 +87,9 @@ class TrainStep {
   std::string last_checkpoint_;
   nn::Adam adam_;
   nn::LrSchedule sched_;
+  // run_chunked's gradient buffers, kept from step to step (fresh ones cost page faults).
+  std::optional<dist::TreeSum> tree_;
+  std::vector<float> flat_, sum_;
 };
 
 }  // namespace diva::train

@@ -130,7 +130,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     ensure_dataset(cfg.data, log);  // generated once, by rank 0
   }
   world.barrier();
-  DataSource data(cfg, log);
+  DataSource data(cfg, log, lead);
   sum.data_dir = data.dir();
 
   nn::Rng init_rng(cfg.train.seed);

@@ -10,19 +10,25 @@
 # train.batch x steps over the train_log.csv seconds of the steps after the warm-up.
 #
 #   bench/mpi_scaling.sh [--config configs/quick.toml] [--steps 30] [--warmup 5] [--chunk 16]
+#                        [--runs one2,chunk2,chunk1,ranks2,ranks2o] [--set key=value ...]
 #                        [--build build] [--out build/mpi_scaling]
+#   (--set goes to every run, e.g. the paper config on a smaller dataset:
+#    --config configs/paper.toml --chunk 32 --set data.gen_hours=1 ...)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-config=configs/quick.toml steps=30 warmup=5 chunk=16 build=build out=""
+config=configs/quick.toml steps=30 warmup=5 chunk=16 build=build out="" runs="one2,chunk2,chunk1,ranks2,ranks2o"
+sets=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --config) config="$2"; shift 2 ;;
     --steps) steps="$2"; shift 2 ;;
     --warmup) warmup="$2"; shift 2 ;;
     --chunk) chunk="$2"; shift 2 ;;
+    --runs) runs="$2"; shift 2 ;;
+    --set) sets+=(--set "$2"); shift 2 ;;
     --build) build="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
     *) echo "mpi_scaling.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -33,7 +39,7 @@ mkdir -p "$out"
 out="$(cd "$out" && pwd)"
 if [ "$(id -u)" = 0 ]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
 common=(-c "$config" --set train.steps="$steps" --set train.val_every=1000000
-        --set train.checkpoint_every=1000000 --set "data.gen_dir=\"$out/data\"")
+        --set train.checkpoint_every=1000000 --set "data.gen_dir=\"$out/data\"" "${sets[@]}")
 "$bin" data "${common[@]}" > "$out/data.log" 2>&1
 
 # run NAME NP THREADS CHUNK BUCKET_MB
@@ -45,11 +51,13 @@ run() {
   [ "$np" = 0 ] || cmd=(mpirun --oversubscribe --bind-to none -np "$np" "${cmd[@]}")
   OMP_NUM_THREADS="$th" "${cmd[@]}" > "$out/$name.log" 2>&1 || { echo "mpi_scaling.sh: $name failed ($out/$name.log)" >&2; exit 1; }
 }
+want() { [[ ",$runs," == *",$1,"* ]]; }
+want one2 || { echo "mpi_scaling.sh: --runs must include one2 (the twin every ratio is against)" >&2; exit 2; }
 run one2 0 2 0 0
-run chunk2 0 2 "$chunk" 0
-run chunk1 0 1 "$chunk" 0
-run ranks2 2 1 "$chunk" 0
-run ranks2o 2 1 "$chunk" 4
+want chunk2 && run chunk2 0 2 "$chunk" 0
+want chunk1 && run chunk1 0 1 "$chunk" 0
+want ranks2 && run ranks2 2 1 "$chunk" 0
+want ranks2o && run ranks2o 2 1 "$chunk" 4
 
 batch=$(grep -o "steps of batch [0-9]*" "$out/one2.log" | awk '{ print $4 }')
 rate() {  # samples/s over the steps after the warm-up
@@ -61,10 +69,11 @@ comm() {  # seconds per step in collectives, and waited for (rank 0's totals ove
     awk -v n="$steps" '{ printf "%.4f %.4f", $1 / n, $2 / n }'
 }
 base=$(rate one2)
-echo "mpi_scaling: $config, batch $batch, chunk $chunk, $steps steps ($warmup warm-up), $(nproc) cores; $(grep -o 'Open MPI v[0-9.]*' "$out/ranks2.log" | head -1)"
+echo "mpi_scaling: $config, batch $batch, chunk $chunk, $steps steps ($warmup warm-up), $(nproc) cores; $(grep -ho 'Open MPI v[0-9.]*' "$out"/ranks2*.log 2> /dev/null | head -1)"
 printf '%-16s %10s %8s %14s %14s\n' run samples/s ratio comm_s/step waited_s/step
 for r in one2:"1p x 2t" chunk2:"1p x 2t chunk" chunk1:"1p x 1t chunk" ranks2:"2r x 1t" ranks2o:"2r x 1t ovl"; do
   name="${r%%:*}" label="${r#*:}"
+  want "$name" || continue
   v=$(rate "$name")
   c=$(comm "$name")
   [ -n "$c" ] || c="- -"

@@ -92,10 +92,10 @@ train ref 0 $ref_steps
 for c in "${checks[@]}"; do
   case "$c" in
     equal)
-      # Gradients reduced after the backward (bucket_mb 0), in one bucket overlapping it
-      # (the default 4 MB holds the whole ci model), and in buckets of 2 kB (many).
-      train np2 2 $ref_steps --set train.bucket_mb=0
-      train np2o 2 $ref_steps
+      # Gradients reduced after the backward (bucket_mb 0, the default), in one bucket
+      # overlapping it (4 MB holds the whole ci model), and in buckets of 2 kB (many).
+      train np2 2 $ref_steps
+      train np2o 2 $ref_steps --set train.bucket_mb=4
       train np4 4 $ref_steps --set train.bucket_mb=0.002
       same ref np2
       same ref np2o

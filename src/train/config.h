@@ -76,9 +76,10 @@ struct TrainLoopConfig {
   // batch at once (one process only).
   int64_t chunk = 0;
   // MB of gradients per bucket that a data-parallel step reduces while its last chunk's
-  // backward pass goes on; 0: the whole gradient after the backward. (The weights are
-  // the same either way.)
-  double bucket_mb = 4;
+  // backward pass goes on; 0: the whole gradient after the backward. The weights are the
+  // same either way. Off by default: the reducing thread polls, and on a machine whose
+  // cores all compute it costs more than it hides (docs/DISTRIBUTED.md).
+  double bucket_mb = 0;
   int64_t log_every = 50;
   int64_t val_every = 1000;
   int64_t checkpoint_every = 1000;

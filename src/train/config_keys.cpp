@@ -130,7 +130,8 @@ std::vector<Key> make_keys() {
                 }),
       Key::number("train.bucket_mb", FIELD(train.bucket_mb), Range::at_least(0),
                   "MB of gradients per bucket reduced across MPI ranks while the backward pass goes on "
-                  "(as PyTorch DDP); 0 = the whole gradient after it. The weights are the same either way"),
+                  "(as PyTorch DDP); 0 = the whole gradient after it. The weights are the same either way; "
+                  "worth it where a core per node is left free for the reducing thread"),
       Key::integer("train.log_every", FIELD(train.log_every), 1, kI64Max,
                    "console line with every term every N steps (the CSV gets every step)"),
       Key::integer("train.val_every", FIELD(train.val_every), 1, kI64Max,

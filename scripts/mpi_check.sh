@@ -83,6 +83,16 @@ wait_for() {
   return 1
 }
 step_of() { h5dump -a /step "$1" 2> /dev/null | awk '/\(0\)/ { print $2 }'; }
+# start_long NAME: a 2-rank run without end in the background (its mpirun's pid in $job),
+# once its first checkpoint is written; prints the pid of its rank 1.
+start_long() {
+  "${mpi[@]}" -np 2 "$bin" train "${common[@]}" --set train.steps=1000000 --set train.checkpoint_every=10 \
+    --out "$out/$1" > "$out/$1.log" 2>&1 &
+  job=$!
+  wait_for "$out/$1/last.h5" 60 || fail "$1: no checkpoint after 60 s"
+  rank1=$(rank_pid "$1" 1)
+  [ -n "$rank1" ] || fail "$1: rank 1 not found"
+}
 
 # The dataset once, by a one-process run, so that the timed checks below do not make it.
 train data 0 1
@@ -112,13 +122,8 @@ for c in "${checks[@]}"; do
       same ref part4
       ;;
     signal)
-      "${mpi[@]}" -np 2 "$bin" train "${common[@]}" --set train.steps=1000000 --set train.checkpoint_every=10 \
-        --out "$out/sig" > "$out/sig.log" 2>&1 &
-      job=$!
-      wait_for "$out/sig/last.h5" 60 || fail "signal: no checkpoint after 60 s"
-      pid=$(rank_pid sig 1)
-      [ -n "$pid" ] || fail "signal: rank 1 not found"
-      kill -INT "$pid"
+      start_long sig
+      kill -INT "$rank1"
       set +e
       timeout 60 tail --pid=$job -f /dev/null
       set -e
@@ -134,14 +139,9 @@ for c in "${checks[@]}"; do
       echo "mpi_check: (signal: stopped at step $s on both ranks, resumed to $total)"
       ;;
     killed)
-      "${mpi[@]}" -np 2 "$bin" train "${common[@]}" --set train.steps=1000000 --set train.checkpoint_every=10 \
-        --out "$out/kill" > "$out/kill.log" 2>&1 &
-      job=$!
-      wait_for "$out/kill/last.h5" 60 || fail "killed: no checkpoint after 60 s"
-      pid=$(rank_pid kill 1)
-      [ -n "$pid" ] || fail "killed: rank 1 not found"
+      start_long kill
       t0=$(date +%s.%N)
-      kill -9 "$pid"
+      kill -9 "$rank1"
       set +e
       timeout 20 tail --pid=$job -f /dev/null
       set -e

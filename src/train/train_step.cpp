@@ -157,22 +157,25 @@ void TrainStep::update(StepResult& r, int64_t step) {
   adam_.step();
 }
 
-StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t step) {
-  model::FModelInputs in = training_inputs(batch, cfg_, noise_);
+model::LossTerms TrainStep::forward_loss(data::Batch& batch, const Tensor& offsets, int64_t step, nn::Rng& noise) {
+  model::FModelInputs in = training_inputs(batch, cfg_, noise);
   const double p_roll = cfg_.cvae.rollout_prob(step);
   if (p_roll > 0) {
     std::vector<int64_t> chosen;
     for (int64_t i = 0; i < batch.size; ++i)
-      if (noise_.uniform() < p_roll) chosen.push_back(i);
-    if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise_);
+      if (noise.uniform() < p_roll) chosen.push_back(i);
+    if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise);
     net_.train();
   }
   const model::LossTargets tg = training_targets(batch, in, offsets);
-
   adam_.zero_grad();
-  const model::FModelOut fo = net_.forward(in, &noise_);
+  const model::FModelOut fo = net_.forward(in, &noise);
   check_outputs(fo, step);
-  const model::LossTerms L = model::fmodel_loss(fo, tg, cfg_.loss);
+  return model::fmodel_loss(fo, tg, cfg_.loss);
+}
+
+StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t step) {
+  const model::LossTerms L = forward_loss(batch, offsets, step, noise_);
   StepResult r;
   for (const auto& [n, v] : L.terms) {
     const double x = v.item();
@@ -239,7 +242,6 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
   // Every rank draws the same base from the run's stream: chunk k's noise is the same on
   // whichever rank computes it, and the stream (saved in checkpoints) moves on by one.
   const uint64_t base = noise_.next_u64();
-  const double p_roll = cfg_.cvae.rollout_prob(step);
   if (!tree_ || tree_->size() != P) tree_.emplace(P);
   dist::TreeSum& grads = *tree_;
   grads.reset();
@@ -267,19 +269,7 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
     const int64_t k = share.first + c;
     nn::Rng noise(base ^ (0x9E3779B97F4A7C15ull * uint64_t(k + 1)));
     fill(k * share.chunk, share.chunk, batch, offsets);
-    model::FModelInputs in = training_inputs(batch, cfg_, noise);
-    if (p_roll > 0) {
-      std::vector<int64_t> chosen;
-      for (int64_t i = 0; i < batch.size; ++i)
-        if (noise.uniform() < p_roll) chosen.push_back(i);
-      if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise);
-      net_.train();
-    }
-    const model::LossTargets tg = training_targets(batch, in, offsets);
-    adam_.zero_grad();
-    const model::FModelOut fo = net_.forward(in, &noise);
-    check_outputs(fo, step);
-    const model::LossTerms L = model::fmodel_loss(fo, tg, cfg_.loss);
+    const model::LossTerms L = forward_loss(batch, offsets, step, noise);
     names.clear();
     for (const auto& [n, v] : L.terms) {
       const double x = v.item();

@@ -76,8 +76,11 @@ class TrainStep {
 
  private:
   [[noreturn]] void diverged(int64_t step, const std::string& what) const;
-  // Stops the step when an output feeding the loss or a loss term is not finite.
+  // Stops the step when an output feeding the loss is not finite.
   void check_outputs(const model::FModelOut& fo, int64_t step) const;
+  // A batch's inputs and CVAE noise, scheduled sampling, the forward and Eq. 1, every draw
+  // from `noise` in that order; the gradients zeroed for the backward.
+  model::LossTerms forward_loss(data::Batch& batch, const nn::Tensor& offsets, int64_t step, nn::Rng& noise);
   // Clipping, the schedule's rate and Adam on the gradients now in the parameters.
   void update(StepResult& r, int64_t step);
   model::FModel& net_;

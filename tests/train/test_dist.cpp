@@ -18,6 +18,7 @@
 
 using diva::test::ci_config;
 using diva::test::error_of;
+using diva::test::quiet;
 using diva::test::tmp_dir;
 
 using namespace diva;
@@ -29,13 +30,6 @@ std::vector<float> random_vector(int64_t n, nn::Rng& rng) {
   std::vector<float> v(static_cast<size_t>(n));
   for (float& x : v) x = float(rng.normal() * std::pow(10.0, rng.uniform(-3, 3)));
   return v;
-}
-
-TrainerOptions quiet() {
-  TrainerOptions o;
-  o.log = [](const std::string&) {};
-  o.progress = false;
-  return o;
 }
 
 }  // namespace

@@ -23,22 +23,12 @@
 
 using diva::test::ci_config;
 using diva::test::error_of;
+using diva::test::quiet;
 using diva::test::tmp_dir;
 
 using namespace diva;
 using namespace diva::train;
 namespace fs = std::filesystem;
-
-namespace {
-
-TrainerOptions quiet() {
-  TrainerOptions o;
-  o.log = [](const std::string&) {};
-  o.progress = false;
-  return o;
-}
-
-}  // namespace
 
 TEST_CASE("trainer: a ci.toml run on generated data lowers every loss term", "[trainer]") {
   const std::string dir = tmp_dir("falls");

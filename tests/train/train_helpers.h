@@ -6,6 +6,7 @@
 #include "nn/gemm.h"
 #include "nn/toml.h"
 #include "train/config.h"
+#include "train/trainer.h"
 
 namespace diva::test {
 
@@ -26,6 +27,14 @@ inline train::TrainConfig ci_config(const std::string& dir) {
   t.set_from_string("train.threads=1");
   nn::set_num_threads(1);
   return train::TrainConfig::from_toml(t);
+}
+
+// Trainer options that print nothing (no log lines, no progress line).
+inline train::TrainerOptions quiet() {
+  train::TrainerOptions o;
+  o.log = [](const std::string&) {};
+  o.progress = false;
+  return o;
 }
 
 }  // namespace diva::test

@@ -3,6 +3,8 @@
 #include <chrono>
 #include <condition_variable>
 #include <deque>
+#include <exception>
+#include <functional>
 #include <mutex>
 #include <thread>
 #include <climits>
@@ -242,30 +244,61 @@ struct Reducer::State {
   std::deque<std::pair<int64_t, int64_t>> queue;
   int64_t pending = 0;  // handed over and not yet reduced
   bool stop = false;
-  std::thread thread;
+  double busy = 0;
 };
 
-Reducer::Reducer(const World& world, float* x) : world_(world), x_(x), st_(std::make_unique<State>()) {
-  if (world_.distributed() && world_.can_overlap()) st_->thread = std::thread([this] { run(); });
-}
+namespace {
 
-Reducer::~Reducer() {
-  finish();
-  if (st_->thread.joinable()) {
-    {
-      std::lock_guard<std::mutex> lock(st_->m);
-      st_->stop = true;
-    }
-    st_->cv.notify_all();
-    st_->thread.join();
+// The reducing thread: the ranges in the order handed over, until told to stop. It holds
+// the state (shared), so that a Reducer left by an error can let it go (see ~Reducer).
+void reduce_ranges(const std::shared_ptr<Reducer::State>& st, const World& world, float* x) {
+  std::unique_lock<std::mutex> lock(st->m);
+  for (;;) {
+    st->cv.wait(lock, [&] { return st->stop || !st->queue.empty(); });
+    if (st->queue.empty()) return;  // stop
+    const auto [lo, hi] = st->queue.front();
+    st->queue.pop_front();
+    lock.unlock();
+    const auto t0 = std::chrono::steady_clock::now();
+    world.tree_allreduce(x + lo, hi - lo);
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    lock.lock();
+    st->busy += dt;
+    --st->pending;
+    st->cv.notify_all();
   }
 }
 
+}  // namespace
+
+Reducer::Reducer(const World& world, float* x) : world_(world), x_(x), st_(std::make_shared<State>()) {
+  if (world_.distributed() && world_.can_overlap())
+    thread_ = std::thread(reduce_ranges, st_, std::cref(world_), x_);
+}
+
+Reducer::~Reducer() {
+  if (!thread_.joinable()) return;
+  // Left by an error on this rank (the app then ends the job, World::abort): the thread
+  // may wait in MPI for ranks that will never come, so it is let go, not waited for.
+  const bool unwinding = std::uncaught_exceptions() > 0;
+  if (!unwinding) finish();
+  {
+    std::lock_guard<std::mutex> lock(st_->m);
+    st_->stop = true;
+    st_->queue.clear();
+  }
+  st_->cv.notify_all();
+  if (unwinding)
+    thread_.detach();
+  else
+    thread_.join();
+}
+
 void Reducer::add(int64_t lo, int64_t hi) {
-  if (!st_->thread.joinable()) {
+  if (!thread_.joinable()) {
     const auto t0 = std::chrono::steady_clock::now();
     world_.tree_allreduce(x_ + lo, hi - lo);
-    busy_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    st_->busy += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return;
   }
   {
@@ -283,22 +316,9 @@ double Reducer::finish() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-void Reducer::run() {
-  std::unique_lock<std::mutex> lock(st_->m);
-  for (;;) {
-    st_->cv.wait(lock, [&] { return st_->stop || !st_->queue.empty(); });
-    if (st_->queue.empty()) return;  // stop
-    const auto [lo, hi] = st_->queue.front();
-    st_->queue.pop_front();
-    lock.unlock();
-    const auto t0 = std::chrono::steady_clock::now();
-    world_.tree_allreduce(x_ + lo, hi - lo);
-    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    lock.lock();
-    busy_ += dt;
-    --st_->pending;
-    st_->cv.notify_all();
-  }
+double Reducer::busy_seconds() const {
+  std::lock_guard<std::mutex> lock(st_->m);
+  return st_->busy;
 }
 
 }  // namespace diva::train::dist

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace diva::train::dist {
@@ -75,21 +76,23 @@ class World {
 class Reducer {
  public:
   Reducer(const World& world, float* x);
-  ~Reducer();  // finish()
+  // finish(), then the thread ends; when an exception is leaving the scope the thread is
+  // let go instead (it may wait in MPI for ranks that never come; the job is ended by the
+  // app's World::abort).
+  ~Reducer();
   Reducer(const Reducer&) = delete;
   Reducer& operator=(const Reducer&) = delete;
   void add(int64_t lo, int64_t hi);  // x[lo, hi)
   // Waits until every range handed over is reduced; the seconds the caller waited.
   double finish();
-  double busy_seconds() const { return busy_; }  // in the reductions (their thread's time)
+  double busy_seconds() const;  // in the reductions (their thread's time)
+  struct State;
 
  private:
-  void run();
   const World& world_;
   float* x_;
-  struct State;
-  std::unique_ptr<State> st_;
-  double busy_ = 0;
+  std::shared_ptr<State> st_;
+  std::thread thread_;
 };
 
 // The pairwise sum of 2^k vectors of n floats, pushed in order: the complete binary tree

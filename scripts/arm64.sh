@@ -20,7 +20,10 @@ esac
 SUDO=""
 [ "$(id -u)" -ne 0 ] && SUDO="sudo"
 need=()
-for p in g++-aarch64-linux-gnu qemu-user libopenblas-openmp-dev:arm64 libexpat1-dev:arm64 libhdf5-103-1:arm64; do
+# libstdc++6:arm64: the C++ runtime the tests load under qemu -L / (the toolchain's own copy
+# in /usr/aarch64-linux-gnu is not on that path); a fresh machine has it only by chance.
+for p in g++-aarch64-linux-gnu qemu-user libopenblas-openmp-dev:arm64 libexpat1-dev:arm64 libhdf5-103-1:arm64 \
+         libstdc++6:arm64; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ]; then

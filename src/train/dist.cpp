@@ -244,7 +244,6 @@ struct Reducer::State {
   std::deque<std::pair<int64_t, int64_t>> queue;
   int64_t pending = 0;  // handed over and not yet reduced
   bool stop = false;
-  double busy = 0;
 };
 
 namespace {
@@ -259,11 +258,8 @@ void reduce_ranges(const std::shared_ptr<Reducer::State>& st, const World& world
     const auto [lo, hi] = st->queue.front();
     st->queue.pop_front();
     lock.unlock();
-    const auto t0 = std::chrono::steady_clock::now();
     world.tree_allreduce(x + lo, hi - lo);
-    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     lock.lock();
-    st->busy += dt;
     --st->pending;
     st->cv.notify_all();
   }
@@ -296,9 +292,7 @@ Reducer::~Reducer() {
 
 void Reducer::add(int64_t lo, int64_t hi) {
   if (!thread_.joinable()) {
-    const auto t0 = std::chrono::steady_clock::now();
     world_.tree_allreduce(x_ + lo, hi - lo);
-    st_->busy += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return;
   }
   {
@@ -309,16 +303,9 @@ void Reducer::add(int64_t lo, int64_t hi) {
   st_->cv.notify_all();
 }
 
-double Reducer::finish() {
-  const auto t0 = std::chrono::steady_clock::now();
+void Reducer::finish() {
   std::unique_lock<std::mutex> lock(st_->m);
   st_->cv.wait(lock, [&] { return st_->pending == 0; });
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-double Reducer::busy_seconds() const {
-  std::lock_guard<std::mutex> lock(st_->m);
-  return st_->busy;
 }
 
 }  // namespace diva::train::dist

@@ -83,9 +83,9 @@ class Reducer {
   Reducer(const Reducer&) = delete;
   Reducer& operator=(const Reducer&) = delete;
   void add(int64_t lo, int64_t hi);  // x[lo, hi)
-  // Waits until every range handed over is reduced; the seconds the caller waited.
-  double finish();
-  double busy_seconds() const;  // in the reductions (their thread's time)
+  // Waits until every range handed over is reduced. (The time spent reducing is counted
+  // by the World: take_comm_seconds.)
+  void finish();
   struct State;
 
  private:

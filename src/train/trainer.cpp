@@ -101,10 +101,9 @@ bool stop_requested() { return g_stop.load(); }
 namespace {
 
 // Threads per process: train.threads, or (0) the cores shared by the ranks of this node.
-int threads_per_rank(const TrainConfig& cfg, const dist::World* world) {
-  if (cfg.train.threads > 0 || !world || !world->distributed()) return cfg.train.threads;
-  const int cores = nn::num_threads();
-  return std::max(1, cores / std::max(1, world->local_size()));
+int threads_per_rank(const TrainConfig& cfg, const dist::World& world) {
+  if (cfg.train.threads > 0 || !world.distributed()) return cfg.train.threads;
+  return std::max(1, nn::num_threads() / std::max(1, world.local_size()));
 }
 
 }  // namespace
@@ -120,9 +119,8 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   const LogFn log = !lead ? LogFn([](const std::string&) {}) : opt.log ? opt.log : LogFn(print_line);
   g_stop.store(false);
   cfg.validate();
-  nn::set_num_threads(threads_per_rank(cfg, &world));
+  nn::set_num_threads(threads_per_rank(cfg, world));
   TrainSummary sum;
-  sum.ranks = world.size();
   if (world.distributed()) (void)ChunkShare::of(cfg, world);  // a clear error before any work
   if (lead) {
     fs::create_directories(cfg.train.out_dir);

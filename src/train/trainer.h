@@ -39,7 +39,6 @@ struct TrainSummary {
   bool has_val = false;
   Metrics val, best_val, baseline;
   std::string last_checkpoint, best_checkpoint, data_dir;
-  int ranks = 1;
   // In the ranks' collectives, this process's steps together, and the part of it the
   // steps waited for (the rest overlapped the backward pass).
   double comm_seconds = 0, exposed_seconds = 0;

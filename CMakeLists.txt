@@ -276,9 +276,9 @@ if(DIVA_BUILD_TESTS)
 endif()
 
 # The data-parallel checks (scripts/mpi_check.sh; issue 16): bitwise-equal weights for 1, 2
-# and 4 ranks, resume across rank counts, SIGINT to one rank, a killed rank.
+# and 4 ranks, resume across rank counts, SIGINT to one rank, a killed rank, data.shard.
 if(DIVA_BUILD_TESTS AND DIVA_HAVE_MPI AND TARGET divatrain)
-  foreach(_check equal resume signal killed)
+  foreach(_check equal resume signal killed shard)
     add_test(NAME mpi_${_check}
       COMMAND bash ${DIVA_ROOT}/scripts/mpi_check.sh --build ${DIVA_BUILD_ROOT} --out ${DIVA_BUILD_ROOT}/mpi_check_${_check}
               ${_check})

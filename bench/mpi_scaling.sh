@@ -6,17 +6,20 @@
 #   1p x 1t chunk  one process, 1 thread, chunk by chunk (one rank's work at N = 2, alone)
 #   2r x 1t        mpirun -np 2, 1 thread each, the gradient reduced after the backward
 #   2r x 1t ovl    mpirun -np 2, 1 thread each, reduced in buckets during the backward
-# with the seconds per step in collectives and the part the step waited for. samples/s is
+#   2r x 1t shard  mpirun -np 2, 1 thread each, data.shard (each rank reads its shares'
+#                  clips), set against ranks2 for the ranks' memory
+# with the seconds per step in collectives and the part the step waited for, and each
+# rank's peak memory. samples/s is
 # train.batch x steps over the train_log.csv seconds of the steps after the warm-up.
 #
 #   bench/mpi_scaling.sh [--config configs/quick.toml] [--steps 30] [--warmup 5] [--chunk 16]
-#                        [--runs one2,chunk2,chunk1,ranks2,ranks2o] [--set key=value ...]
+#                        [--runs one2,chunk2,chunk1,ranks2,ranks2o,ranks2s] [--set key=value ...]
 #                        [--build build] [--out build/mpi_scaling]
 #   (--set goes to every run, e.g. the paper config on a smaller dataset:
 #    --config configs/paper.toml --chunk 32 --set data.gen_hours=1 ...)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-config=configs/quick.toml steps=30 warmup=5 chunk=16 build=build out="" runs="one2,chunk2,chunk1,ranks2,ranks2o"
+config=configs/quick.toml steps=30 warmup=5 chunk=16 build=build out="" runs="one2,chunk2,chunk1,ranks2,ranks2o,ranks2s"
 sets=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -42,12 +45,12 @@ common=(-c "$config" --set train.steps="$steps" --set train.val_every=1000000
         --set train.checkpoint_every=1000000 --set "data.gen_dir=\"$out/data\"" "${sets[@]}")
 "$bin" data "${common[@]}" > "$out/data.log" 2>&1
 
-# run NAME NP THREADS CHUNK BUCKET_MB
+# run NAME NP THREADS CHUNK BUCKET_MB [SHARD]
 run() {
-  local name="$1" np="$2" th="$3" ch="$4" bucket="$5"
+  local name="$1" np="$2" th="$3" ch="$4" bucket="$5" shard="${6:-false}"
   rm -rf "${out:?}/$name"
   local cmd=("$bin" train "${common[@]}" --no-report --threads "$th" --set train.chunk="$ch" --set train.bucket_mb="$bucket"
-             --out "$out/$name")
+             --set data.shard="$shard" --out "$out/$name")
   [ "$np" = 0 ] || cmd=(mpirun --oversubscribe --bind-to none -np "$np" "${cmd[@]}")
   OMP_NUM_THREADS="$th" "${cmd[@]}" > "$out/$name.log" 2>&1 || { echo "mpi_scaling.sh: $name failed ($out/$name.log)" >&2; exit 1; }
 }
@@ -58,6 +61,7 @@ want chunk2 && run chunk2 0 2 "$chunk" 0
 want chunk1 && run chunk1 0 1 "$chunk" 0
 want ranks2 && run ranks2 2 1 "$chunk" 0
 want ranks2o && run ranks2o 2 1 "$chunk" 4
+want ranks2s && run ranks2s 2 1 "$chunk" 0 true
 
 batch=$(grep -o "steps of batch [0-9]*" "$out/one2.log" | awk '{ print $4 }')
 rate() {  # samples/s over the steps after the warm-up
@@ -70,13 +74,18 @@ comm() {  # seconds per step in collectives, and waited for (rank 0's totals ove
 }
 base=$(rate one2)
 echo "mpi_scaling: $config, batch $batch, chunk $chunk, $steps steps ($warmup warm-up), $(nproc) cores; $(grep -ho 'Open MPI v[0-9.]*' "$out"/ranks2*.log 2> /dev/null | head -1)"
-printf '%-16s %10s %8s %14s %14s\n' run samples/s ratio comm_s/step waited_s/step
-for r in one2:"1p x 2t" chunk2:"1p x 2t chunk" chunk1:"1p x 1t chunk" ranks2:"2r x 1t" ranks2o:"2r x 1t ovl"; do
+peak() {  # each rank's peak memory, MB
+  sed -n 's/^data parallel: peak memory per rank: \(.*\) MB$/\1/p' "$out/$1.log" | tr ' ' '/'
+}
+printf '%-16s %10s %8s %14s %14s %12s\n' run samples/s ratio comm_s/step waited_s/step peak_MB
+for r in one2:"1p x 2t" chunk2:"1p x 2t chunk" chunk1:"1p x 1t chunk" ranks2:"2r x 1t" ranks2o:"2r x 1t ovl" \
+         ranks2s:"2r x 1t shard"; do
   name="${r%%:*}" label="${r#*:}"
   want "$name" || continue
   v=$(rate "$name")
   c=$(comm "$name")
   [ -n "$c" ] || c="- -"
-  printf '%-16s %10s %8s %14s %14s\n' "$label" "$v" "$(awk -v a="$v" -v b="$base" 'BEGIN { printf "%.3f", a / b }')" $c
+  m=$(peak "$name")
+  printf '%-16s %10s %8s %14s %14s %12s\n' "$label" "$v" "$(awk -v a="$v" -v b="$base" 'BEGIN { printf "%.3f", a / b }')" $c "${m:--}"
 done
 echo "mpi_scaling: ratios against '1p x 2t' (the single-process 2-thread twin, same run)"

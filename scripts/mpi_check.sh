@@ -2,7 +2,7 @@
 # The data-parallel checks (issue 16, docs/DISTRIBUTED.md) on this machine: configs/ci.toml
 # with train.chunk, one thread per rank, ranks oversubscribed on the cores there are.
 #
-#   scripts/mpi_check.sh [--build DIR] [--out DIR] [equal|resume|signal|killed|all ...]
+#   scripts/mpi_check.sh [--build DIR] [--out DIR] [equal|resume|signal|killed|shard|all ...]
 #
 #   equal   the weights, buffers and Adam moments of 1 process and of mpirun -np 2 and 4 are
 #           bitwise the same (h5diff of /model and /optim), with scheduled sampling, dropout,
@@ -14,7 +14,10 @@
 #           checkpoint, and resuming from it ends with the uninterrupted run's weights
 #   killed  SIGKILL to rank 1: the job ends within 20 s with a non-zero status, never
 #           hangs, and the last checkpoint still resumes
-# ctest runs each (mpi_equal, mpi_resume, mpi_signal, mpi_killed). Prints "mpi_check: <name>
+#   shard   data.shard (one share of the clips per chunk): 1 process and 2 and 4 ranks end
+#           bitwise equal, each rank of 2 and 4 reads only its shares' clips (its log line),
+#           and a run stopped on 4 ranks resumes on 2 to the same weights
+# ctest runs each (mpi_equal, mpi_resume, mpi_signal, mpi_killed, mpi_shard). Prints "mpi_check: <name>
 # ok" per check and exits non-zero at the first failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,13 +27,13 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --build) build="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
-    equal|resume|signal|killed) checks+=("$1"); shift ;;
-    all) checks+=(equal resume signal killed); shift ;;
+    equal|resume|signal|killed|shard) checks+=("$1"); shift ;;
+    all) checks+=(equal resume signal killed shard); shift ;;
     -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
     *) echo "mpi_check.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
-[ ${#checks[@]} -gt 0 ] || checks=(equal resume signal killed)
+[ ${#checks[@]} -gt 0 ] || checks=(equal resume signal killed shard)
 bin="$build/divatrain"
 [ -x "$bin" ] || { echo "mpi_check.sh: no $bin (build first)" >&2; exit 2; }
 command -v mpirun > /dev/null || { echo "mpi_check.sh: no mpirun (apt-get install openmpi-bin)" >&2; exit 2; }
@@ -137,6 +140,32 @@ for c in "${checks[@]}"; do
       train sigref 0 $total
       same sigref sig
       echo "mpi_check: (signal: stopped at step $s on both ranks, resumed to $total)"
+      ;;
+    shard)
+      # 6 s clips: 6 training clips dealt into the 4 shares of a batch.
+      sh=(--set data.shard=true --set data.gen_clip_seconds=6 --set "data.gen_dir=\"$out/data6\"")
+      train shard1 0 $ref_steps "${sh[@]}"
+      train shard2 2 $ref_steps "${sh[@]}"
+      train shard4 4 $ref_steps "${sh[@]}" --set train.bucket_mb=0.002
+      same shard1 shard2
+      same shard1 shard4
+      # Each rank's clips: its log line, fewer than all, together all.
+      total=$(sed -n 's/.*data: \([0-9]*\) training clips, .* dealt into 4 shares.*/\1/p' "$out/shard1.log")
+      [ -n "$total" ] || fail "shard1: no 'dealt into 4 shares' line in its log"
+      for np in 2 4; do
+        counts=$(sed -n 's/.*data: rank [0-9]* reads shares [0-9]*-[0-9]*: \([0-9]*\) clips.*/\1/p' "$out/shard$np.log")
+        [ "$(echo "$counts" | wc -l)" = "$np" ] || fail "shard$np: not $np 'rank R reads shares' lines in its log"
+        sum=0
+        for n in $counts; do
+          [ "$n" -lt "$total" ] || fail "shard$np: a rank reads $n of the $total training clips"
+          sum=$((sum + n))
+        done
+        [ "$sum" = "$total" ] || fail "shard$np: the ranks read $sum clips, the split has $total"
+        echo "mpi_check: (shard: $np ranks read" $counts "of the $total training clips)"
+      done
+      train shardp 4 6 "${sh[@]}"
+      train shardp 2 $ref_steps "${sh[@]}" --resume "$out/shardp/last.h5"
+      same shard1 shardp
       ;;
     killed)
       start_long kill

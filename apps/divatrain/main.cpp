@@ -68,6 +68,11 @@ int run_train(const train::TrainConfig& cfg, const std::string& resume, bool rep
     std::printf("data parallel: %d ranks; rank 0 spent %.2f s in collectives, %.2f s of it waited for (the rest "
                 "overlapped the backward)\n",
                 world.size(), s.comm_seconds, s.exposed_seconds);
+  if (!s.peak_mb.empty()) {
+    std::printf("data parallel: peak memory per rank:");
+    for (double mb : s.peak_mb) std::printf(" %.0f", mb);
+    std::printf(" MB\n");
+  }
   if (!s.term_names.empty() && !s.first_terms.empty()) {
     std::printf("\nloss terms, first vs last log window:\n");
     for (size_t i = 0; i < s.term_names.size(); ++i)

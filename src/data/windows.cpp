@@ -131,7 +131,53 @@ void WindowDataset::fill_refs(const WindowRef* refs, int64_t n, Batch& b, const 
   if (norm && !norm->empty()) norm->apply(b);
 }
 
+NormSums::NormSums() {
+  for (int f = 0; f < 2; ++f) sum[f].assign(kFeatureDim, 0.0), sumsq[f].assign(kFeatureDim, 0.0);
+}
+
+void NormSums::add(const NormSums& o) {
+  frames += o.frames;
+  for (int f = 0; f < 2; ++f)
+    for (int c = 0; c < kFeatureDim; ++c) sum[f][size_t(c)] += o.sum[f][size_t(c)], sumsq[f][size_t(c)] += o.sumsq[f][size_t(c)];
+}
+
+void NormSums::to_row(double* row) const {
+  *row++ = frames;
+  for (int f = 0; f < 2; ++f) row = std::copy(sum[f].begin(), sum[f].end(), row);
+  for (int f = 0; f < 2; ++f) row = std::copy(sumsq[f].begin(), sumsq[f].end(), row);
+}
+
+NormSums NormSums::from_row(const double* row) {
+  NormSums s;
+  s.frames = *row++;
+  for (int f = 0; f < 2; ++f, row += kFeatureDim) std::copy_n(row, kFeatureDim, s.sum[f].begin());
+  for (int f = 0; f < 2; ++f, row += kFeatureDim) std::copy_n(row, kFeatureDim, s.sumsq[f].begin());
+  return s;
+}
+
+NormStats NormSums::stats() const {
+  DIVA_CHECK(frames > 0, "NormSums::stats: no frame was counted");
+  NormStats st;
+  std::vector<float>* means[2] = {&st.mean_proj, &st.mean_traj};
+  std::vector<float>* stds[2] = {&st.std_proj, &st.std_traj};
+  for (int f = 0; f < 2; ++f) {
+    means[f]->resize(kFeatureDim);
+    stds[f]->resize(kFeatureDim);
+    for (int c = 0; c < kFeatureDim; ++c) {
+      const double m = sum[f][size_t(c)] / frames, var = std::max(sumsq[f][size_t(c)] / frames - m * m, 0.0);
+      const double sd = std::sqrt(var);
+      (*means[f])[size_t(c)] = float(m);
+      (*stds[f])[size_t(c)] = sd < 1e-4 ? 1.0f : float(sd);
+    }
+  }
+  return st;
+}
+
 NormStats WindowDataset::compute_stats(int64_t max_windows, uint64_t seed) const {
+  return stat_sums(max_windows, seed).stats();
+}
+
+NormSums WindowDataset::stat_sums(int64_t max_windows, uint64_t seed) const {
   DIVA_CHECK(size() > 0, "compute_stats: the dataset has no window");
   std::vector<int64_t> idx(static_cast<size_t>(size()));
   for (int64_t i = 0; i < size(); ++i) idx[size_t(i)] = i;
@@ -139,8 +185,7 @@ NormStats WindowDataset::compute_stats(int64_t max_windows, uint64_t seed) const
   for (int64_t i = size() - 1; i > 0; --i) std::swap(idx[size_t(i)], idx[size_t(rng.randint(i + 1))]);
   const int64_t n = std::min<int64_t>(max_windows, size());
   // Accumulate in double over chunks so the batch memory stays small.
-  std::vector<double> s[2], s2[2];
-  for (int f = 0; f < 2; ++f) s[f].assign(kFeatureDim, 0.0), s2[f].assign(kFeatureDim, 0.0);
+  NormSums s;
   Batch b;
   for (int64_t at = 0; at < n; at += 1024) {
     const int64_t m = std::min<int64_t>(1024, n - at);
@@ -150,25 +195,12 @@ NormStats WindowDataset::compute_stats(int64_t max_windows, uint64_t seed) const
       for (int64_t r = 0; r < m * kWindow; ++r)
         for (int c = 0; c < kFeatureDim; ++c) {
           const double v = x[r * kFeatureDim + c];
-          s[f][c] += v, s2[f][c] += v * v;
+          s.sum[f][size_t(c)] += v, s.sumsq[f][size_t(c)] += v * v;
         }
     }
   }
-  NormStats st;
-  const double cnt = double(n) * kWindow;
-  std::vector<float>* means[2] = {&st.mean_proj, &st.mean_traj};
-  std::vector<float>* stds[2] = {&st.std_proj, &st.std_traj};
-  for (int f = 0; f < 2; ++f) {
-    means[f]->resize(kFeatureDim);
-    stds[f]->resize(kFeatureDim);
-    for (int c = 0; c < kFeatureDim; ++c) {
-      const double m = s[f][c] / cnt, var = std::max(s2[f][c] / cnt - m * m, 0.0);
-      const double sd = std::sqrt(var);
-      (*means[f])[c] = float(m);
-      (*stds[f])[c] = sd < 1e-4 ? 1.0f : float(sd);
-    }
-  }
-  return st;
+  s.frames = double(n) * kWindow;
+  return s;
 }
 
 void NormStats::apply(Batch& b) const {
@@ -272,15 +304,49 @@ void BatchSampler::next(Batch& b, const NormStats* norm) {
   fill(d, 0, int64_t(d.indices.size()), b, norm);
 }
 
-std::vector<Clip> load_split(const std::string& dir, const std::string& split) {
-  const auto entries = read_manifest((std::filesystem::path(dir) / "manifest.tsv").string());
-  std::vector<std::string> files;
-  for (const auto& e : entries)
-    if (e.split == split) files.push_back((std::filesystem::path(dir) / e.file).string());
-  DIVA_CHECK(!files.empty(), "load_split: ", dir, "/manifest.tsv lists no clip in split '", split, "'");
-  std::vector<Clip> clips(files.size());
-  for (size_t i = 0; i < files.size(); ++i) clips[i] = read_clip(files[i]);  // HDF5: one thread
+std::vector<ManifestEntry> split_entries(const std::string& dir, const std::string& split) {
+  std::vector<ManifestEntry> out;
+  for (ManifestEntry& e : read_manifest((std::filesystem::path(dir) / "manifest.tsv").string()))
+    if (e.split == split) out.push_back(std::move(e));
+  DIVA_CHECK(!out.empty(), "load_split: ", dir, "/manifest.tsv lists no clip in split '", split, "'");
+  return out;
+}
+
+std::vector<Clip> load_clips(const std::string& dir, const std::vector<ManifestEntry>& entries) {
+  std::vector<Clip> clips(entries.size());
+  for (size_t i = 0; i < entries.size(); ++i)  // HDF5: one thread
+    clips[i] = read_clip((std::filesystem::path(dir) / entries[i].file).string());
   return clips;
+}
+
+std::vector<Clip> load_split(const std::string& dir, const std::string& split) {
+  return load_clips(dir, split_entries(dir, split));
+}
+
+int64_t windows_in(int64_t frames, int stride) {
+  DIVA_CHECK(stride >= 1, "windows_in: stride must be >= 1, got ", stride);
+  return frames < kRawWindow ? 0 : (frames - kRawWindow) / stride + 1;
+}
+
+std::vector<int> deal_clips(const std::vector<ManifestEntry>& entries, int shares, int stride) {
+  DIVA_CHECK(shares >= 1, "deal_clips: shares must be >= 1, got ", shares);
+  std::vector<size_t> order(entries.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    return windows_in(entries[a].frames, stride) > windows_in(entries[b].frames, stride);
+  });
+  std::vector<int64_t> windows(size_t(shares), 0), clips(size_t(shares), 0);
+  std::vector<int> share(entries.size(), 0);
+  for (size_t i : order) {
+    int best = 0;
+    for (int k = 1; k < shares; ++k)
+      if (std::pair(windows[size_t(k)], clips[size_t(k)]) < std::pair(windows[size_t(best)], clips[size_t(best)]))
+        best = k;
+    share[i] = best;
+    windows[size_t(best)] += windows_in(entries[i].frames, stride);
+    ++clips[size_t(best)];
+  }
+  return share;
 }
 
 CalibrationBatch calibration_batch(const std::vector<const Clip*>& clips) {

@@ -45,6 +45,22 @@ struct NormStats {
   static NormStats load(const h5::File& f, const std::string& group);
 };
 
+// The sums behind NormStats over a sample of windows: the frames counted and, per stream,
+// each channel's sum and sum of squares. The sums of several datasets (the shares of a
+// sharded run), added in a fixed order, give the statistics of their samples together;
+// one dataset's alone give exactly its compute_stats.
+struct NormSums {
+  double frames = 0;
+  std::vector<double> sum[2], sumsq[2];  // [0] R_proj, [1] R_traj; kFeatureDim each
+  NormSums();
+  void add(const NormSums& o);
+  NormStats stats() const;
+  // As a row of kRow doubles (frames, then the sums), to gather across ranks.
+  static constexpr int64_t kRow = 1 + 4 * kFeatureDim;
+  void to_row(double* row) const;
+  static NormSums from_row(const double* row);
+};
+
 struct WindowOptions {
   int stride = 1;  // raw frames between consecutive window starts
   model::FeatureOptions features;
@@ -86,8 +102,10 @@ class WindowDataset {
   // the stride; e.g. the windows before a batch's, for a rollout).
   void fill_refs(const WindowRef* refs, int64_t n, Batch& b, const NormStats* norm = nullptr,
                  uint64_t augment_seed = 0, int64_t first = 0) const;
-  // Mean and std of the inputs over up to max_windows windows drawn with `seed`.
+  // Mean and std of the inputs over up to max_windows windows drawn with `seed`
+  // (stat_sums(...).stats()).
   NormStats compute_stats(int64_t max_windows = 20000, uint64_t seed = 0) const;
+  NormSums stat_sums(int64_t max_windows = 20000, uint64_t seed = 0) const;
 
  private:
   WindowOptions opt_;
@@ -155,8 +173,22 @@ class BatchSampler {
   EpochSampler order_;
 };
 
+struct ManifestEntry;
+
 // Clips of one split ("train", "val", "test") of a dataset directory with manifest.tsv.
 std::vector<Clip> load_split(const std::string& dir, const std::string& split);
+// The same in two parts: the split's manifest entries (in manifest order), and the clips
+// of some of them (their files relative to `dir`), read in the order given.
+std::vector<ManifestEntry> split_entries(const std::string& dir, const std::string& split);
+std::vector<Clip> load_clips(const std::string& dir, const std::vector<ManifestEntry>& entries);
+
+// Deals the clips of `entries` into `shares` fixed shares of about equal window counts
+// (by the manifest's frame counts at `stride`): the longest clip first, each to the share
+// with the fewest windows so far, then the fewest clips, then the lowest index. Returns
+// the share of each entry; it depends on the manifest alone.
+std::vector<int> deal_clips(const std::vector<ManifestEntry>& entries, int shares, int stride);
+// Windows of stride `stride` in a clip of `frames` frames.
+int64_t windows_in(int64_t frames, int stride);
 
 // Calibration batch from clips with calibration poses: x (B, 6, 3, 9), y (B, 22, 3).
 struct CalibrationBatch {

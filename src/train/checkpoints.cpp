@@ -37,11 +37,11 @@ RunStart resume_run(const std::string& path, const TrainConfig& cfg, model::FMod
   const TrainConfig stored = TrainConfig::from_toml(nn::Toml::parse(info.config, path + " (stored config)"));
   DIVA_CHECK(stored.model.net.dim == cfg.model.net.dim && stored.model.net.layers == cfg.model.net.layers &&
                  stored.train.seed == cfg.train.seed && stored.train.batch == cfg.train.batch &&
-                 stored.train.chunk == cfg.train.chunk &&
+                 stored.train.chunk == cfg.train.chunk && stored.data.shard == cfg.data.shard &&
                  stored.model.net.arch == cfg.model.net.arch && stored.model.net.blend == cfg.model.net.blend &&
                  stored.model.net.streams == cfg.model.net.streams && stored.model.features.accel == cfg.model.features.accel &&
                  stored.model.features.traj_fallback == cfg.model.features.traj_fallback,
-             path, ": checkpoint was written by a run with a different model, seed, batch size, gradient chunk, "
+             path, ": checkpoint was written by a run with a different model, seed, batch size, gradient chunk, data sharding, "
              "architecture, B-Model form, streams, acceleration source or R_traj fallback");
   return s;
 }

@@ -29,6 +29,10 @@ struct DataConfig {
   double gen_clip_seconds = 60;
   int stride = 1;              // raw frames between training windows
   int64_t norm_windows = 20000;
+  // Each gradient chunk (train.chunk) draws its windows from its own fixed share of the
+  // training clips (data::deal_clips), so a rank of a data-parallel run reads only the
+  // clips of its chunks: a batch stratified over the shares, the same for any rank count.
+  bool shard = false;
   // data.accel and data.traj_fallback are the model's: TrainConfig::model.features.
 };
 

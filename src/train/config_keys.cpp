@@ -161,6 +161,11 @@ std::vector<Key> make_keys() {
       Key::integer("data.stride", FIELD(data.stride), 1, kIntMax, "raw frames between training windows"),
       Key::integer("data.norm_windows", FIELD(data.norm_windows), 1, kI64Max,
                    "windows sampled for the normalisation statistics and the mean pose"),
+      Key::flag("data.shard", FIELD(data.shard),
+                "each gradient chunk (train.chunk > 0) draws from its own fixed share of the training clips (dealt "
+                "by the manifest's lengths), so each MPI rank reads only its chunks' clips; the normalisation "
+                "statistics and mean pose are summed over the shares (norm_windows / chunks windows each). The same "
+                "for any number of ranks"),
       model_key("data.accel"),
       model_key("data.traj_fallback"),
   };

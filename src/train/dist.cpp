@@ -87,6 +87,11 @@ World::World(bool join) {
 #endif
 }
 
+const World& World::alone() {
+  static const World one(false);
+  return one;
+}
+
 World::~World() {
 #ifdef DIVA_HAVE_MPI
   if (joined_) MPI_Finalize();

@@ -27,6 +27,8 @@ class World {
   // otherwise (join false, or a build without MPI) a world of one. At most one joining
   // World per process, made in main.
   explicit World(bool join = true);
+  // A world of one, for code that runs the same alone and as a rank.
+  static const World& alone();
   ~World();
   World(const World&) = delete;
   World& operator=(const World&) = delete;

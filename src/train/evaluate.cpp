@@ -167,11 +167,10 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
   return res;
 }
 
-std::vector<float> mean_last_frame_pose(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed) {
-  std::vector<double> acc(static_cast<size_t>(kFullDim), 0.0);
+std::vector<double> last_frame_pose_sums(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed) {
+  std::vector<double> acc(static_cast<size_t>(kFullDim + 1), 0.0);
   std::vector<float> y(static_cast<size_t>(kWindow * kFullDim));
   nn::Rng rng(seed);
-  int64_t n = 0;
   std::vector<std::pair<int, int64_t>> refs;
   for (int c = 0; c < int(clips.size()); ++c)
     for (int64_t s = 0; s + data::kRawWindow <= clips[size_t(c)].frames; ++s) refs.emplace_back(c, s);
@@ -184,11 +183,21 @@ std::vector<float> mean_last_frame_pose(const std::vector<data::Clip>& clips, in
     const data::WindowFrames wf = data::reference_frames(*tables[size_t(c)], s);
     data::window_targets(*tables[size_t(c)], s, wf.proj, y.data(), nullptr);
     for (int k = 0; k < kFullDim; ++k) acc[size_t(k)] += y[size_t((kWindow - 1) * kFullDim + k)];
-    ++n;
   }
+  acc[size_t(kFullDim)] = double(take);
+  return acc;
+}
+
+std::vector<float> mean_pose_of(const std::vector<double>& sums) {
+  DIVA_CHECK(sums.size() == size_t(kFullDim + 1) && sums.back() > 0, "mean_pose_of: expected ", kFullDim,
+             " sums and a positive count");
   std::vector<float> mean(static_cast<size_t>(kFullDim));
-  for (int k = 0; k < kFullDim; ++k) mean[size_t(k)] = float(acc[size_t(k)] / double(n));
+  for (int k = 0; k < kFullDim; ++k) mean[size_t(k)] = float(sums[size_t(k)] / sums.back());
   return mean;
+}
+
+std::vector<float> mean_last_frame_pose(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed) {
+  return mean_pose_of(last_frame_pose_sums(clips, max_windows, seed));
 }
 
 }  // namespace diva::train

@@ -61,5 +61,10 @@ OnlineResult evaluate_online(model::FModel& model, const std::vector<const data:
 // The mean of the last-frame full-body targets (R_proj) over the training windows: the
 // trivial baseline's pose, placed under the tracked head.
 std::vector<float> mean_last_frame_pose(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed);
+// Its sums: kFullDim sums of the last-frame targets, then the windows counted. The sums of
+// several clip sets (the shares of a sharded run) add up, in a fixed order, to the mean of
+// their samples together (mean_pose_of).
+std::vector<double> last_frame_pose_sums(const std::vector<data::Clip>& clips, int64_t max_windows, uint64_t seed);
+std::vector<float> mean_pose_of(const std::vector<double>& sums);
 
 }  // namespace diva::train

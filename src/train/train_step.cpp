@@ -157,14 +157,15 @@ void TrainStep::update(StepResult& r, int64_t step) {
   adam_.step();
 }
 
-model::LossTerms TrainStep::forward_loss(data::Batch& batch, const Tensor& offsets, int64_t step, nn::Rng& noise) {
+model::LossTerms TrainStep::forward_loss(const data::WindowDataset& windows, data::Batch& batch, const Tensor& offsets,
+                                         int64_t step, nn::Rng& noise) {
   model::FModelInputs in = training_inputs(batch, cfg_, noise);
   const double p_roll = cfg_.cvae.rollout_prob(step);
   if (p_roll > 0) {
     std::vector<int64_t> chosen;
     for (int64_t i = 0; i < batch.size; ++i)
       if (noise.uniform() < p_roll) chosen.push_back(i);
-    if (!chosen.empty()) rollout_prev_lower(net_, windows_, batch, chosen, cfg_, noise);
+    if (!chosen.empty()) rollout_prev_lower(net_, windows, batch, chosen, cfg_, noise);
     net_.train();
   }
   const model::LossTargets tg = training_targets(batch, in, offsets);
@@ -175,7 +176,7 @@ model::LossTerms TrainStep::forward_loss(data::Batch& batch, const Tensor& offse
 }
 
 StepResult TrainStep::run(data::Batch& batch, const Tensor& offsets, int64_t step) {
-  const model::LossTerms L = forward_loss(batch, offsets, step, noise_);
+  const model::LossTerms L = forward_loss(windows_, batch, offsets, step, noise_);
   StepResult r;
   for (const auto& [n, v] : L.terms) {
     const double x = v.item();
@@ -268,8 +269,8 @@ StepResult TrainStep::run_chunked(const ChunkFill& fill, int64_t step, const dis
   for (int64_t c = 0; c < share.count; ++c) {
     const int64_t k = share.first + c;
     nn::Rng noise(base ^ (0x9E3779B97F4A7C15ull * uint64_t(k + 1)));
-    fill(k * share.chunk, share.chunk, batch, offsets);
-    const model::LossTerms L = forward_loss(batch, offsets, step, noise);
+    const data::WindowDataset& windows = fill(k * share.chunk, share.chunk, batch, offsets);
+    const model::LossTerms L = forward_loss(windows, batch, offsets, step, noise);
     names.clear();
     for (const auto& [n, v] : L.terms) {
       const double x = v.item();

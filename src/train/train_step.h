@@ -48,8 +48,9 @@ struct ChunkShare {
 };
 
 // Fills `b` with windows [first, first + n) of the step's batch and `offsets` with their
-// skeletons (DataSource::fill, DataSource::offsets).
-using ChunkFill = std::function<void(int64_t first, int64_t n, data::Batch& b, nn::Tensor& offsets)>;
+// skeletons, and returns their dataset (DataSource::fill).
+using ChunkFill =
+    std::function<const data::WindowDataset&(int64_t first, int64_t n, data::Batch& b, nn::Tensor& offsets)>;
 
 class TrainStep {
  public:
@@ -59,7 +60,7 @@ class TrainStep {
   TrainStep(model::FModel& net, const data::WindowDataset& windows, const TrainConfig& cfg, nn::Rng& noise,
             std::string last_checkpoint);
 
-  // The update with 0-based index `step` on `batch` (offsets: DataSource::offsets), the
+  // The update with 0-based index `step` on `batch` (offsets: DataSource::next), the
   // model in training mode. Scheduled sampling (cvae.prev_rollout) rewrites the batch's
   // previous lower body of the windows it picks. A non-finite network output, loss term
   // or gradient stops with an error naming it and the last good checkpoint.
@@ -78,9 +79,11 @@ class TrainStep {
   [[noreturn]] void diverged(int64_t step, const std::string& what) const;
   // Stops the step when an output feeding the loss is not finite.
   void check_outputs(const model::FModelOut& fo, int64_t step) const;
-  // A batch's inputs and CVAE noise, scheduled sampling, the forward and Eq. 1, every draw
-  // from `noise` in that order; the gradients zeroed for the backward.
-  model::LossTerms forward_loss(data::Batch& batch, const nn::Tensor& offsets, int64_t step, nn::Rng& noise);
+  // A batch's inputs and CVAE noise, scheduled sampling (over `windows`, the batch's
+  // dataset), the forward and Eq. 1, every draw from `noise` in that order; the gradients
+  // zeroed for the backward.
+  model::LossTerms forward_loss(const data::WindowDataset& windows, data::Batch& batch, const nn::Tensor& offsets,
+                                int64_t step, nn::Rng& noise);
   // Clipping, the schedule's rate and Adam on the gradients now in the parameters.
   void update(StepResult& r, int64_t step);
   model::FModel& net_;

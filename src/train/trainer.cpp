@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <optional>
+#include <sys/resource.h>
 
 #include "data/online.h"
 #include "model/networks.h"
@@ -113,8 +114,7 @@ int threads_per_rank(const TrainConfig& cfg, const dist::World& world) {
 // validated and checkpointed as they say. In a data-parallel run every rank has all of
 // them but the outputs: rank 0 alone makes the data, logs, validates and checkpoints.
 TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
-  const dist::World one(false);
-  const dist::World& world = opt.world ? *opt.world : one;
+  const dist::World& world = opt.world ? *opt.world : dist::World::alone();
   const bool lead = world.rank() == 0, chunked = cfg.train.chunk > 0;
   const LogFn log = !lead ? LogFn([](const std::string&) {}) : opt.log ? opt.log : LogFn(print_line);
   g_stop.store(false);
@@ -128,7 +128,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     ensure_dataset(cfg.data, log);  // generated once, by rank 0
   }
   world.barrier();
-  DataSource data(cfg, log, lead);
+  DataSource data(cfg, log, lead, world);
   sum.data_dir = data.dir();
 
   nn::Rng init_rng(cfg.train.seed);
@@ -140,8 +140,7 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
     start = resume_run(opt.resume, cfg, net, stepper.adam(), noise);
     log("resume: " + opt.resume + " at step " + std::to_string(start.step));
   } else {
-    data.normalise(net);
-    start.mean_pose = data.mean_pose();
+    start.mean_pose = data.normalise(net, world);
   }
   log("model: " + nn::blas_info() + "\n" + net.summary(2));
   if (world.distributed())
@@ -158,10 +157,10 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
   const ValidationHook validation(cfg, data.val_clips(), start.mean_pose);
 
   data::Batch batch;
-  data::BatchSampler::BatchDraw draw;
-  const ChunkFill fill = [&](int64_t first, int64_t n, data::Batch& b, Tensor& offsets) {
-    data.fill(draw, first, n, b);
-    offsets = data.offsets(b);
+  Tensor offsets;
+  DataSource::Draw draw;
+  const ChunkFill fill = [&](int64_t first, int64_t n, data::Batch& b, Tensor& off) -> const data::WindowDataset& {
+    return data.fill(draw, first, n, b, off);
   };
   int64_t step = sum.start_step = start.step;
   net.train();
@@ -177,8 +176,8 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
       draw = data.draw();
       r = stepper.run_chunked(fill, step, world);
     } else {
-      data.next(batch);
-      r = stepper.run(batch, data.offsets(batch), step);
+      data.next(batch, offsets);
+      r = stepper.run(batch, offsets, step);
     }
     ++step;
     sum.losses.push_back(r.total);
@@ -207,6 +206,12 @@ TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt) {
         " (continue with --resume " + sum.last_checkpoint + ")");
   }
   world.barrier();  // the checkpoint is complete before any rank returns
+  if (world.distributed()) {
+    rusage ru{};
+    getrusage(RUSAGE_SELF, &ru);
+    const double mb = double(ru.ru_maxrss) / 1024.0;  // Linux: kB
+    sum.peak_mb = world.allgather(&mb, 1);
+  }
   if (lead) {
     sum.term_names = tlog->term_names();
     sum.first_terms = tlog->first_terms();

@@ -42,6 +42,8 @@ struct TrainSummary {
   // In the ranks' collectives, this process's steps together, and the part of it the
   // steps waited for (the rest overlapped the backward pass).
   double comm_seconds = 0, exposed_seconds = 0;
+  // A data-parallel run: each rank's peak resident memory (MB), in rank order.
+  std::vector<double> peak_mb;
 };
 
 TrainSummary train_fmodel(const TrainConfig& cfg, const TrainerOptions& opt = {});

@@ -9,6 +9,7 @@
 #include "data/windows.h"
 #include "nn/error.h"
 #include "nn/hdf5.h"
+#include "support/helpers.h"
 
 using namespace diva::data;
 using namespace diva::model;
@@ -247,6 +248,28 @@ TEST_CASE("windows: batches of every tensor, seeded shuffling, normalisation", "
     for (int64_t r = 0; r < ds.size() * kWindow; ++r) m += x[r * kFeatureDim + ch];
     CHECK(std::abs(m / double(ds.size() * kWindow)) < 1e-3);
   }
+  // The statistics are those of their sums, and two datasets' sums added are those of
+  // both together (every window of each): the sharded run's statistics.
+  const NormSums sums = ds.stat_sums(100000, 1);
+  CHECK(sums.frames == double(ds.size() * kWindow));
+  CHECK(sums.stats().mean_proj == st.mean_proj);
+  CHECK(sums.stats().std_traj == st.std_traj);
+  CHECK(NormSums::from_row([&] {
+          std::vector<double> row(NormSums::kRow);
+          sums.to_row(row.data());
+          return row;
+        }().data()).stats().std_proj == st.std_proj);
+  WindowDataset one({clips[0]}, WindowOptions{2, {}, {}}), two({clips[1]}, WindowOptions{2, {}, {}});
+  NormSums added;
+  added.add(one.stat_sums(100000, 4));
+  added.add(two.stat_sums(100000, 5));
+  CHECK(added.frames == sums.frames);
+  const NormStats both = added.stats();
+  for (int c = 0; c < kFeatureDim; ++c) {
+    CHECK(both.mean_proj[size_t(c)] == Approx(st.mean_proj[size_t(c)]).margin(1e-6));
+    CHECK(both.std_traj[size_t(c)] == Approx(st.std_traj[size_t(c)]).margin(1e-6));
+  }
+  CHECK(diva::test::error_of([] { NormSums().stats(); }).find("no frame") != std::string::npos);
 }
 
 TEST_CASE("windows: mixed frame rates are refused", "[windows]") {

@@ -5,6 +5,7 @@
 #include <set>
 #include <vector>
 
+#include "data/synth.h"
 #include "data/windows.h"
 #include "support/helpers.h"
 
@@ -56,4 +57,33 @@ TEST_CASE("sampler: every epoch is a seeded permutation, with drop_last, skip an
   for (int64_t i = 0; i < o.count; ++i) CHECK(o.indices[i] == i);
   CHECK(error_of([] { EpochSampler(3, 4, 1); }).find("3 items, fewer than one batch of 4") != std::string::npos);
   CHECK(error_of([] { EpochSampler(3, 0, 1); }).find("batch size must be >= 1") != std::string::npos);
+}
+
+TEST_CASE("sampler: deal_clips gives fixed shares of about equal windows, from the manifest alone", "[windows][sampler]") {
+  auto entry = [](int64_t frames) {
+    ManifestEntry e;
+    e.frames = frames;
+    return e;
+  };
+  CHECK(windows_in(29, 1) == 0);
+  CHECK(windows_in(30, 1) == 1);
+  CHECK(windows_in(1080, 4) == (1080 - 30) / 4 + 1);
+  // Longest first, each to the share with the fewest windows (then clips, then index).
+  const std::vector<ManifestEntry> es = {entry(130), entry(1030), entry(530), entry(330), entry(230), entry(630)};
+  const std::vector<int> s = deal_clips(es, 2, 1);
+  REQUIRE(s.size() == es.size());
+  // 1001 -> 0; 601 -> 1; 501 -> 1 (1102); 301 -> 0 (1302); 201 -> 1 (1303); 101 -> 0 (1403).
+  CHECK(s == std::vector<int>({0, 0, 1, 0, 1, 1}));
+  CHECK(deal_clips(es, 2, 1) == s);
+  // Every share gets clips while there are enough; the window counts stay within one clip.
+  const std::vector<int> four = deal_clips(es, 4, 1);
+  std::vector<int64_t> w(4, 0);
+  for (size_t i = 0; i < es.size(); ++i) w[size_t(four[i])] += windows_in(es[i].frames, 1);
+  CHECK(*std::min_element(w.begin(), w.end()) > 0);
+  CHECK(*std::max_element(w.begin(), w.end()) - *std::min_element(w.begin(), w.end()) <= 1001);
+  // Unknown lengths (0 frames): dealt round robin by the clip count.
+  const std::vector<ManifestEntry> none(7, entry(0));
+  CHECK(deal_clips(none, 3, 1) == std::vector<int>({0, 1, 2, 0, 1, 2, 0}));
+  CHECK(deal_clips(es, 1, 1) == std::vector<int>(es.size(), 0));
+  CHECK(error_of([&] { deal_clips(es, 0, 1); }).find("shares must be >= 1") != std::string::npos);
 }

@@ -6,11 +6,14 @@
 #include <catch2/catch.hpp>
 
 #include <filesystem>
+#include <set>
 
 #include "nn/layers.h"
 #include "nn/ops/norm.h"
 #include "nn/ops/shape.h"
 #include "support/helpers.h"
+#include "data/synth.h"
+#include "train/data_source.h"
 #include "train/dist.h"
 #include "train/train_step.h"
 #include "train/trainer.h"
@@ -30,6 +33,24 @@ std::vector<float> random_vector(int64_t n, nn::Rng& rng) {
   std::vector<float> v(static_cast<size_t>(n));
   for (float& x : v) x = float(rng.normal() * std::pow(10.0, rng.uniform(-3, 3)));
   return v;
+}
+
+// Runs `part` (cfg into its own folder) for `at` steps, resumes it from its last.h5 to the
+// end, and checks every resumed step's loss against the uninterrupted run's `full`.
+// Returns the resuming options (for a refusal with another config).
+TrainerOptions stop_and_resume(const TrainConfig& part, int64_t at, const std::vector<double>& full) {
+  TrainerOptions o = quiet();
+  o.stop_after = at;
+  REQUIRE(train_fmodel(part, o).losses.size() == size_t(at));
+  TrainerOptions r = quiet();
+  r.resume = part.train.out_dir + "/last.h5";
+  const TrainSummary rest = train_fmodel(part, r);
+  REQUIRE(rest.losses.size() == full.size() - size_t(at));
+  for (size_t i = 0; i < rest.losses.size(); ++i) {
+    INFO("step " << size_t(at) + i);
+    CHECK(rest.losses[i] == full[size_t(at) + i]);
+  }
+  return r;
 }
 
 }  // namespace
@@ -151,20 +172,110 @@ TEST_CASE("dist: a chunked run is deterministic, resumes bitwise, and its loss f
 
   TrainConfig part = cfg;
   part.train.out_dir = dir + "/part";
-  TrainerOptions o = quiet();
-  o.stop_after = 9;
-  REQUIRE(train_fmodel(part, o).losses.size() == 9);
-  TrainerOptions r = quiet();
-  r.resume = part.train.out_dir + "/last.h5";
-  const TrainSummary rest = train_fmodel(part, r);
-  REQUIRE(rest.losses.size() == 15);
-  for (size_t i = 0; i < 15; ++i) {
-    INFO("step " << 9 + i);
-    CHECK(rest.losses[i] == full.losses[9 + i]);
-  }
+  const TrainerOptions r = stop_and_resume(part, 9, full.losses);
   // A checkpoint of another chunk size is another trajectory: refused.
   TrainConfig other = part;
   other.train.chunk = 8;
   other.train.steps = 30;
   CHECK(error_of([&] { train_fmodel(other, r); }).find("gradient chunk") != std::string::npos);
+}
+
+TEST_CASE("dist: data.shard: chunk k draws from share k alone; a sharded run is deterministic and resumes bitwise",
+          "[dist][trainer]") {
+  const std::string dir = tmp_dir("dist_shard");
+  TrainConfig cfg = ci_config(dir);
+  cfg.data.gen_clip_seconds = 6;  // 6 training clips for 4 shares
+  cfg.train.chunk = 4;
+  cfg.train.steps = 16;
+  cfg.train.val_every = 1000;
+  cfg.data.shard = true;
+  cfg.cvae.prev_rollout = 0.5;  // the rollout reads the chunk's own share
+  cfg.augment.imu_noise = 0.5;
+  std::vector<std::string> said;
+  DataSource data(cfg, [&](const std::string& s) { said.push_back(s); });
+  REQUIRE(data.num_shares() == 4);
+  CHECK(data.first_share() == 0);
+  // The shares are the dealt clips of the manifest, each share's windows its clips'.
+  const std::vector<data::ManifestEntry> entries = data::split_entries(data.dir(), "train");
+  const std::vector<int> dealt = data::deal_clips(entries, 4, cfg.data.stride);
+  const DataSource::Draw d = data.draw();
+  REQUIRE(d.size() == 4);
+  int64_t clips = 0, windows = 0;
+  std::vector<int64_t> share_windows, share_refs;  // windows at the stride, and at stride 1
+  for (int k = 0; k < 4; ++k) {
+    data::Batch b;
+    nn::Tensor off;
+    const data::WindowDataset& ds = data.fill(d, k * cfg.train.chunk, cfg.train.chunk, b, off);
+    CHECK(b.size == cfg.train.chunk);
+    CHECK(off.shape() == nn::Shape({cfg.train.chunk, model::kNumSegments, 3}));
+    std::multiset<std::string> want, got;
+    int64_t want_windows = 0;
+    for (size_t i = 0; i < entries.size(); ++i)
+      if (dealt[i] == k) want.insert(entries[i].subject), want_windows += data::windows_in(entries[i].frames, cfg.data.stride);
+    share_windows.push_back(want_windows);
+    share_refs.push_back(0);
+    for (size_t i = 0; i < entries.size(); ++i)
+      if (dealt[i] == k) share_refs.back() += data::windows_in(entries[i].frames, 1);
+    for (int c = 0; c < ds.num_clips(); ++c) got.insert(ds.subject(c));
+    CHECK(got == want);
+    CHECK(ds.size() == want_windows);
+    for (int64_t i = 0; i < b.size; ++i) CHECK(b.clip[size_t(i)] < ds.num_clips());
+    clips += ds.num_clips();
+    windows += ds.size();
+  }
+  CHECK(clips == int64_t(entries.size()));
+  REQUIRE(!said.empty());
+  CHECK(said.back().find("dealt into 4 shares") != std::string::npos);
+  // 6 clips of one length in 4 shares: two shares have twice the windows of the others.
+  CHECK(said.back().find("drawn 2.0x as often") != std::string::npos);
+  CHECK(said.back().find("rank 0 reads shares 0-3: " + std::to_string(clips) + " clips, " + std::to_string(windows) +
+                         " windows") != std::string::npos);
+  // A chunk is one of the shares' chunks, whole.
+  data::Batch b;
+  nn::Tensor off;
+  CHECK(error_of([&] { data.fill(d, 2, cfg.train.chunk, b, off); }).find("not one chunk") != std::string::npos);
+  CHECK(error_of([&] { data.next(b, off); }).find("chunk by chunk") != std::string::npos);
+  // The statistics: the shares' sums, each share sampling norm_windows / 4 windows.
+  nn::Rng r1(1);
+  model::FModel net(cfg.model.net, r1);
+  const std::vector<float> pose = data.normalise(net);
+  const std::vector<double> rows = data.statistic_sums();
+  REQUIRE(rows.size() == size_t(4 * DataSource::kStatRow));
+  const int64_t each = cfg.data.norm_windows / 4;
+  double head_y = 0, counted = 0;
+  for (int k = 0; k < 4; ++k) {
+    CHECK(rows[size_t(k * DataSource::kStatRow)] ==
+          double(std::min(each, share_windows[size_t(k)]) * data::kWindow));
+    CHECK(rows[size_t((k + 1) * DataSource::kStatRow - 1)] == double(std::min(each, share_refs[size_t(k)])));
+    head_y += rows[size_t(k * DataSource::kStatRow + data::NormSums::kRow + 1)];
+    counted += rows[size_t((k + 1) * DataSource::kStatRow - 1)];
+  }
+  CHECK(pose[1] == float(head_y / counted));
+
+  const TrainSummary full = train_fmodel(cfg, quiet());
+  REQUIRE(full.losses.size() == 16);
+  TrainConfig again = cfg;
+  again.train.out_dir = dir + "/again";
+  CHECK(train_fmodel(again, quiet()).losses == full.losses);
+  TrainConfig unsharded = cfg;
+  unsharded.data.shard = false;
+  unsharded.train.out_dir = dir + "/unsharded";
+  CHECK(train_fmodel(unsharded, quiet()).losses != full.losses);  // another batch order
+  TrainConfig part = cfg;
+  part.train.out_dir = dir + "/part";
+  const TrainerOptions r = stop_and_resume(part, 7, full.losses);
+  // Resuming with another data.shard is another trajectory: refused.
+  TrainConfig other = part;
+  other.data.shard = false;
+  other.train.steps = 20;
+  CHECK(error_of([&] { train_fmodel(other, r); }).find("data sharding") != std::string::npos);
+  // Too many chunks for the clips: a share would be empty.
+  TrainConfig many = cfg;
+  many.train.chunk = 1;  // 16 shares of 6 clips
+  many.train.out_dir = dir + "/many";
+  CHECK(error_of([&] { DataSource(many, quiet().log); }).find("gets none; use fewer chunks") != std::string::npos);
+  TrainConfig no_chunk = cfg;
+  no_chunk.train.chunk = 0;
+  CHECK(error_of([&] { DataSource(no_chunk, quiet().log); }).find("data.shard needs train.chunk > 0") !=
+        std::string::npos);
 }

@@ -68,9 +68,10 @@ TEST_CASE("parts: the data source is deterministic for a seed, and resumes its o
   other.train.seed = 2;
   DataSource c(other, quiet);
   data::Batch ba, bb, bc;
+  nn::Tensor off, off_b, off_c;
   std::vector<data::Batch> walked;
   for (int k = 0; k < 5; ++k) {
-    a.next(ba), b.next(bb), c.next(bc);
+    a.next(ba, off), b.next(bb, off_b), c.next(bc, off_c);
     CHECK(ba.start == bb.start);
     CHECK(ba.clip == bb.clip);
     CHECK(bitwise_equal(ba.x_proj, bb.x_proj));
@@ -90,11 +91,10 @@ TEST_CASE("parts: the data source is deterministic for a seed, and resumes its o
   DataSource r(cfg, quiet);
   r.start_at(3);
   data::Batch br;
-  r.next(br);
+  r.next(br, off_b);
   CHECK(br.start == walked[3].start);
   CHECK(bitwise_equal(br.x_proj, walked[3].x_proj));
   // The skeleton of each window is its clip's.
-  const nn::Tensor off = a.offsets(ba);
   REQUIRE(off.shape() == nn::Shape({cfg.train.batch, model::kNumSegments, 3}));
   for (int64_t i = 0; i < ba.size; ++i) {
     const model::Offsets& o = a.train_clips()[size_t(ba.clip[size_t(i)])].offsets;
@@ -104,10 +104,11 @@ TEST_CASE("parts: the data source is deterministic for a seed, and resumes its o
   // Normalisation and the mean pose are the same for the same seed.
   nn::Rng r1(1), r2(1);
   model::FModel n1(cfg.model.net, r1), n2(cfg.model.net, r2);
-  a.normalise(n1), b.normalise(n2);
+  const std::vector<float> pose = a.normalise(n1);
+  CHECK(b.normalise(n2) == pose);
   CHECK(same_state(n1, n2));
-  CHECK(a.mean_pose() == b.mean_pose());
-  CHECK(a.mean_pose().size() == size_t(data::kFullDim));
+  CHECK(pose.size() == size_t(data::kFullDim));
+  CHECK(pose == mean_last_frame_pose(a.train_clips(), cfg.data.norm_windows, cfg.train.seed + 5));
   CHECK(a.val_clips().size() == 1);
 }
 
@@ -123,8 +124,8 @@ TEST_CASE("parts: a train step lowers the loss on a fixed batch: its inputs, lr 
   nn::Rng noise(7);
   TrainStep step(net, data.windows(), cfg, noise, cfg.train.out_dir + "/last.h5");
   data::Batch b;
-  data.next(b);
-  const nn::Tensor off = data.offsets(b);
+  nn::Tensor off;
+  data.next(b, off);
 
   // The inputs: the batch's tensors, ground truth split into upper and lower body, noise
   // drawn from the stream in a fixed order (the same state gives the same draws).
@@ -299,8 +300,8 @@ TEST_CASE("parts: the validation hook is evaluate_online on the first validation
   DataSource data(cfg, quiet);
   nn::Rng init(cfg.train.seed);
   model::FModel net(cfg.model.net, init);
-  data.normalise(net);
-  const ValidationHook hook(cfg, data.val_clips(), data.mean_pose());
+  const std::vector<float> pose = data.normalise(net);
+  const ValidationHook hook(cfg, data.val_clips(), pose);
   REQUIRE(hook.active());
   CHECK(!hook.due(29));
   CHECK(hook.due(30));
@@ -312,7 +313,7 @@ TEST_CASE("parts: the validation hook is evaluate_online on the first validation
   OnlineOptions oo;
   oo.max_frames = 40;
   oo.seed = cfg.train.seed + 11;
-  oo.mean_pose = data.mean_pose();
+  oo.mean_pose = pose;
   oo.features = cfg.model.features;
   std::vector<const data::Clip*> clips;
   for (const data::Clip& c : data.val_clips()) clips.push_back(&c);
@@ -375,17 +376,17 @@ TEST_CASE("parts: train_fmodel is its parts composed, bit for bit", "[trainer][p
   model::FModel net(cfg.model.net, init);
   nn::Rng noise(cfg.train.seed + 101);
   TrainStep step(net, data.windows(), by_hand, noise, last_checkpoint_path(by_hand));
-  data.normalise(net);
   RunStart start;
-  start.mean_pose = data.mean_pose();
+  start.mean_pose = data.normalise(net);
   CheckpointPolicy checkpoints(by_hand, net, step.adam(), noise, start, data.windows().fps());
   const ValidationHook validation(by_hand, data.val_clips(), start.mean_pose);
   std::vector<Metrics> vals;
   data::Batch b;
   net.train();
   for (int64_t s = 0; s < by_hand.train.steps; ++s) {
-    data.next(b);
-    const StepResult r = step.run(b, data.offsets(b), s);
+    nn::Tensor off;
+    data.next(b, off);
+    const StepResult r = step.run(b, off, s);
     INFO("step " << s);
     CHECK(r.total == sum.losses[size_t(s)]);
     if (validation.due(s + 1)) {

@@ -21,6 +21,15 @@
 #   scripts/ablations.sh --budgets "100 200 400" --seeds "1 2"   # a smaller one
 #   scripts/ablations.sh --mini                   # CI miniature: tiny model and data, a few steps
 #   THREADS=1 scripts/ablations.sh & THREADS=1 scripts/ablations.sh   # two instances share the runs
+#   scripts/ablations.sh --cells results/protocol --budgets 1200 --seeds 1   # a slice, kept
+#
+# --cells DIR keeps each finished run's small outputs (train.log, a thinned train_log.csv
+# whose last row has the run's seconds, steps, eval*.csv/.txt, machine.txt: the CPU, threads,
+# commit and date) in DIR/<variant>/<mode><budget>/seed<S>/, and counts the cells already
+# there as finished: slices run in different sessions (runs/ is not kept) add up to the
+# protocol, and the tables are built from all of them. Equal wall-clock compares a run's
+# seconds with the reference's of the same budget and seed: run a seed's slice (every
+# variant) on one machine, as machine.txt lets one check.
 #
 # Runs go to OUT/<variant>/<steps|wall><budget>/seed<S>/ (train.log, train_log.csv,
 # last.h5, eval*.csv/.txt); a finished run or evaluation is not redone, an interrupted run
@@ -36,6 +45,7 @@ wallclock="avatarposer regress proj_only traj_only rollout"
 nofeedback="blend blend_weights rollout"
 ref=blend
 out=runs/ablations
+cells=""
 mini=0
 plan=0
 threads=${THREADS:-2}
@@ -49,6 +59,7 @@ while [ $# -gt 0 ]; do
     --wallclock) wallclock="$2"; shift 2 ;;
     --nofeedback) nofeedback="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
+    --cells) cells="$2"; shift 2 ;;
     --mini) mini=1; shift ;;
     --plan) plan=1; shift ;;
     --threads) threads="$2"; shift 2 ;;
@@ -102,6 +113,32 @@ if [ -z "${DIVA_BIN:-}" ]; then
   DIVA_BIN=build
 fi
 mkdir -p "$out"
+# Cells kept by earlier slices count as finished runs here.
+if [ -n "$cells" ] && [ -d "$cells" ]; then
+  for c in "$cells"/*/*/seed*; do
+    [ -f "$c/trained" ] || continue
+    rel=${c#"$cells"/}
+    [ -f "$out/$rel/trained" ] && continue
+    mkdir -p "$out/$rel"
+    cp "$c"/* "$out/$rel/"
+  done
+fi
+# keep_cell DIR: a finished run's small outputs into the cells.
+keep_cell() {
+  [ -n "$cells" ] || return 0
+  local rel=${1#"$out"/}
+  local k="$cells/$rel"
+  mkdir -p "$k"
+  cp "$1/trained" "$1/steps" "$1/train.log" "$1"/eval*.csv "$1"/eval*.txt "$k/"
+  # Every 100th step and the last (train_seconds reads the last row).
+  awk -F, 'NR == 1 || $1 % 100 == 0 { print; printed = 1; next } { last = $0; printed = 0 } END { if (!printed) print last }' \
+    "$1/train_log.csv" > "$k/train_log.csv"
+  [ -f "$k/machine.txt" ] || {
+    echo "cpu: $(lscpu 2> /dev/null | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores, $threads threads"
+    echo "commit: $(git rev-parse --short HEAD 2> /dev/null || echo '?')"
+    echo "date: $(date -u +%Y-%m-%dT%H:%MZ)"
+  } > "$k/machine.txt"
+}
 # The shared dataset first, once, even with several instances starting together.
 data_dir=$(flock "$out/.data.lock" "$DIVA_BIN/divatrain" data --config configs/ablation.toml "${extra[@]}" |
            sed -n 's/^dataset: //p')
@@ -146,7 +183,10 @@ run() {
   in_list "$v" "$nofeedback" && evals="$evals eval_nofb eval_gthist"
   [ "$v" = "$ref" ] && evals="$evals eval_oracle"
   for e in $evals; do [ -f "$dir/$e.csv" ] || need=1; done
-  if [ -f "$dir/trained" ] && [ "$need" = 0 ]; then return 0; fi
+  if [ -f "$dir/trained" ] && [ "$need" = 0 ]; then
+    [ -z "$cells" ] || [ -f "$cells/${dir#"$out"/}/trained" ] || keep_cell "$dir"
+    return 0
+  fi
   mkdir -p "$(dirname "$dir")"
   if ! take_lock "$dir.lock"; then echo "== $v $mode$budget seed $seed: another instance has it"; busy=1; return 0; fi
   trap 'rm -rf "$dir.lock"' EXIT
@@ -182,6 +222,7 @@ run() {
       eval_oracle) evaluate eval_oracle --oracle-contacts ;;
     esac
   done
+  keep_cell "$dir"
   rm -rf "$dir.lock"
   trap - EXIT
 }

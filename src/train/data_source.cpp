@@ -1,8 +1,13 @@
 #include "train/data_source.h"
 
+#include <cerrno>
 #include <climits>
 #include <cmath>
+#include <cstring>
+#include <fcntl.h>
 #include <filesystem>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include "data/synth.h"
 #include "train/evaluate.h"
@@ -13,6 +18,30 @@ namespace diva::train {
 
 namespace fs = std::filesystem;
 
+namespace {
+
+// An exclusive flock(2) on a file, held for the object's life.
+class GenerationLock {
+ public:
+  explicit GenerationLock(const std::string& path) : fd_(::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644)) {
+    DIVA_CHECK(fd_ >= 0, "data.gen_dir: cannot open the lock file ", path, ": ", std::strerror(errno));
+    while (::flock(fd_, LOCK_EX) != 0) {
+      if (errno == EINTR) continue;
+      const int e = errno;
+      ::close(fd_);
+      DIVA_FAIL("data.gen_dir: cannot lock ", path, ": ", std::strerror(e));
+    }
+  }
+  ~GenerationLock() { ::close(fd_); }  // closing releases the lock
+  GenerationLock(const GenerationLock&) = delete;
+  GenerationLock& operator=(const GenerationLock&) = delete;
+
+ private:
+  int fd_;
+};
+
+}  // namespace
+
 std::string ensure_dataset(const DataConfig& d, const LogFn& log) {
   if (!d.dir.empty()) {
     DIVA_CHECK(fs::exists(d.dir + "/manifest.tsv"), "data.dir '", d.dir,
@@ -20,6 +49,10 @@ std::string ensure_dataset(const DataConfig& d, const LogFn& log) {
     return d.dir;
   }
   const std::string dir = d.gen_dir;
+  // One process at a time checks and generates (another run, or instance, may be making
+  // the same folder); the manifest is written last, so a folder with one is complete.
+  fs::create_directories(dir);
+  const GenerationLock lock(dir + "/.generate.lock");
   data::GenOptions g;
   g.seed = d.gen_seed;
   g.subjects = d.gen_subjects;

@@ -6,6 +6,8 @@
 #include <filesystem>
 #include <map>
 #include <fstream>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/wait.h>
 #include <thread>
 #include <unistd.h>
@@ -259,6 +261,43 @@ TEST_CASE("trainer: SIGINT and SIGKILL leave a loadable checkpoint", "[trainer]"
     CHECK(info.step > 0);
     CHECK(info.has_rng);
   }
+}
+
+TEST_CASE("trainer: a generated dataset is made by one process at a time (its lock)", "[trainer]") {
+  const std::string dir = tmp_dir("gen_lock");
+  const std::string data = dir + "/data";
+  fs::create_directories(data);
+  // Hold the generation lock, as a run that is generating would; a second process asked for
+  // the same dataset waits for it, then finds no manifest and generates the data itself.
+  const int fd = ::open((data + "/.generate.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);  // not the child's
+  REQUIRE(fd >= 0);
+  REQUIRE(::flock(fd, LOCK_EX) == 0);
+  const std::string bin = std::string(DIVA_BINARY_DIR) + "/divatrain";
+  REQUIRE(fs::exists(bin));
+  const pid_t pid = fork();
+  if (pid == 0) {
+    std::freopen("/dev/null", "w", stdout);
+    const std::string cfgp = std::string(DIVA_SOURCE_DIR) + "/configs/ci.toml";
+    const std::string gen = "data.gen_dir=\"" + data + "\"";
+    execl(bin.c_str(), bin.c_str(), "data", "--config", cfgp.c_str(), "--set", gen.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  REQUIRE(pid > 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // generating takes about 0.1 s
+  int status = 0;
+  CHECK(waitpid(pid, &status, WNOHANG) == 0);  // still waiting for the lock
+  CHECK(!fs::exists(data + "/manifest.tsv"));
+  ::close(fd);  // releases the lock
+  REQUIRE(waitpid(pid, &status, 0) == pid);
+  CHECK(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
+  CHECK(fs::exists(data + "/manifest.tsv"));
+  // A run asked for it now uses it, and says so.
+  TrainConfig cfg = ci_config(dir);
+  std::vector<std::string> said;
+  CHECK(ensure_dataset(cfg.data, [&](const std::string& l) { said.push_back(l); }) == data);
+  REQUIRE(said.size() == 1);
+  CHECK(said[0] == "data: using generated dataset " + data);
 }
 
 TEST_CASE("trainer: bad data and divergence stop with clear messages", "[trainer]") {

@@ -22,6 +22,7 @@
 #   scripts/ablations.sh --mini                   # CI miniature: tiny model and data, a few steps
 #   THREADS=1 scripts/ablations.sh & THREADS=1 scripts/ablations.sh   # two instances share the runs
 #   scripts/ablations.sh --cells results/protocol --budgets 1200 --seeds 1   # a slice, kept
+#   scripts/ablations.sh --cells results/protocol --tables     # the tables of what is there
 #
 # --cells DIR keeps each finished run's small outputs (train.log, a thinned train_log.csv
 # whose last row has the run's seconds, steps, eval*.csv/.txt, machine.txt: the CPU, threads,
@@ -29,7 +30,9 @@
 # there as finished: slices run in different sessions (runs/ is not kept) add up to the
 # protocol, and the tables are built from all of them. Equal wall-clock compares a run's
 # seconds with the reference's of the same budget and seed: run a seed's slice (every
-# variant) on one machine, as machine.txt lets one check.
+# variant) on one machine, as machine.txt lets one check. --tables trains and evaluates
+# nothing: it prints the tables of the runs and cells there, a cell without runs as
+# "missing" (a slice may have run only some variants at a budget).
 #
 # Runs go to OUT/<variant>/<steps|wall><budget>/seed<S>/ (train.log, train_log.csv,
 # last.h5, eval*.csv/.txt); a finished run or evaluation is not redone, an interrupted run
@@ -48,6 +51,7 @@ out=runs/ablations
 cells=""
 mini=0
 plan=0
+tables_only=0
 threads=${THREADS:-2}
 min_test_subjects=6
 extra=()
@@ -62,6 +66,7 @@ while [ $# -gt 0 ]; do
     --cells) cells="$2"; shift 2 ;;
     --mini) mini=1; shift ;;
     --plan) plan=1; shift ;;
+    --tables) tables_only=1; shift ;;
     --threads) threads="$2"; shift 2 ;;
     --set) extra+=(--set "$2"); shift 2 ;;
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
@@ -72,7 +77,7 @@ if [ "$mini" = 1 ]; then
   # The ci.toml model and data at a few steps: checks that every variant trains, evaluates
   # and lands in the tables; the numbers mean nothing.
   out=${out%/}-mini
-  rm -rf "$out"  # a miniature always runs from scratch
+  [ "$tables_only" = 1 ] || rm -rf "$out"  # a miniature always runs from scratch
   seeds="1 2"
   budgets="6"
   min_test_subjects=1
@@ -107,6 +112,7 @@ echo "ablations: $n_var variants ($variants), $n_wall also at equal wall-clock (
 echo "  budgets (steps of the reference '$ref'): $budgets; $n_runs training runs, about $(( (n_var + n_wall) * n_seeds * steps_total )) reference-step equivalents;"
 echo "  evaluated on the whole test clips ($([ "$mini" = 1 ] && echo "mini: 60 frames" || echo all frames)), $threads threads; runs in $out"
 [ "$plan" = 1 ] && exit 0
+[ "$tables_only" = 1 ] && echo "  --tables: nothing is trained or evaluated; the tables of the runs and cells there"
 
 if [ -z "${DIVA_BIN:-}" ]; then
   scripts/build.sh > /dev/null
@@ -229,14 +235,15 @@ run() {
 
 busy=0
 # Equal steps: every variant, budget and seed.
-for budget in $budgets; do
+[ "$tables_only" = 1 ] && budgets_run="" || budgets_run=$budgets
+for budget in $budgets_run; do
   for seed in $seeds; do
     for v in $variants; do run "$v" steps "$budget" "$seed" "$budget"; done
   done
 done
 # Equal wall-clock: the reference's seconds for this budget and seed times the variant's own
 # rate (steps per second in its equal-step run of the same budget and seed).
-for budget in $budgets; do
+for budget in $budgets_run; do
   for seed in $seeds; do
     r="$out/$ref/steps$budget/seed$seed"
     for v in $wallclock; do
@@ -275,8 +282,10 @@ done > "$results"
 #   T <title> <budget>          a table (budget: the step budget its cells default to)
 #   C <header> <budget|*> <file> <row> <metric> [<file2> <row2> <metric2>]
 #                               a column: the metric, or the per-seed difference of two
-#   R <label> <variant> <mode> [<file>]
-#                               a row; <file> replaces the columns' file "eval"
+#   R <label> <variant> <mode> [<file>] [<variant2> <mode2>]
+#                               a row; <file> replaces the columns' file "eval"; with
+#                               <variant2>, each seed's difference from that run's value
+#                               (the same seed: the same data, draws and initialisation)
 #   E                           print the table
 spec="$out/tables.spec"
 {
@@ -287,6 +296,13 @@ spec="$out/tables.spec"
   }
   row() { in_list "$2" "$variants" && printf 'R\t%s\t%s\t%s\t%s\n' "$1" "$2" "$3" "${4:-}" || true; }
   wrow() { in_list "$2" "$variants" && in_list "$2" "$wallclock" && printf 'R\t%s\t%s\twall\n' "$1" "$2" || true; }
+  # prow LABEL VARIANT MODE VARIANT2 MODE2: the per-seed difference VARIANT - VARIANT2.
+  prow() {
+    in_list "$2" "$variants" && in_list "$4" "$variants" || return 0
+    [ "$3" = steps ] || in_list "$2" "$wallclock" || return 0
+    [ "$5" = steps ] || in_list "$4" "$wallclock" || return 0
+    printf 'R\t%s\t%s\t%s\t\t%s\t%s\n' "$1" "$2" "$3" "$4" "$5"
+  }
   for b in $budgets; do
     echo "== budget $b steps of the reference ($ref)"
     printf 'T\tTable 2: DivaTrack against AvatarPoser\t%s\n' "$b"; t2cols
@@ -322,6 +338,25 @@ spec="$out/tables.spec"
     printf 'C\tContPrior\t*\teval\tblend\tContPrior\n'
     for m in MPPE MJPE MLJPE MLJRE; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
     row "no acceleration" accel_none steps; row "finite differences" accel_fd steps; row "IMU" "$ref" steps; echo E
+    # The claims as paired differences: the runs of a seed share data, draws and
+    # initialisation, so the per-seed difference has a narrower interval than the cells.
+    printf 'T\tThe claims as paired differences (row A - B, per seed; negative: A lower)\t%s\n' "$b"
+    for m in MPPE MJPE MLJPE ContAcc; do printf 'C\t%s\t*\teval\tblend\t%s\n' "$m" "$m"; done
+    printf 'C\tUC ContAcc\t*\teval\tproj\tContAcc\n'
+    prow "paper's B-Model - R_proj alone" "$ref" steps proj_only steps
+    prow "paper's B-Model - R_traj alone" "$ref" steps traj_only steps
+    prow "weights B-Model - R_proj alone" blend_weights steps proj_only steps
+    prow "weights B-Model - R_traj alone" blend_weights steps traj_only steps
+    prow "weights B-Model - R_proj alone (wall)" blend_weights steps proj_only wall
+    prow "weights B-Model - R_traj alone (wall)" blend_weights steps traj_only wall
+    prow "paper's B-Model - AvatarPoser (steps)" "$ref" steps avatarposer steps
+    prow "paper's B-Model - AvatarPoser (wall)" "$ref" steps avatarposer wall
+    prow "weights B-Model - AvatarPoser (steps)" blend_weights steps avatarposer steps
+    prow "weights B-Model - AvatarPoser (wall)" blend_weights steps avatarposer wall
+    prow "no contacts - predicted contacts" no_contacts steps "$ref" steps
+    prow "finite differences - IMU" accel_fd steps "$ref" steps
+    prow "no acceleration - IMU" accel_none steps "$ref" steps
+    echo E
     # The blend, and each stream's own lower body (the L-Model's): the paper's B-Model may
     # not pass the streams' lower bodies on, which hides what the history does.
     for r in blend proj traj; do
@@ -373,7 +408,7 @@ awk -F'\t' -v seeds="$seeds" '
   $1 == "==" || /^== / { print "\n" $0; next }
   $1 == "T" { title = $2; budget = $3; nc = 0; nr = 0; next }
   $1 == "C" { ++nc; ch[nc] = $2; cb[nc] = $3; cf[nc] = $4; cr[nc] = $5; cm[nc] = $6; cf2[nc] = $7; cr2[nc] = $8; cm2[nc] = $9; next }
-  $1 == "R" { ++nr; rl[nr] = $2; rv[nr] = $3; rm[nr] = $4; rf[nr] = $5; next }
+  $1 == "R" { ++nr; rl[nr] = $2; rv[nr] = $3; rm[nr] = $4; rf[nr] = $5; rv2[nr] = $6; rm2[nr] = $7; next }
   $1 == "E" {
     if (nr == 0) next
     printf "\n%s (mean ± 95 %% half-width over seeds %s; cm, deg, %%, cm/s, 10^2 m/s^3)\n%-44s", title, seeds, ""
@@ -394,6 +429,14 @@ awk -F'\t' -v seeds="$seeds" '
             k2 = rv[r] SUBSEP rm[r] SUBSEP b SUBSEP S[i] SUBSEP f2 SUBSEP cr2[c] SUBSEP cm2[c]
             if (!(k2 in val) || val[k2] ~ /nan/) continue
             x -= val[k2]
+          }
+          if (rv2[r] != "") {
+            k3 = rv2[r] SUBSEP rm2[r] SUBSEP b SUBSEP S[i] SUBSEP f1 SUBSEP cr[c] SUBSEP cm[c]
+            # A run of variant2 without this row or metric (a stream it lacks): "-".
+            run2 = rv2[r] SUBSEP rm2[r] SUBSEP b SUBSEP S[i] SUBSEP "train" SUBSEP "log" SUBSEP "steps"
+            if (!(k3 in val)) { if (run2 in val) bad = 1; continue }
+            if (val[k3] ~ /nan/) { bad = 1; continue }
+            x -= val[k3]
           }
           vals[++n] = x
         }

@@ -274,11 +274,12 @@ if(DIVA_BUILD_TESTS)
   set_tests_properties(ablations_mini PROPERTIES ENVIRONMENT "DIVA_BIN=${DIVA_BUILD_ROOT}"
     PASS_REGULAR_EXPRESSION "ablations: all tables printed" FAIL_REGULAR_EXPRESSION "missing|divaeval failed|divatrain: error|awk: ")
   set_tests_properties(ablations_mini PROPERTIES FIXTURES_SETUP ablations_runs)
-  # --tables on the miniature's runs: the same tables, nothing trained or evaluated again.
+  # --tables on the miniature's runs: the same tables, nothing trained or evaluated again,
+  # and a paired-difference cell recomputed from results.tsv.
   add_test(NAME ablations_tables
-    COMMAND bash ${DIVA_ROOT}/scripts/ablations.sh --mini --tables --threads 1 --out ${DIVA_BUILD_ROOT}/ablations)
+    COMMAND bash ${DIVA_ROOT}/scripts/ablations_tables_check.sh ${DIVA_BUILD_ROOT}/ablations)
   set_tests_properties(ablations_tables PROPERTIES ENVIRONMENT "DIVA_BIN=${DIVA_BUILD_ROOT}" FIXTURES_REQUIRED ablations_runs
-    PASS_REGULAR_EXPRESSION "ablations: all tables printed" FAIL_REGULAR_EXPRESSION "missing|: training [0-9]+ steps|trained already|awk: ")
+    PASS_REGULAR_EXPRESSION "ablations: all tables printed" FAIL_REGULAR_EXPRESSION "missing|: training [0-9]+ steps|trained already|awk: |FAIL")
 endif()
 
 # The data-parallel checks (scripts/mpi_check.sh; issue 16): bitwise-equal weights for 1, 2
